@@ -1,0 +1,211 @@
+#include "commands.hpp"
+
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/json_util.hpp"
+#include "superpose/io/mesh_io.hpp"
+#include "superpose/io/session_io.hpp"
+#include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/facs.hpp"
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/topology.hpp"
+#include "superpose/solver/align.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <set>
+#include <sstream>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace superpose::app {
+
+void Console::progress(const std::string& line) const {
+  if (!quiet) std::cerr << line << std::endl;
+}
+void Console::warn(const std::string& line) const { std::cerr << "warning: " << line << std::endl; }
+
+namespace {
+
+std::string fmt(const char* f, double x) {
+  char b[64];
+  std::snprintf(b, sizeof b, f, x);
+  return b;
+}
+
+io::SessionData load(const std::string& session_path, const Console& con, int threads) {
+  std::vector<std::string> warnings;
+  const Session s = io::read_session(session_path, &warnings);
+  for (const auto& w : warnings) con.warn(w);
+  io::LoadOptions lo;
+  lo.threads = threads;
+  int n = 0;
+  const int total = static_cast<int>(s.scans.size()) + 2;
+  lo.progress = [&](const std::string& f) { con.progress("[read " + std::to_string(++n) + "/" + std::to_string(total) + "] " + f); };
+  return io::load_session(s, lo);
+}
+
+// Median ratio of pairwise marker distances scan/neutral: about 1 when the units agree.
+double marker_scale_ratio(const MarkerSet& scan, const MarkerSet& neutral) {
+  const auto names = shared_marker_names(scan, neutral);
+  std::vector<double> ratios;
+  for (size_t a = 0; a < names.size(); ++a)
+    for (size_t b = a + 1; b < names.size(); ++b) {
+      const double dn = (neutral.at(names[a]) - neutral.at(names[b])).norm();
+      const double ds = (scan.at(names[a]) - scan.at(names[b])).norm();
+      if (dn > 1e-9) ratios.push_back(ds / dn);
+    }
+  if (ratios.empty()) return 1.0;
+  std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
+  return ratios[ratios.size() / 2];
+}
+
+json alignment_json(const solver::AlignmentResult& r) {
+  json m = json::array();
+  const Eigen::Matrix4d M = r.scan_to_neutral.matrix();
+  for (int i = 0; i < 4; ++i) m.push_back({M(i, 0), M(i, 1), M(i, 2), M(i, 3)});
+  json mk = json::array();
+  const Eigen::Matrix4d K = r.marker_transform.matrix();
+  for (int i = 0; i < 4; ++i) mk.push_back({K(i, 0), K(i, 1), K(i, 2), K(i, 3)});
+  json markers = json::object();
+  for (size_t i = 0; i < r.markers_used.size(); ++i)
+    markers[r.markers_used[i]] = {{"residual_mm", i < r.marker_residuals_mm.size() ? r.marker_residuals_mm[i] : 0.0},
+                                  {"weight", i < r.marker_weights.size() ? r.marker_weights[i] : 0.0}};
+  std::vector<double> ev(r.information_eigenvalues.data(), r.information_eigenvalues.data() + 6);
+  return {{"scan_to_neutral", m},
+          {"marker_transform", mk},
+          {"rms_mm", r.rms_mm},
+          {"inlier_fraction", r.inlier_fraction},
+          {"iterations", r.iterations},
+          {"stop", solver::to_string(r.stop)},
+          {"marker_shift_mm", r.marker_shift_mm},
+          {"uncertainty_mm", r.uncertainty_mm},
+          {"information_eigenvalues", ev},
+          {"normals_flipped", r.normals_flipped},
+          {"markers", markers},
+          {"flags", r.flags}};
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------- info
+int cmd_info(int argc, char** argv, const Console& con) {
+  const Args a = parse_args(argc, argv, {"threads"}, {"json"});
+  if (a.positional.size() != 1) throw UsageError("info takes one SESSION (session.json)");
+  const auto t0 = std::chrono::steady_clock::now();
+  Console quiet = con;
+  quiet.quiet = true;
+  const io::SessionData d = load(a.positional[0], quiet, a.get_int("threads", 0));
+  const Session& s = d.session;
+  std::ostringstream o;
+  std::vector<std::string> problems;
+  o << "session   " << s.name << "  (" << s.file << ")\n";
+  o << "units     " << to_string(s.units) << "    rule " << to_string(s.rule) << "\n";
+  const TopologyReport tt = check_topology(d.template_mesh);
+  o << "template  " << d.template_mesh.num_vertices() << " vertices, " << d.template_mesh.num_faces() << " faces, "
+    << d.template_markers.size() << " markers" << (d.template_mesh.has_uvs() ? ", UVs" : "") << "; " << tt.summary() << "\n";
+  if (!tt.manifold()) problems.push_back("the template is not a manifold surface (" + tt.summary() + ")");
+  const auto nt = shared_marker_names(d.neutral.markers, d.template_markers);
+  o << "neutral   " << d.neutral.mesh.num_vertices() << " vertices, " << d.neutral.mesh.num_faces() << " faces, "
+    << d.neutral.markers.size() << " markers (" << nt.size() << " on the template), spacing "
+    << fmt("%.2f", median_edge_length(d.neutral.mesh.V, d.neutral.mesh.F)) << " " << to_string(s.units) << "\n";
+  o << "\ncaptures (" << d.scans.size() << ")\n";
+  char line[512];
+  std::snprintf(line, sizeof line, "  %-40s %8s %8s %7s  %s\n", "name", "vertices", "faces", "markers", "activations");
+  o << line;
+  std::set<std::string> solo, in_combo;
+  for (size_t i = 0; i < d.scans.size(); ++i) {
+    const Scan& sc = d.scans[i];
+    std::string act;
+    for (const auto& [k, w] : sc.activations) act += (act.empty() ? "" : " ") + k + "=" + fmt("%g", w);
+    const auto shared = shared_marker_names(sc.markers, d.neutral.markers);
+    std::snprintf(line, sizeof line, "  %-40s %8d %8d %7zu  %s\n", sc.name.c_str(), sc.mesh.num_vertices(), sc.mesh.num_faces(),
+                  shared.size(), act.c_str());
+    o << line;
+    if (sc.activations.size() == 1) solo.insert(sc.activations.begin()->first);
+    else for (const auto& [k, w] : sc.activations) in_combo.insert(k);
+    const double ratio = marker_scale_ratio(sc.markers, d.neutral.markers);
+    if (std::abs(std::log10(ratio)) > 0.5)
+      problems.push_back("capture " + sc.name + ": its markers are " + fmt("%.3g", ratio) +
+                         " times the neutral's size (a scan in other units? see --scan-units)");
+    else if (std::abs(ratio - 1) > 0.05)
+      problems.push_back("capture " + sc.name + ": its marker distances differ from the neutral's by " +
+                         fmt("%.1f", 100 * std::abs(ratio - 1)) + " % (markers misplaced or swapped?)");
+    if (sc.mesh.num_vertices() < d.neutral.mesh.num_vertices() / 4)
+      problems.push_back("capture " + sc.name + ": far fewer vertices than the neutral (" + std::to_string(sc.mesh.num_vertices()) + ")");
+  }
+  o << "\nmuscle actions (" << s.shapes.size() << ")\n";
+  for (const auto& sh : s.shapes) {
+    const auto region = facs_region(sh.name);
+    std::string status = solo.count(sh.name) ? "own capture" : in_combo.count(sh.name) ? "combinations only" : "NO CAPTURE";
+    std::snprintf(line, sizeof line, "  %-10s %-34s %-7s %s\n", sh.name.c_str(), sh.label.c_str(),
+                  region ? to_string(*region).c_str() : "other", status.c_str());
+    o << line;
+    if (!solo.count(sh.name) && !in_combo.count(sh.name))
+      problems.push_back("muscle action " + sh.name + " appears in no capture: it cannot be fitted");
+  }
+  o << "\ncorrectives (" << s.correctives.size() << ")\n";
+  for (const auto& c : s.correctives) {
+    int support = 0;
+    for (const auto& sc : d.scans) {
+      bool all = true;
+      for (const auto& m : c) all = all && sc.activations.count(m);
+      support += all ? 1 : 0;
+    }
+    std::snprintf(line, sizeof line, "  %-44s %d capture%s\n", corrective_name(c).c_str(), support, support == 1 ? "" : "s");
+    o << line;
+    if (support == 0) problems.push_back("corrective " + corrective_name(c) + " has no capture that activates all its members");
+  }
+  o << "\n" << (problems.empty() ? "nothing looks wrong\n" : "looks wrong:\n");
+  for (const auto& p : problems) o << "  - " << p << "\n";
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  o << "(read in " << fmt("%.2f", secs) << " s)\n";
+  std::cout << o.str();
+  return kOk;
+}
+
+// ---------------------------------------------------------------------------------------- align
+int cmd_align(int argc, char** argv, const Console& con) {
+  const Args a = parse_args(argc, argv, {"out", "threads"}, {"markers-only"});
+  if (a.positional.size() != 1) throw UsageError("align takes one SESSION");
+  if (!a.has("out")) throw UsageError("align needs -o OUT");
+  const int threads = a.get_int("threads", 0);
+  const io::SessionData d = load(a.positional[0], con, threads);
+  io::StagedDirectory out(a.get("out"));
+  solver::AlignOptions opt;
+  opt.threads = threads;
+  opt.refine_with_icp = !a.flag("markers-only");
+  const auto results = solver::align_scans(d.scans, d.neutral, opt, [&](int i, int n, const std::string& name) {
+    con.progress("[align " + std::to_string(i) + "/" + std::to_string(n) + "] " + name);
+  });
+  io::make_directories(out.path() + "/aligned");
+  json j;
+  j["convention"] = "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)";
+  j["scans"] = json::object();
+  for (size_t i = 0; i < results.size(); ++i) {
+    const auto& r = results[i];
+    for (const auto& f : r.flags) con.warn("alignment of " + r.name + ": " + f);
+    Mesh m = d.scans[i].mesh;
+    transform_mesh(m, r.scan_to_neutral);
+    io::write_ply(out.path() + "/aligned/" + r.name + ".ply", m);
+    j["scans"][r.name] = alignment_json(r);
+  }
+  io::write_json(out.path() + "/alignment.json", j);
+  out.commit();
+  con.progress("wrote " + out.final_path() + "/alignment.json and aligned/ (" + std::to_string(results.size()) + " scans)");
+  return kOk;
+}
+
+// ---------------------------------------------------------------------------------------- fit
+int cmd_fit(int argc, char** argv, const Console& con) {
+  const Args a = parse_args(argc, argv, {"out", "threads"}, {});
+  if (a.positional.size() != 1) throw UsageError("fit takes one SESSION");
+  if (!a.has("out")) throw UsageError("fit needs -o OUT");
+  (void)con;
+  throw SolverError("fit: the neutral, muscle and corrective stages are not built yet; run 'superpose align' for the alignment");
+}
+
+}  // namespace superpose::app

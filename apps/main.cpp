@@ -1,0 +1,125 @@
+// superpose: from a folder of face scans to a FACS blendshape rig with correctives.
+#include "cli.hpp"
+#include "commands.hpp"
+#include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/parallel.hpp"
+
+#include <csignal>
+#include <cstring>
+#include <iostream>
+#include <string>
+
+#ifndef SUPERPOSE_VERSION
+#define SUPERPOSE_VERSION "0.0.0"
+#endif
+
+namespace {
+
+const char* kHelp = R"(superpose )" SUPERPOSE_VERSION R"( - fit a superposed FACS blendshape rig (muscle actions + correctives) to face scans
+
+usage: superpose COMMAND [ARGS] [OPTIONS]
+
+commands:
+  info SESSION                 summarise a capture session: captures, markers, activations,
+                               correctives, which muscle actions have a capture of their own
+  align SESSION -o OUT         bring every scan into the neutral scan's frame:
+                               OUT/aligned/<capture>.ply and OUT/alignment.json
+  fit SESSION -o OUT           the whole fit: align, neutral, muscles, correctives, validation,
+                               export (OUT/neutral.obj, shapes/, correctives/, rig.json, report)
+
+common options:
+  -o, --out PATH               output folder (written under a temporary name, swapped in at the end;
+                               a failed run leaves an earlier result intact)
+  -j, --threads N              worker threads (default: all cores, or SUPERPOSE_THREADS)
+  -q, --quiet                  no progress lines on stderr
+  --json-errors                print errors as one JSON object on stderr
+  -h, --help                   this text;  --version  the version
+
+exit codes:
+  0   success
+  1   unexpected internal error
+  2   bad command line
+  3   invalid input: the session, a scan, markers or a rig is wrong (the message names the file and field)
+  4   a file could not be read or written (missing, unreadable, disk full, folder not writable)
+  5   a solver stage could not produce a result
+  6   validation thresholds exceeded, or some actors of a batch failed
+  130 interrupted (Ctrl-C); nothing half-written is left in place
+
+The session format, the outputs and the options of each stage are documented in docs/.
+)";
+
+void on_signal(int) { superpose::interrupt_flag().store(true); }
+
+std::string json_escape(const std::string& s) {
+  std::string o;
+  for (char c : s) {
+    if (c == '"' || c == '\\') { o += '\\'; o += c; }
+    else if (c == '\n') o += "\\n";
+    else if (static_cast<unsigned char>(c) < 0x20) o += ' ';
+    else o += c;
+  }
+  return o;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  using namespace superpose::app;
+  std::signal(SIGINT, on_signal);
+  std::signal(SIGTERM, on_signal);
+  bool json_errors = false;
+  bool quiet = false;
+  // Global flags may appear anywhere; strip them before the command parses its own.
+  std::vector<char*> rest;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--json-errors") json_errors = true;
+    else if (a == "--quiet" || a == "-q") quiet = true;
+    else rest.push_back(argv[i]);
+  }
+  auto report = [&](int code, const char* kind, const std::string& msg) {
+    if (json_errors)
+      std::cerr << "{\"error\": {\"code\": " << code << ", \"kind\": \"" << kind << "\", \"message\": \"" << json_escape(msg)
+                << "\"}}\n";
+    else
+      std::cerr << "superpose: error: " << msg << "\n";
+    return code;
+  };
+  if (rest.empty()) {
+    std::cerr << kHelp;
+    return kUsage;
+  }
+  const std::string cmd = rest[0];
+  if (cmd == "-h" || cmd == "--help" || cmd == "help") {
+    std::cout << kHelp;
+    return kOk;
+  }
+  if (cmd == "--version" || cmd == "version") {
+    std::cout << "superpose " << SUPERPOSE_VERSION << "\n";
+    return kOk;
+  }
+  Console con;
+  con.quiet = quiet;
+  const int n = static_cast<int>(rest.size()) - 1;
+  char** sub = rest.data() + 1;
+  try {
+    if (cmd == "info") return cmd_info(n, sub, con);
+    if (cmd == "align") return cmd_align(n, sub, con);
+    if (cmd == "fit") return cmd_fit(n, sub, con);
+    return report(kUsage, "usage", "unknown command '" + cmd + "' (see superpose --help)");
+  } catch (const UsageError& e) {
+    return report(kUsage, "usage", std::string(e.what()) + " (see superpose --help)");
+  } catch (const superpose::InterruptedError& e) {
+    return report(kInterrupted, "interrupted", "interrupted; outputs of this run were not put in place");
+  } catch (const superpose::InvalidInputError& e) {
+    return report(kInvalidInput, "invalid_input", e.what());
+  } catch (const superpose::IoError& e) {
+    return report(kIoError, "io", e.what());
+  } catch (const superpose::SolverError& e) {
+    return report(kSolverError, "solver", e.what());
+  } catch (const std::bad_alloc&) {
+    return report(kFailure, "internal", "out of memory");
+  } catch (const std::exception& e) {
+    return report(kFailure, "internal", std::string("internal error: ") + e.what());
+  }
+}

@@ -1,0 +1,43 @@
+// The session manifest (session.json, see docs/session-format.md) and loading what it names.
+#pragma once
+#include "superpose/mesh/session.hpp"
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace superpose::io {
+
+// Parses and validates session.json. Every problem found is listed in one InvalidInputError whose
+// lines name the file and the field ("session.json: scans[3].activations.AU99: unknown shape").
+// Checks: required fields and types, units and rule values, duplicate shape/scan names, unknown
+// shape names in activations or correctives, activations outside [0, 1], a corrective with fewer
+// than two or repeated members or the same member set twice, files that do not exist.
+// Non-fatal findings (a shape name not in the FACS table) go to `warnings`.
+Session read_session(const std::string& path, std::vector<std::string>* warnings = nullptr);
+Session parse_session(const std::string& text, const std::string& file, const std::string& folder,
+                      std::vector<std::string>* warnings = nullptr, bool check_files = true);
+
+// Writes a session back in the documented format (paths relative to the session's folder).
+void write_session(const std::string& path, const Session& session);
+
+// Everything the session names, in memory and cross-checked.
+struct SessionData {
+  Session session;
+  Mesh template_mesh;
+  TemplateMarkers template_markers;
+  Scan neutral;
+  std::vector<Scan> scans;  // session order
+};
+
+struct LoadOptions {
+  int threads = 0;                                         // 0: all cores
+  std::function<void(const std::string&)> progress;        // called once per file read
+};
+
+// Reads the template, its markers, the neutral and every scan with their markers, in parallel.
+// Cross-checks that need the data: a template marker index out of range, a scan whose markers
+// match fewer than three template markers or fewer than three of the neutral's; errors name the file.
+SessionData load_session(const Session& session, const LoadOptions& options = {});
+
+}  // namespace superpose::io

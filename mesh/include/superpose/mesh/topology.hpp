@@ -1,0 +1,33 @@
+// Combinatorial checks: borders and holes, manifoldness, degenerate and duplicate faces.
+#pragma once
+#include "superpose/mesh/mesh.hpp"
+
+#include <string>
+#include <vector>
+
+namespace superpose {
+
+// #V flags: true for a vertex on a border edge (an edge used by exactly one face). Scans have
+// trimmed borders and holes; correspondences that land there are unreliable.
+std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F);
+
+// Grows a vertex mask by `rings` 1-rings.
+std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, int rings);
+
+// What a topology check found. The template must be clean; scans may have some of it.
+struct TopologyReport {
+  int num_boundary_loops = 0;           // closed border loops (outer border plus holes)
+  int num_boundary_edges = 0;
+  int num_non_manifold_edges = 0;       // edges with more than two faces
+  int num_non_manifold_vertices = 0;    // vertices whose faces do not form one fan
+  int num_degenerate_faces = 0;         // zero area or repeated index
+  int num_duplicate_faces = 0;          // the same three vertices as an earlier face
+  int num_isolated_vertices = 0;        // used by no face
+  bool manifold() const { return num_non_manifold_edges == 0 && num_non_manifold_vertices == 0; }
+  std::string summary() const;
+};
+
+// Builds the half-edge structure (OpenMesh) and counts what is wrong.
+TopologyReport check_topology(const Mesh& mesh, double min_area = 1e-12);
+
+}  // namespace superpose

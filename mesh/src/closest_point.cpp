@@ -1,0 +1,200 @@
+#include "superpose/mesh/closest_point.hpp"
+
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/parallel.hpp"
+#include "superpose/mesh/topology.hpp"
+
+#include <algorithm>
+#include <limits>
+
+namespace superpose {
+
+Eigen::Vector3d closest_point_on_triangle(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                                          const Eigen::Vector3d& c, Eigen::Vector3d* bary) {
+  // Voronoi-region walk over the triangle's vertices, edges and face.
+  const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
+  const double d1 = ab.dot(ap), d2 = ac.dot(ap);
+  auto out = [&](double u, double v, double w) {
+    if (bary) *bary = Eigen::Vector3d(u, v, w);
+    return Eigen::Vector3d(u * a + v * b + w * c);
+  };
+  if (d1 <= 0 && d2 <= 0) return out(1, 0, 0);
+  const Eigen::Vector3d bp = p - b;
+  const double d3 = ab.dot(bp), d4 = ac.dot(bp);
+  if (d3 >= 0 && d4 <= d3) return out(0, 1, 0);
+  const double vc = d1 * d4 - d3 * d2;
+  if (vc <= 0 && d1 >= 0 && d3 <= 0) {
+    const double den = d1 - d3;
+    const double t = den > 0 ? d1 / den : 0.0;
+    return out(1 - t, t, 0);
+  }
+  const Eigen::Vector3d cp = p - c;
+  const double d5 = ab.dot(cp), d6 = ac.dot(cp);
+  if (d6 >= 0 && d5 <= d6) return out(0, 0, 1);
+  const double vb = d5 * d2 - d1 * d6;
+  if (vb <= 0 && d2 >= 0 && d6 <= 0) {
+    const double den = d2 - d6;
+    const double t = den > 0 ? d2 / den : 0.0;
+    return out(1 - t, 0, t);
+  }
+  const double va = d3 * d6 - d5 * d4;
+  if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
+    const double den = (d4 - d3) + (d5 - d6);
+    const double t = den > 0 ? (d4 - d3) / den : 0.0;
+    return out(0, 1 - t, t);
+  }
+  const double den = va + vb + vc;
+  if (!(std::abs(den) > 0)) {
+    // Degenerate triangle that fell through: take the best of its three edges.
+    Eigen::Vector3d best = a;
+    double bd = (p - a).squaredNorm();
+    Eigen::Vector3d bb(1, 0, 0);
+    const Eigen::Vector3d P[3] = {a, b, c};
+    for (int e = 0; e < 3; ++e) {
+      const Eigen::Vector3d& s = P[e];
+      const Eigen::Vector3d& t = P[(e + 1) % 3];
+      const Eigen::Vector3d d = t - s;
+      const double l2 = d.squaredNorm();
+      const double u = l2 > 0 ? std::clamp((p - s).dot(d) / l2, 0.0, 1.0) : 0.0;
+      const Eigen::Vector3d q = s + u * d;
+      const double dist = (p - q).squaredNorm();
+      if (dist < bd) {
+        bd = dist;
+        best = q;
+        bb = Eigen::Vector3d::Zero();
+        bb(e) = 1 - u;
+        bb((e + 1) % 3) = u;
+      }
+    }
+    if (bary) *bary = bb;
+    return best;
+  }
+  const double v = vb / den, w = vc / den;
+  return out(1 - v - w, v, w);
+}
+
+namespace {
+double box_squared_distance(const Eigen::Vector3d& p, const Eigen::Vector3d& lo, const Eigen::Vector3d& hi) {
+  double d = 0;
+  for (int k = 0; k < 3; ++k) {
+    if (p(k) < lo(k)) d += (lo(k) - p(k)) * (lo(k) - p(k));
+    else if (p(k) > hi(k)) d += (p(k) - hi(k)) * (p(k) - hi(k));
+  }
+  return d;
+}
+constexpr int kLeafSize = 4;
+}  // namespace
+
+MeshSurface::MeshSurface(const RowMatrix3d& V, const RowMatrix3i& F) : V_(V), F_(F) {
+  face_normals_ = face_normals(V_, F_);
+  vertex_normals_ = superpose::vertex_normals(V_, F_);
+  border_ = boundary_vertices(static_cast<int>(V_.rows()), F_);
+  const int nf = static_cast<int>(F_.rows());
+  order_.resize(static_cast<size_t>(nf));
+  std::vector<Eigen::Vector3d> centroids(static_cast<size_t>(nf));
+  for (int f = 0; f < nf; ++f) {
+    order_[static_cast<size_t>(f)] = f;
+    centroids[static_cast<size_t>(f)] = (V_.row(F_(f, 0)) + V_.row(F_(f, 1)) + V_.row(F_(f, 2))).transpose() / 3.0;
+  }
+  nodes_.reserve(static_cast<size_t>(2 * nf / kLeafSize + 2));
+  if (nf > 0) build(0, nf, centroids);
+}
+
+int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids) {
+  Node node;
+  node.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  node.hi = -node.lo;
+  for (int i = begin; i < end; ++i) {
+    const int f = order_[static_cast<size_t>(i)];
+    for (int k = 0; k < 3; ++k) {
+      node.lo = node.lo.cwiseMin(V_.row(F_(f, k)).transpose());
+      node.hi = node.hi.cwiseMax(V_.row(F_(f, k)).transpose());
+    }
+  }
+  node.begin = begin;
+  node.end = end;
+  const int id = static_cast<int>(nodes_.size());
+  nodes_.push_back(node);
+  if (end - begin <= kLeafSize) return id;
+  Eigen::Vector3d clo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity()), chi = -clo;
+  for (int i = begin; i < end; ++i) {
+    clo = clo.cwiseMin(centroids[static_cast<size_t>(order_[static_cast<size_t>(i)])]);
+    chi = chi.cwiseMax(centroids[static_cast<size_t>(order_[static_cast<size_t>(i)])]);
+  }
+  int axis = 0;
+  (chi - clo).maxCoeff(&axis);
+  const int mid = (begin + end) / 2;
+  std::nth_element(order_.begin() + begin, order_.begin() + mid, order_.begin() + end, [&](int x, int y) {
+    const double cx = centroids[static_cast<size_t>(x)](axis), cy = centroids[static_cast<size_t>(y)](axis);
+    return cx < cy || (cx == cy && x < y);
+  });
+  const int l = build(begin, mid, centroids);
+  const int r = build(mid, end, centroids);
+  nodes_[static_cast<size_t>(id)].left = l;
+  nodes_[static_cast<size_t>(id)].right = r;
+  return id;
+}
+
+SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance) const {
+  SurfaceHit best;
+  if (nodes_.empty()) return best;
+  double best_d = max_distance > 0 ? max_distance * max_distance : std::numeric_limits<double>::infinity();
+  int stack[128];
+  int top = 0;
+  stack[top++] = 0;
+  while (top > 0) {
+    const Node& n = nodes_[static_cast<size_t>(stack[--top])];
+    if (box_squared_distance(p, n.lo, n.hi) > best_d) continue;
+    if (n.left < 0) {
+      for (int i = n.begin; i < n.end; ++i) {
+        const int f = order_[static_cast<size_t>(i)];
+        Eigen::Vector3d bc;
+        const Eigen::Vector3d q = closest_point_on_triangle(p, V_.row(F_(f, 0)), V_.row(F_(f, 1)), V_.row(F_(f, 2)), &bc);
+        const double d = (p - q).squaredNorm();
+        if (d < best_d || (d == best_d && best.face >= 0 && f < best.face)) {
+          best_d = d;
+          best.face = f;
+          best.point = q;
+          best.barycentric = bc;
+          best.squared_distance = d;
+        }
+      }
+      continue;
+    }
+    // Visit the nearer child first (pushed last).
+    const Node& a = nodes_[static_cast<size_t>(n.left)];
+    const Node& b = nodes_[static_cast<size_t>(n.right)];
+    const double da = box_squared_distance(p, a.lo, a.hi), db = box_squared_distance(p, b.lo, b.hi);
+    if (da <= db) {
+      if (db <= best_d) stack[top++] = n.right;
+      if (da <= best_d) stack[top++] = n.left;
+    } else {
+      if (da <= best_d) stack[top++] = n.left;
+      if (db <= best_d) stack[top++] = n.right;
+    }
+  }
+  return best;
+}
+
+std::vector<SurfaceHit> MeshSurface::closest_all(const RowMatrix3d& Q, double max_distance, int threads) const {
+  std::vector<SurfaceHit> hits(static_cast<size_t>(Q.rows()));
+  parallel_for(static_cast<int>(Q.rows()), threads, [&](int i) {
+    hits[static_cast<size_t>(i)] = closest(Q.row(i).transpose(), max_distance);
+  });
+  return hits;
+}
+
+Eigen::Vector3d MeshSurface::normal_at(const SurfaceHit& hit) const {
+  Eigen::Vector3d n = Eigen::Vector3d::Zero();
+  for (int k = 0; k < 3; ++k) n += hit.barycentric(k) * vertex_normals_.row(F_(hit.face, k)).transpose();
+  const double len = n.norm();
+  return len > 0 ? Eigen::Vector3d(n / len) : face_normal(hit.face);
+}
+
+bool MeshSurface::touches_border(const SurfaceHit& hit) const {
+  for (int k = 0; k < 3; ++k)
+    if (border_[static_cast<size_t>(F_(hit.face, k))]) return true;
+  return false;
+}
+
+}  // namespace superpose

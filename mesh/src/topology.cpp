@@ -1,0 +1,132 @@
+#include "superpose/mesh/topology.hpp"
+
+#include "superpose/mesh/geometry.hpp"
+
+#include <OpenMesh/Core/Mesh/PolyMesh_ArrayKernelT.hh>
+#include <OpenMesh/Core/Mesh/TriMesh_ArrayKernelT.hh>
+#include <algorithm>
+#include <array>
+#include <map>
+#include <set>
+#include <sstream>
+#include <unordered_map>
+
+namespace superpose {
+namespace {
+
+struct EdgeKey {
+  static long long make(int a, int b) {
+    if (a > b) std::swap(a, b);
+    return (static_cast<long long>(a) << 32) | static_cast<unsigned int>(b);
+  }
+};
+
+std::unordered_map<long long, int> edge_face_counts(const RowMatrix3i& F) {
+  std::unordered_map<long long, int> count;
+  count.reserve(static_cast<size_t>(F.rows()) * 2);
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) ++count[EdgeKey::make(F(f, k), F(f, (k + 1) % 3))];
+  return count;
+}
+
+}  // namespace
+
+std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F) {
+  std::vector<bool> on(static_cast<size_t>(num_vertices), false);
+  const auto count = edge_face_counts(F);
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int a = F(f, k), b = F(f, (k + 1) % 3);
+      if (count.at(EdgeKey::make(a, b)) == 1) {
+        on[static_cast<size_t>(a)] = true;
+        on[static_cast<size_t>(b)] = true;
+      }
+    }
+  return on;
+}
+
+std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, int rings) {
+  std::vector<bool> cur = mask;
+  for (int r = 0; r < rings; ++r) {
+    std::vector<bool> next = cur;
+    for (Eigen::Index f = 0; f < F.rows(); ++f) {
+      const bool any = cur[static_cast<size_t>(F(f, 0))] || cur[static_cast<size_t>(F(f, 1))] ||
+                       cur[static_cast<size_t>(F(f, 2))];
+      if (any)
+        for (int k = 0; k < 3; ++k) next[static_cast<size_t>(F(f, k))] = true;
+    }
+    cur.swap(next);
+  }
+  return cur;
+}
+
+std::string TopologyReport::summary() const {
+  std::ostringstream s;
+  s << num_boundary_loops << " border loops, " << num_non_manifold_edges << " non-manifold edges, "
+    << num_non_manifold_vertices << " non-manifold vertices, " << num_degenerate_faces << " degenerate faces, "
+    << num_duplicate_faces << " duplicate faces, " << num_isolated_vertices << " isolated vertices";
+  return s.str();
+}
+
+TopologyReport check_topology(const Mesh& mesh, double min_area) {
+  TopologyReport rep;
+  const RowMatrix3i& F = mesh.F;
+  const int nv = mesh.num_vertices();
+  const Eigen::VectorXd area = face_areas(mesh.V, F);
+  std::set<std::array<int, 3>> seen;
+  std::vector<bool> used(static_cast<size_t>(nv), false);
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    std::array<int, 3> k{F(f, 0), F(f, 1), F(f, 2)};
+    for (int i : k) used[static_cast<size_t>(i)] = true;
+    if (k[0] == k[1] || k[1] == k[2] || k[0] == k[2] || area(f) <= min_area) ++rep.num_degenerate_faces;
+    std::sort(k.begin(), k.end());
+    if (!seen.insert(k).second) ++rep.num_duplicate_faces;
+  }
+  rep.num_isolated_vertices = static_cast<int>(std::count(used.begin(), used.end(), false));
+  const auto count = edge_face_counts(F);
+  for (const auto& [key, n] : count) {
+    if (n == 1) ++rep.num_boundary_edges;
+    if (n > 2) ++rep.num_non_manifold_edges;
+  }
+
+  // Half-edge structure: OpenMesh refuses faces that would make an edge or vertex complex.
+  omerr().disable();
+  OpenMesh::PolyMesh_ArrayKernelT<> om;
+  om.request_vertex_status();
+  std::vector<OpenMesh::VertexHandle> vh(static_cast<size_t>(nv));
+  for (int v = 0; v < nv; ++v) vh[static_cast<size_t>(v)] = om.add_vertex(OpenMesh::Vec3f(0, 0, 0));
+  std::vector<bool> touched_by_rejected(static_cast<size_t>(nv), false);
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    if (F(f, 0) == F(f, 1) || F(f, 1) == F(f, 2) || F(f, 0) == F(f, 2)) continue;
+    std::vector<OpenMesh::VertexHandle> fv{vh[static_cast<size_t>(F(f, 0))], vh[static_cast<size_t>(F(f, 1))],
+                                           vh[static_cast<size_t>(F(f, 2))]};
+    // OpenMesh logs a complex face to omerr; the count below is what we report instead.
+    const auto fh = om.add_face(fv);
+    if (!fh.is_valid())
+      for (int k = 0; k < 3; ++k) touched_by_rejected[static_cast<size_t>(F(f, k))] = true;
+  }
+  int nm_vertices = 0;
+  for (auto v : om.vertices())
+    if (!om.is_manifold(v)) ++nm_vertices;
+  // Faces OpenMesh had to reject mark vertices (or edges) where the surface is not a manifold.
+  for (int v = 0; v < nv; ++v)
+    if (touched_by_rejected[static_cast<size_t>(v)]) ++nm_vertices;
+  rep.num_non_manifold_vertices = nm_vertices;
+  omerr().enable();
+
+  // Border loops: walk the boundary halfedges of the accepted faces.
+  std::set<int> visited;
+  for (auto he : om.halfedges()) {
+    if (!om.is_boundary(he) || visited.count(he.idx())) continue;
+    ++rep.num_boundary_loops;
+    auto h = he;
+    int guard = 0;
+    do {
+      visited.insert(h.idx());
+      h = om.next_halfedge_handle(h);
+    } while (h != he && ++guard < 10 * static_cast<int>(F.rows()) + 10);
+  }
+  return rep;
+}
+
+}  // namespace superpose

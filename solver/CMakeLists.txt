@@ -1,0 +1,8 @@
+add_library(superpose_solver
+  src/align.cpp
+)
+add_library(superpose::solver ALIAS superpose_solver)
+target_include_directories(superpose_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(superpose_solver
+  PUBLIC superpose::mesh
+  PRIVATE superpose::warnings Ceres::ceres Threads::Threads)

@@ -1,0 +1,29 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_library(superpose_test_support STATIC support/fixtures.cpp)
+target_include_directories(superpose_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(superpose_test_support PUBLIC superpose::mesh GTest::gtest)
+target_compile_definitions(superpose_test_support PUBLIC
+  SUPERPOSE_TEST_DATA="${CMAKE_CURRENT_SOURCE_DIR}/data"
+  SUPERPOSE_DATASETS="${PROJECT_SOURCE_DIR}/datasets"
+  SUPERPOSE_BINARY="$<TARGET_FILE:superpose>")
+
+function(superpose_test name)
+  add_executable(${name} ${ARGN})
+  target_link_libraries(${name} PRIVATE superpose_test_support superpose::io superpose::solver superpose::mesh
+                        superpose::warnings GTest::gtest_main)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
+endfunction()
+
+superpose_test(test_mesh mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_closest_point.cpp mesh/test_rig.cpp mesh/test_facs.cpp)
+superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io.cpp)
+superpose_test(test_solver solver/test_align.cpp)
+superpose_test(test_apps apps/test_cli.cpp)
+
+# Benchmarks: programs that print time and peak memory on a dataset (not run by ctest).
+function(superpose_bench name)
+  add_executable(${name} bench/${name}.cpp)
+  target_link_libraries(${name} PRIVATE superpose::io superpose::solver superpose::mesh superpose::warnings)
+endfunction()
+superpose_bench(bench_align)

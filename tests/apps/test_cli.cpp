@@ -1,0 +1,40 @@
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <string>
+
+namespace {
+struct CmdResult {
+  int code;
+  std::string out;
+};
+CmdResult run(const std::string& args) {
+  const std::string cmd = std::string(SUPERPOSE_BINARY) + " " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  std::array<char, 4096> buf;
+  while (fgets(buf.data(), buf.size(), p)) out += buf.data();
+  const int st = pclose(p);
+  return {WEXITSTATUS(st), out};
+}
+}  // namespace
+
+TEST(Cli, HelpVersionAndUsageErrors) {
+  const CmdResult h = run("--help");
+  EXPECT_EQ(h.code, 0);
+  EXPECT_NE(h.out.find("exit codes"), std::string::npos);
+  EXPECT_EQ(run("--version").code, 0);
+  EXPECT_EQ(run("frobnicate").code, 2);
+  EXPECT_EQ(run("info").code, 2);
+  EXPECT_EQ(run("info a b").code, 2);
+  EXPECT_EQ(run("info /nonexistent/session.json").code, 4);
+}
+
+TEST(Cli, InfoOnTheBundledDemo) {
+  const CmdResult r = run(std::string("info ") + SUPERPOSE_DATASETS + "/ict-demo/session.json");
+  ASSERT_EQ(r.code, 0) << r.out;
+  EXPECT_NE(r.out.find("captures (36)"), std::string::npos);
+  EXPECT_NE(r.out.find("AU43_L"), std::string::npos);
+  EXPECT_NE(r.out.find("own capture"), std::string::npos);
+}

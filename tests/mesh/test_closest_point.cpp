@@ -1,0 +1,77 @@
+#include "superpose/mesh/closest_point.hpp"
+#include "support/fixtures.hpp"
+
+#include <gtest/gtest.h>
+
+using namespace superpose;
+
+namespace {
+// Brute force by dense sampling of the triangle's parameter domain plus its vertices.
+double brute_triangle_distance(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b, const Eigen::Vector3d& c) {
+  double best = 1e300;
+  const int n = 200;
+  for (int i = 0; i <= n; ++i)
+    for (int j = 0; i + j <= n; ++j) {
+      const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / n;
+      best = std::min(best, (p - (a + u * (b - a) + v * (c - a))).norm());
+    }
+  return best;
+}
+}  // namespace
+
+TEST(ClosestPoint, TriangleMatchesDenseSamplingInEveryRegion) {
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<double> u(-3, 3);
+  for (int t = 0; t < 200; ++t) {
+    const Eigen::Vector3d a(u(rng), u(rng), u(rng)), b(u(rng), u(rng), u(rng)), c(u(rng), u(rng), u(rng));
+    const Eigen::Vector3d p(u(rng) * 2, u(rng) * 2, u(rng) * 2);
+    Eigen::Vector3d bc;
+    const Eigen::Vector3d q = closest_point_on_triangle(p, a, b, c, &bc);
+    EXPECT_NEAR(bc.sum(), 1.0, 1e-12);
+    EXPECT_GE(bc.minCoeff(), -1e-12);
+    EXPECT_LT((bc(0) * a + bc(1) * b + bc(2) * c - q).norm(), 1e-9);
+    const double exact = (p - q).norm();
+    const double brute = brute_triangle_distance(p, a, b, c);
+    EXPECT_LE(exact, brute + 1e-9);          // never worse than any sample
+    EXPECT_GT(exact, brute - 0.05);          // and the samples are within their spacing
+  }
+}
+
+TEST(ClosestPoint, DegenerateTriangleFallsBackToItsEdges) {
+  const Eigen::Vector3d a(0, 0, 0), b(1, 0, 0), c(2, 0, 0);  // collinear
+  const Eigen::Vector3d q = closest_point_on_triangle(Eigen::Vector3d(1.5, 1, 0), a, b, c);
+  EXPECT_LT((q - Eigen::Vector3d(1.5, 0, 0)).norm(), 1e-12);
+}
+
+TEST(ClosestPoint, MeshQueryEqualsBruteForceOverAllFaces) {
+  Mesh m = test::make_head(20, 36, 3, 0.3);
+  test::add_noise(m, 0.5, 9);
+  const MeshSurface surf(m.V, m.F);
+  std::mt19937 rng(23);
+  std::uniform_real_distribution<double> u(-130, 130);
+  for (int t = 0; t < 200; ++t) {
+    const Eigen::Vector3d p(u(rng), u(rng), u(rng));
+    double best = 1e300;
+    int bf = -1;
+    for (int f = 0; f < m.num_faces(); ++f) {
+      const double d = (p - closest_point_on_triangle(p, m.V.row(m.F(f, 0)), m.V.row(m.F(f, 1)), m.V.row(m.F(f, 2)))).squaredNorm();
+      if (d < best) { best = d; bf = f; }
+    }
+    const SurfaceHit h = surf.closest(p);
+    ASSERT_TRUE(h.valid());
+    EXPECT_NEAR(h.squared_distance, best, 1e-9 * (1 + best));
+    if (std::abs(h.squared_distance - best) > 1e-9) {
+      EXPECT_EQ(h.face, bf);
+    }
+    // A radius smaller than the distance finds nothing.
+    EXPECT_FALSE(surf.closest(p, 0.5 * std::sqrt(best)).valid());
+  }
+}
+
+TEST(ClosestPoint, BorderFacesAreReported) {
+  const Mesh g = test::make_grid(6, 6, 1.0);
+  const MeshSurface surf(g.V, g.F);
+  EXPECT_TRUE(surf.touches_border(surf.closest(Eigen::Vector3d(0.2, 0.2, 1))));
+  EXPECT_FALSE(surf.touches_border(surf.closest(Eigen::Vector3d(2.5, 2.4, 1))));
+  EXPECT_NEAR(surf.normal_at(surf.closest(Eigen::Vector3d(2.5, 2.4, 1))).z(), 1.0, 1e-12);
+}

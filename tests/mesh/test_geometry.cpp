@@ -1,0 +1,94 @@
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/laplacian.hpp"
+#include "superpose/mesh/rigid.hpp"
+#include "superpose/mesh/topology.hpp"
+#include "support/fixtures.hpp"
+
+#include <gtest/gtest.h>
+
+using namespace superpose;
+
+TEST(Geometry, SphereNormalsPointOutwardAndAreaMatches) {
+  const Mesh s = test::make_sphere(10.0, 4);
+  double worst = 0;
+  for (int i = 0; i < s.num_vertices(); ++i) worst = std::max(worst, (s.N.row(i) - s.V.row(i) / 10.0).norm());
+  EXPECT_LT(worst, 1e-2);  // area weighting is not exactly radial next to the valence-5 vertices
+  EXPECT_NEAR(surface_area(s.V, s.F), 4 * M_PI * 100, 4 * M_PI * 100 * 3e-3);
+  const BoundingBox b = bounding_box(s.V);
+  EXPECT_NEAR(b.min.x(), -10.0, 1e-9);
+  EXPECT_NEAR(b.max.z(), 10.0, 1e-9);
+}
+
+TEST(Geometry, AreaWeightedNormalOfTwoUnequalFaces) {
+  Mesh m;
+  m.V.resize(4, 3);
+  m.V << 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 3;  // a big face in xz (area 1.5), small in xy (0.5)
+  m.F.resize(2, 3);
+  m.F << 0, 1, 2, 0, 3, 1;
+  const RowMatrix3d N = vertex_normals(m.V, m.F);
+  // Vertex 0: n = (0,0,1)*2*0.5 + (0,1,0)*2*1.5 normalised -> (0, 3, 1)/sqrt(10)
+  EXPECT_NEAR(N(0, 1), 3 / std::sqrt(10.0), 1e-12);
+  EXPECT_NEAR(N(0, 2), 1 / std::sqrt(10.0), 1e-12);
+}
+
+TEST(Laplacian, CotangentReproducesLinearFunctionsOnAFlatGridInterior) {
+  Mesh g = test::make_grid(12, 9, 1.5);
+  // Perturb interior vertices in-plane: cotangent weights stay linear-precise on a flat mesh.
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(-0.3, 0.3);
+  const auto border = boundary_vertices(g.num_vertices(), g.F);
+  for (int i = 0; i < g.num_vertices(); ++i)
+    if (!border[static_cast<size_t>(i)]) g.V.row(i) += Eigen::RowVector3d(u(rng), u(rng), 0);
+  const SparseMatrix L = cotangent_laplacian(g.V, g.F);
+  const Eigen::VectorXd f = 2.0 * g.V.col(0) - 3.0 * g.V.col(1) + Eigen::VectorXd::Constant(g.num_vertices(), 1.0);
+  const Eigen::VectorXd Lf = L * f;
+  for (int i = 0; i < g.num_vertices(); ++i)
+    if (!border[static_cast<size_t>(i)]) {
+      EXPECT_NEAR(Lf(i), 0.0, 1e-10) << "vertex " << i;
+    }
+  // Symmetric, rows sum to zero, mass sums to the area.
+  EXPECT_NEAR((SparseMatrix(L.transpose()) - L).norm(), 0.0, 1e-12);
+  EXPECT_NEAR((L * Eigen::VectorXd::Ones(g.num_vertices())).norm(), 0.0, 1e-10);
+  const SparseMatrix M = mass_matrix(g.V, g.F);
+  EXPECT_NEAR(M.sum(), surface_area(g.V, g.F), 1e-9);
+}
+
+TEST(Topology, GridBorderAndHoleAreFound) {
+  Mesh g = test::make_grid(10, 10, 1.0);
+  auto border = boundary_vertices(g.num_vertices(), g.F);
+  EXPECT_EQ(std::count(border.begin(), border.end(), true), 36);
+  EXPECT_FALSE(border[55]);
+  test::cut_hole(g, Eigen::Vector3d(4.5, 4.5, 0), 1.0);
+  const TopologyReport r = check_topology(g);
+  EXPECT_EQ(r.num_boundary_loops, 2);
+  EXPECT_TRUE(r.manifold());
+}
+
+TEST(Topology, NonManifoldDuplicateAndDegenerateFacesAreCounted) {
+  Mesh m = test::make_grid(3, 3, 1.0);
+  // A third face on edge (0,1): a fin.
+  m.V.conservativeResize(m.V.rows() + 1, 3);
+  m.V.row(m.V.rows() - 1) << 0.5, 0, 1;
+  m.F.conservativeResize(m.F.rows() + 3, 3);
+  m.F.row(m.F.rows() - 3) << 0, 1, static_cast<int>(m.V.rows() - 1);
+  m.F.row(m.F.rows() - 2) = m.F.row(0);  // duplicate
+  m.F.row(m.F.rows() - 1) << 2, 2, 3;    // degenerate
+  const TopologyReport r = check_topology(m);
+  EXPECT_GE(r.num_non_manifold_edges, 1);
+  EXPECT_FALSE(r.manifold());
+  EXPECT_EQ(r.num_duplicate_faces, 1);
+  EXPECT_EQ(r.num_degenerate_faces, 1);
+}
+
+TEST(Rigid, ComposeInverseAndMatrixRoundTrip) {
+  std::mt19937 rng(3);
+  const RigidTransform A = test::random_rigid(rng, 30, 50), B = test::random_rigid(rng, 30, 50);
+  const Eigen::Vector3d p(1.5, -2.0, 3.25);
+  EXPECT_LT(((A * B).apply(p) - A.apply(B.apply(p))).norm(), 1e-12);
+  EXPECT_LT((A.inverse().apply(A.apply(p)) - p).norm(), 1e-12);
+  RigidTransform S = A;
+  S.scale = 2.5;
+  const RigidTransform R = RigidTransform::from_matrix(S.matrix());
+  EXPECT_NEAR(R.scale, 2.5, 1e-12);
+  EXPECT_LT((R.apply(p) - S.apply(p)).norm(), 1e-10);
+}
