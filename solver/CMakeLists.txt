@@ -1,5 +1,6 @@
 add_library(superpose_solver
   src/align.cpp
+  src/validate.cpp
 )
 add_library(superpose::solver ALIAS superpose_solver)
 target_include_directories(superpose_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
