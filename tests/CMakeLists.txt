@@ -19,7 +19,7 @@ endfunction()
 superpose_test(test_mesh mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_closest_point.cpp mesh/test_rig.cpp mesh/test_facs.cpp)
 superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io.cpp)
 superpose_test(test_solver solver/test_align.cpp)
-superpose_test(test_apps apps/test_cli.cpp)
+superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 
 # Benchmarks: programs that print time and peak memory on a dataset (not run by ctest).
 function(superpose_bench name)
@@ -27,3 +27,4 @@ function(superpose_bench name)
   target_link_libraries(${name} PRIVATE superpose::io superpose::solver superpose::mesh superpose::warnings)
 endfunction()
 superpose_bench(bench_align)
+superpose_bench(bench_read)
