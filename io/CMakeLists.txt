@@ -5,9 +5,11 @@ add_library(superpose_io
   src/mesh_io.cpp
   src/rig_io.cpp
   src/session_io.cpp
+  src/render.cpp
+  src/report.cpp
 )
 add_library(superpose::io ALIAS superpose_io)
 target_include_directories(superpose_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 target_link_libraries(superpose_io
   PUBLIC superpose::mesh nlohmann_json::nlohmann_json
-  PRIVATE superpose::warnings)
+  PRIVATE superpose::warnings ${OpenCV_LIBS})
