@@ -26,6 +26,9 @@ commands:
                                OUT/aligned/<capture>.ply and OUT/alignment.json
   fit SESSION -o OUT           the whole fit: align, neutral, muscles, correctives, validation,
                                export (OUT/neutral.obj, shapes/, correctives/, rig.json, report)
+  validate SESSION RIG_DIR     residuals of a rig against the captures: report.html/json/csv in
+                               RIG_DIR/report or -o DIR; --max-rms MM, --max-p95 MM exit 6 naming
+                               the captures over them; --alignment FILE reuses an alignment.json
 
 common options:
   -o, --out PATH               output folder (written under a temporary name, swapped in at the end;
@@ -106,6 +109,7 @@ int main(int argc, char** argv) {
     if (cmd == "info") return cmd_info(n, sub, con);
     if (cmd == "align") return cmd_align(n, sub, con);
     if (cmd == "fit") return cmd_fit(n, sub, con);
+    if (cmd == "validate") return cmd_validate(n, sub, con);
     return report(kUsage, "usage", "unknown command '" + cmd + "' (see superpose --help)");
   } catch (const UsageError& e) {
     return report(kUsage, "usage", std::string(e.what()) + " (see superpose --help)");

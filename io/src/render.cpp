@@ -318,4 +318,6 @@ Image decode_png(const std::vector<std::uint8_t>& bytes, const std::string& what
   return from_mat(m);
 }
 
+std::string opencv_version() { return CV_VERSION; }
+
 }  // namespace superpose::io

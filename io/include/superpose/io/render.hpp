@@ -88,4 +88,7 @@ std::vector<std::uint8_t> encode_png(const Image& image);
 // Decodes PNG (or any format OpenCV reads) bytes to RGB; IoError naming `what` when they do not decode.
 Image decode_png(const std::vector<std::uint8_t>& bytes, const std::string& what = "image");
 
+// The OpenCV version the renderer was built with ("4.6.0"), for the report's provenance.
+std::string opencv_version();
+
 }  // namespace superpose::io
