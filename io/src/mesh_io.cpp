@@ -86,8 +86,8 @@ struct Builder {
 
   void add_vertex(double x, double y, double z, const Where& where) {
     if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z))
-      fail(name, where.str() + ": vertex " + std::to_string(v.size() / 3) + " has a non-finite coordinate (NaN or Inf) " +
-                     triple(x, y, z));
+      fail(name, (std::strcmp(where.kind, "vertex") == 0 ? where.str() : where.str() + ": vertex " + std::to_string(v.size() / 3)) +
+                     " has a non-finite coordinate (NaN or Inf) " + triple(x, y, z));
     v.push_back(x);
     v.push_back(y);
     v.push_back(z);
@@ -502,11 +502,11 @@ Mesh parse_ply(const std::string& data, const std::string& name, const ReadMeshO
     unsigned long long need = 0;
     for (const auto& e : h.elements) {
       unsigned long long row = 0;
-      for (size_t i = 0; i < e.props.size(); ++i) {
-        const auto& p = e.props[i];
-        const bool idx = &e == face_el && static_cast<int>(i) == e.index_list;
-        if (ascii) row += p.is_list ? (idx ? 8 : 2) : 2;  // "3 a b c\n" at least; a value and a separator
-        else row += p.is_list ? ply_size(p.count_type) + (idx ? 3 * ply_size(p.type) : 0) : ply_size(p.type);
+      for (const auto& p : e.props) {
+        // A value and a separator in ascii, the count alone for a list: a loose bound, so that a short file
+        // is reported where it ends, and only an absurd count here.
+        if (ascii) row += 2;
+        else row += p.is_list ? ply_size(p.count_type) : ply_size(p.type);
       }
       need += row * static_cast<unsigned long long>(e.count);
     }
@@ -662,6 +662,9 @@ Mesh parse_ply(const std::string& data, const std::string& name, const ReadMeshO
         if (n == 3) {
           b.f.insert(b.f.end(), dst, dst + 3);
           b.uv_consistent = false;
+        } else if (n < 3) {
+          fail(name, "face " + std::to_string(r) + " has " + std::to_string(n) + " vertices (at least 3 expected; corrupt data, or " +
+                         counts + ")");
         } else {
           b.add_polygon(dst, n, nullptr, Where{"face", r});
         }
@@ -746,9 +749,10 @@ Mesh parse_off(const std::string& data, const std::string& name, const ReadMeshO
     fail(name, "OFF header: bad counts " + show(std::string(tv) + " " + std::string(tf) + " " + std::string(te)) +
                    " (vertices faces edges expected)");
   const std::string counts = "the header declares " + std::to_string(nv) + " vertices and " + std::to_string(nf) + " faces";
-  // At least "x y z\n" (6 bytes) a vertex and "3 a b c\n" (8 bytes) a face.
+  // At least "x y z\n" (6 bytes) a vertex and two bytes a face: a loose bound that only catches absurd counts (a short
+  // file is reported where it ends).
   const size_t rest = static_cast<size_t>(c.end - c.p);
-  if (nv > INT_MAX / 3 || nf > INT_MAX / 3 || static_cast<unsigned long long>(nv) * 6 + static_cast<unsigned long long>(nf) * 8 > rest + 1)
+  if (nv > INT_MAX / 3 || nf > INT_MAX / 3 || static_cast<unsigned long long>(nv) * 6 + static_cast<unsigned long long>(nf) * 2 > rest + 1)
     fail(name, counts + ", more than the " + std::to_string(rest) + " bytes of data can hold (truncated file, or counts too large)");
   Builder b(name);
   b.v.reserve(static_cast<size_t>(nv) * 3);
