@@ -20,6 +20,7 @@ superpose_test(test_mesh mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_c
 superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io.cpp)
 superpose_test(test_solver solver/test_align.cpp)
 superpose_test(test_report io/test_render.cpp io/test_report.cpp)
+superpose_test(test_validate solver/test_validate.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 
 # Benchmarks: programs that print time and peak memory on a dataset (not run by ctest).

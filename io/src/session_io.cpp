@@ -9,6 +9,7 @@
 #include "superpose/mesh/parallel.hpp"
 
 #include <filesystem>
+#include <map>
 #include <mutex>
 #include <set>
 #include <sstream>
@@ -79,6 +80,19 @@ void read_mesh_pair(const json& j, const std::string& field, const std::string& 
   }
 }
 
+// Shape and capture names become file names (shapes/<AU>.obj, aligned/<capture>.ply): "" when usable, else why not.
+std::string unusable_as_file_name(const std::string& n) {
+  if (n == "." || n == "..") return "is not usable as a file name";
+  for (char c : n) {
+    if (c == '/' || c == '\\') return "contains '" + std::string(1, c) + "', which cannot appear in a file name";
+    if (static_cast<unsigned char>(c) < 0x20) return "contains a control character";
+  }
+  if (n.find_first_not_of(" \t") == std::string::npos) return "is blank";
+  if (n != n.substr(n.find_first_not_of(" \t"), n.find_last_not_of(" \t") - n.find_first_not_of(" \t") + 1))
+    return "has leading or trailing spaces";
+  return {};
+}
+
 }  // namespace
 
 Session parse_session(const std::string& text, const std::string& file, const std::string& folder,
@@ -128,11 +142,25 @@ Session parse_session(const std::string& text, const std::string& file, const st
       const json& e = j["shapes"][i];
       const std::string f = "shapes[" + std::to_string(i) + "]";
       ShapeDecl d;
-      if (e.is_string()) d.name = e.get<std::string>();
-      else if (!get_string(e, "name", f + ".", pr, d.name)) continue;
+      if (e.is_string()) {
+        d.name = e.get<std::string>();
+      } else if (!e.is_object()) {
+        pr.add(f, "expected a shape name or {\"name\": ..., \"label\": ...}, got " + std::string(e.type_name()));
+        continue;
+      } else if (!get_string(e, "name", f + ".", pr, d.name)) {
+        continue;
+      }
       if (e.is_object()) get_string(e, "label", f + ".", pr, d.label, false);
+      if (d.name.empty()) {
+        pr.add(f + ".name", "empty");
+        continue;
+      }
       if (d.name.find('+') != std::string::npos) {
         pr.add(f + ".name", "'" + d.name + "' contains '+', which is reserved for combinations");
+        continue;
+      }
+      if (const std::string why = unusable_as_file_name(d.name); !why.empty()) {
+        pr.add(f + ".name", "'" + d.name + "' " + why);
         continue;
       }
       if (!shape_names.insert(d.name).second) {
@@ -196,6 +224,10 @@ Session parse_session(const std::string& text, const std::string& file, const st
       ScanRef r;
       if (!get_string(e, "name", f + ".", pr, r.name)) continue;
       const std::string fn = f + " (" + r.name + ")";
+      if (const std::string why = unusable_as_file_name(r.name); !why.empty()) {
+        pr.add(f + ".name", "'" + r.name + "' " + why);
+        continue;
+      }
       if (!scan_names.insert(r.name).second) { pr.add(fn + ".name", "duplicate scan name '" + r.name + "'"); continue; }
       if (get_string(e, "mesh", fn + ".", pr, r.mesh_path)) {
         r.mesh_path = resolve(folder, r.mesh_path);
@@ -209,20 +241,34 @@ Session parse_session(const std::string& text, const std::string& file, const st
         pr.add(fn + ".activations", "missing or not an object of shape: weight");
         continue;
       }
+      if (warnings)
+        for (const auto& [k, v] : e.items())
+          if (k != "name" && k != "mesh" && k != "markers" && k != "activations" && k != "notes")
+            warnings->push_back(file + ": " + fn + ": unknown field '" + k + "' ignored");
+      const size_t before = pr.lines.size();
       for (const auto& [k, v] : e["activations"].items()) {
         if (!shape_names.count(k)) { pr.add(fn + ".activations." + k, "unknown shape (not in shapes)"); continue; }
-        if (!v.is_number()) { pr.add(fn + ".activations." + k, "expected a number in [0, 1]"); continue; }
+        if (!v.is_number()) { pr.add(fn + ".activations." + k, "expected a number in [0, 1], got " + v.dump()); continue; }
         const double w = v.get<double>();
         if (!(w >= 0.0 && w <= 1.0)) { pr.add(fn + ".activations." + k, "weight " + v.dump() + " outside [0, 1]"); continue; }
         if (w > 0.0) r.activations[k] = w;
       }
-      if (r.activations.empty()) pr.add(fn + ".activations", "no muscle action is active (the neutral is given by \"neutral\")");
+      if (r.activations.empty() && pr.lines.size() == before) pr.add(fn + ".activations", "no muscle action is active (the neutral is given by \"neutral\")");
       s.scans.push_back(r);
     }
     if (j["scans"].empty()) pr.add("scans", "empty (at least one expression scan expected)");
   }
   if (!s.neutral.mesh_path.empty() && !s.template_mesh_path.empty() && s.neutral.mesh_path == s.template_mesh_path)
     pr.add("neutral.mesh", "is the template mesh itself; the neutral must be a scan");
+  if (warnings) {
+    // The same mesh named twice is almost always a copy-paste slip in the manifest.
+    std::map<std::string, std::string> used{{s.neutral.mesh_path, "neutral"}};
+    for (const auto& r : s.scans) {
+      const auto ins = used.emplace(r.mesh_path, r.name);
+      if (!ins.second)
+        warnings->push_back(file + ": scans (" + r.name + ").mesh: the same file as " + ins.first->second + "'s (" + r.mesh_path + ")");
+    }
+  }
   pr.raise();
   return s;
 }
