@@ -18,5 +18,7 @@ int cmd_align(int argc, char** argv, const Console& con);
 int cmd_fit(int argc, char** argv, const Console& con);
 // apps/cmd_validate.cpp (report helpers in validate_report.hpp)
 int cmd_validate(int argc, char** argv, const Console& con);
+// apps/cmd_export.cpp
+int cmd_export(int argc, char** argv, const Console& con);
 
 }  // namespace superpose::app

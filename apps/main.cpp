@@ -29,6 +29,8 @@ commands:
   validate SESSION RIG_DIR     residuals of a rig against the captures: report.html/json/csv in
                                RIG_DIR/report or -o DIR; --max-rms MM, --max-p95 MM exit 6 naming
                                the captures over them; --alignment FILE reuses an alignment.json
+  export RIG_DIR --format F -o FILE   a fitted rig for DCC tools: obj (folder), glb, maya (.py),
+                               blender (.py), blend (runs Blender), json (rig.json alone)
 
 common options:
   -o, --out PATH               output folder (written under a temporary name, swapped in at the end;
@@ -110,6 +112,7 @@ int main(int argc, char** argv) {
     if (cmd == "align") return cmd_align(n, sub, con);
     if (cmd == "fit") return cmd_fit(n, sub, con);
     if (cmd == "validate") return cmd_validate(n, sub, con);
+    if (cmd == "export") return cmd_export(n, sub, con);
     return report(kUsage, "usage", "unknown command '" + cmd + "' (see superpose --help)");
   } catch (const UsageError& e) {
     return report(kUsage, "usage", std::string(e.what()) + " (see superpose --help)");

@@ -7,6 +7,11 @@ add_library(superpose_io
   src/session_io.cpp
   src/render.cpp
   src/report.cpp
+  src/export_common.cpp
+  src/export_gltf.cpp
+  src/gltf_read.cpp
+  src/export_blender.cpp
+  src/export_maya.cpp
 )
 add_library(superpose::io ALIAS superpose_io)
 target_include_directories(superpose_io PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)

@@ -22,6 +22,7 @@ superpose_test(test_solver solver/test_align.cpp)
 superpose_test(test_report io/test_render.cpp io/test_report.cpp)
 superpose_test(test_validate solver/test_validate.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
+superpose_test(test_export io/test_export.cpp io/export_test_util.cpp)
 
 # Benchmarks: programs that print time and peak memory on a dataset (not run by ctest).
 function(superpose_bench name)

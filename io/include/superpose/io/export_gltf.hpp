@@ -1,0 +1,29 @@
+// glTF 2.0 binary (.glb) export of a rig: the neutral with normals (and UVs, vertices split at
+// UV seams), one morph target per muscle action and per corrective (POSITION and NORMAL deltas,
+// sparse accessors when a target moves few vertices), mesh.extras.targetNames, and the rule,
+// members and driver of every corrective in mesh.extras.superpose (schema in docs/rig-json.md).
+//
+// glTF is in metres with +Y up; the rig keeps its own frame (the neutral scan's) and is scaled to
+// metres. Positions are stored relative to export_centre() with the centre on the node's
+// translation, so float32 keeps ~1e-5 mm.
+#pragma once
+#include "superpose/mesh/rig.hpp"
+
+#include <string>
+
+namespace superpose::io {
+
+struct GltfExportOptions {
+  bool normals = true;         // NORMAL on the neutral and NORMAL deltas on every target
+  bool uvs = true;             // TEXCOORD_0 when the neutral has UVs
+  double sparse_ratio = 0.5;   // a target is stored sparse when it touches at most this fraction of vertices
+  std::string generator = "superpose";
+};
+
+// The .glb bytes. Throws InvalidInputError (check_exportable) for a rig that cannot be exported.
+std::string gltf_bytes(const Rig& rig, const GltfExportOptions& options = {});
+
+// Writes the .glb atomically.
+void write_gltf(const std::string& path, const Rig& rig, const GltfExportOptions& options = {});
+
+}  // namespace superpose::io

@@ -1,0 +1,430 @@
+// The DCC exports read back: .glb with our reader and the Khronos validator, the Maya script
+// against a recording maya.cmds stand-in, the Blender script inside real Blender, rig.json.
+#include "export_test_util.hpp"
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/export_blender.hpp"
+#include "superpose/io/export_common.hpp"
+#include "superpose/io/export_gltf.hpp"
+#include "superpose/io/export_maya.hpp"
+#include "superpose/io/gltf_read.hpp"
+#include "superpose/io/json_util.hpp"
+#include "superpose/io/rig_io.hpp"
+#include "superpose/mesh/errors.hpp"
+#include "support/fixtures.hpp"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+
+namespace fs = std::filesystem;
+using namespace superpose;
+using nlohmann::json;
+
+namespace {
+
+const std::string kTests = std::string(SUPERPOSE_TEST_DATA) + "/..";
+
+Rig with_rule(Rig r, Rule rule) {
+  r.rule = rule;
+  return r;
+}
+
+// Max over cases of the largest vertex distance between `f(case)` and the rig's own evaluation.
+template <class F>
+double max_error(const Rig& rig, const std::vector<Activations>& cases, F&& f, bool correctives = true) {
+  double e = 0;
+  EvaluateOptions o;
+  o.correctives = correctives;
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const RowMatrix3d X = f(i);
+    const RowMatrix3d R = evaluate(rig, cases[i], o);
+    EXPECT_EQ(X.rows(), R.rows());
+    if (X.rows() != R.rows()) return 1e300;
+    e = std::max(e, (X - R).rowwise().norm().maxCoeff());
+  }
+  return e;
+}
+
+std::vector<std::string> all_names(const Rig& r) {
+  std::vector<std::string> n;
+  for (const auto& s : r.shapes) n.push_back(s.name);
+  for (const auto& c : r.correctives) n.push_back(c.name());
+  return n;
+}
+
+// Runs the validator; returns its report (the test fails on any error or warning).
+json validate(const std::string& glb) {
+  std::string out;
+  const int st = test::run_command("node " + kTests + "/io/validate_gltf.mjs " + glb, &out, false);
+  EXPECT_NE(st, 2) << "the glTF validator could not run (node missing, or `npm ci` not run in tests/tools):\n" << out;
+  json report;
+  try {
+    report = json::parse(out);
+  } catch (const json::exception&) {
+    ADD_FAILURE() << "validator output is not JSON:\n" << out;
+    return report;
+  }
+  EXPECT_EQ(st, 0) << out;
+  EXPECT_EQ(report["issues"]["numErrors"].get<int>(), 0) << report["issues"].dump(1);
+  EXPECT_EQ(report["issues"]["numWarnings"].get<int>(), 0) << report["issues"].dump(1);
+  return report;
+}
+
+}  // namespace
+
+// ------------------------------------------------------------------------------------ common
+TEST(ExportCommon, SplitsUvSeamsAndKeepsTheMap) {
+  const Rig r = test::synthetic_rig({"AU01_L"}, {}, true);
+  const io::SplitVertices s = io::split_uv_seams(r.neutral);
+  EXPECT_GT(static_cast<int>(s.vertex_map.size()), r.neutral.num_vertices());
+  EXPECT_FALSE(s.identity());
+  for (Eigen::Index f = 0; f < s.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      EXPECT_EQ(s.vertex_map[static_cast<size_t>(s.F(f, k))], r.neutral.F(f, k));
+      EXPECT_EQ(s.uv.row(s.F(f, k)), r.neutral.UV.row(r.neutral.FUV(f, k)));
+    }
+  const Rig q = test::synthetic_rig({"AU01_L"}, {}, false);
+  EXPECT_TRUE(io::split_uv_seams(q.neutral).identity());
+}
+
+TEST(ExportCommon, CentreIsWholeUnitsNearTheBoxCentre) {
+  const Rig r = test::synthetic_rig({"AU01_L"}, {}, false);
+  const Eigen::Vector3d c = io::export_centre(r);
+  EXPECT_EQ(c, c.array().round().matrix());
+  EXPECT_LT((c - 0.5 * (r.neutral.V.colwise().minCoeff() + r.neutral.V.colwise().maxCoeff()).transpose()).norm(), 1.0);
+}
+
+TEST(ExportCommon, RefusesTargetsOfAnotherTopology) {
+  Rig r = test::synthetic_rig({"AU01_L", "AU01_R"}, {{"AU01_L", "AU01_R"}}, false);
+  r.shapes[1].delta.conservativeResize(r.shapes[1].delta.rows() - 5, 3);
+  for (int fmt = 0; fmt < 3; ++fmt) {
+    try {
+      if (fmt == 0) io::gltf_bytes(r);
+      if (fmt == 1) io::maya_script(r);
+      if (fmt == 2) io::blender_script(r);
+      ADD_FAILURE() << "format " << fmt << " exported a rig with a target of another topology";
+    } catch (const InvalidInputError& e) {
+      const std::string m = e.what();
+      EXPECT_NE(m.find("AU01_R"), std::string::npos) << m;
+      EXPECT_NE(m.find("topology"), std::string::npos) << m;
+      EXPECT_NE(m.find("139"), std::string::npos) << m;  // 144 - 5 vertices
+    }
+  }
+  Rig c = test::synthetic_rig({"AU01_L", "AU01_R"}, {{"AU01_L", "AU01_R"}}, false);
+  c.correctives[0].delta.resize(3, 3);
+  EXPECT_THROW(io::gltf_bytes(c), InvalidInputError);
+  Rig u = test::synthetic_rig({"AU01_L"}, {}, false);
+  u.units = "furlong";
+  EXPECT_THROW(io::gltf_bytes(u), InvalidInputError);
+}
+
+// ------------------------------------------------------------------------------------- glTF
+TEST(ExportGltf, DemoRoundTripMatchesEvaluateForEveryRule) {
+  const Rig& rig = test::demo_gt_rig();
+  const auto cases = test::demo_cases(rig);
+  for (Rule rule : {Rule::product, Rule::hierarchical, Rule::min}) {
+    const Rig r = with_rule(rig, rule);
+    const io::GltfMesh g = io::parse_glb(io::gltf_bytes(r), "demo.glb");
+    EXPECT_EQ(g.target_names, all_names(r));
+    EXPECT_EQ(g.position_deltas.size(), 36u);
+    EXPECT_EQ(g.extras["superpose"]["rule"], to_string(rule));
+    const double e = max_error(r, cases, [&](size_t i) { return io::evaluate_glb(g, cases[i]); });
+    const double e0 = max_error(r, cases, [&](size_t i) { return io::evaluate_glb(g, cases[i], false); }, false);
+    std::printf("glb round trip, rule %s: max error %.3g mm (pure sum %.3g mm) over %zu cases\n", to_string(rule).c_str(), e, e0,
+                cases.size());
+    EXPECT_LT(e, 1e-3);
+    EXPECT_LT(e0, 1e-3);
+  }
+}
+
+TEST(ExportGltf, RulesReallyDifferAtFractionalWeights) {
+  // Guards the round trip above: if the rule did not matter the test could not catch a wrong driver.
+  const Rig& rig = test::demo_gt_rig();
+  const io::GltfMesh g = io::parse_glb(io::gltf_bytes(with_rule(rig, Rule::min)), "min.glb");
+  const auto cases = test::demo_cases(rig);
+  const double e = max_error(with_rule(rig, Rule::product), cases, [&](size_t i) { return io::evaluate_glb(g, cases[i]); });
+  EXPECT_GT(e, 0.01);
+}
+
+TEST(ExportGltf, DemoPassesTheKhronosValidator) {
+  const std::string d = test::temp_dir("glb");
+  const Rig& rig = test::demo_gt_rig();
+  io::write_gltf(d + "/demo.glb", with_rule(rig, Rule::hierarchical));
+  const json rep = validate(d + "/demo.glb");
+  std::printf("validator: %d errors, %d warnings, %d infos, %d hints\n", rep["issues"].value("numErrors", -1),
+              rep["issues"].value("numWarnings", -1), rep["issues"].value("numInfos", -1), rep["issues"].value("numHints", -1));
+}
+
+TEST(ExportGltf, SyntheticWithUvsSparseTargetsAndNoCorrectivesValidates) {
+  const std::string d = test::temp_dir("glbuv");
+  const Rig r = test::synthetic_rig({"AU01_L", "AU01_R", "AU12_L"}, {}, true);
+  io::write_gltf(d + "/uv.glb", r);
+  validate(d + "/uv.glb");
+  const io::GltfMesh g = io::read_glb(d + "/uv.glb");
+  EXPECT_EQ(g.UV.rows(), g.V.rows());
+  EXPECT_GT(g.V.rows(), r.neutral.num_vertices());  // split at the seam
+  EXPECT_TRUE(g.extras["superpose"].contains("vertex_map"));
+  EXPECT_EQ(g.extras["superpose"]["correctives"].size(), 0u);
+  // Bumps touch few vertices: their targets are sparse.
+  const json& acc = g.document["accessors"];
+  const int pos0 = g.document["meshes"][0]["primitives"][0]["targets"][0]["POSITION"].get<int>();
+  EXPECT_TRUE(acc[static_cast<size_t>(pos0)].contains("sparse"));
+  EXPECT_FALSE(acc[static_cast<size_t>(pos0)].contains("bufferView"));
+  const std::vector<Activations> cases{{{"AU01_L", 0.5}, {"AU12_L", 1.0}}, {{"AU01_R", 0.25}}};
+  EXPECT_LT(max_error(r, cases, [&](size_t i) { return io::evaluate_glb(g, cases[i]); }), 1e-3);
+  // Normals are unit length; the neutral keeps its place through the node translation.
+  EXPECT_LT((g.N.rowwise().norm().array() - 1.0).abs().maxCoeff(), 1e-6);
+  EXPECT_GT(g.document["nodes"][0]["translation"][2].get<double>(), 1.5);
+}
+
+TEST(ExportGltf, SyntheticProductAndMinRulesValidateAndRoundTrip) {
+  const std::string d = test::temp_dir("glbrules");
+  for (Rule rule : {Rule::product, Rule::min, Rule::hierarchical}) {
+    const Rig r = test::synthetic_rig({"A", "B", "C"}, {{"A", "B"}, {"B", "C"}, {"A", "B", "C"}}, false, rule, 40);
+    io::write_gltf(d + "/r.glb", r);
+    validate(d + "/r.glb");
+    const io::GltfMesh g = io::read_glb(d + "/r.glb");
+    const std::vector<Activations> cases{{{"A", 0.3}, {"B", 0.8}, {"C", 0.5}}, {{"A", 1.0}, {"B", 1.0}}};
+    EXPECT_LT(max_error(r, cases, [&](size_t i) { return io::evaluate_glb(g, cases[i]); }), 1e-3) << to_string(rule);
+    if (rule == Rule::hierarchical) {  // A+B+C is driven by two parts, one of them a corrective
+      const auto& drv = g.extras["superpose"]["correctives"][2]["driver"]["inputs"];
+      ASSERT_EQ(drv.size(), 2u);
+      EXPECT_TRUE(drv[0].contains("corrective") || drv[1].contains("corrective"));
+    }
+  }
+}
+
+TEST(GltfRead, RejectsBrokenFiles) {
+  const Rig r = test::synthetic_rig({"AU01_L"}, {}, false);
+  const std::string b = io::gltf_bytes(r);
+  EXPECT_THROW(io::parse_glb(b.substr(0, 10), "short.glb"), IoError);
+  std::string bad = b;
+  bad[0] = 'x';
+  try {
+    io::parse_glb(bad, "magic.glb");
+    ADD_FAILURE();
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("magic.glb: bad magic"), std::string::npos);
+  }
+  EXPECT_THROW(io::parse_glb(b.substr(0, b.size() - 8), "truncated.glb"), IoError);
+  std::string ver = b;
+  ver[4] = 1;
+  EXPECT_THROW(io::parse_glb(ver, "v1.glb"), IoError);
+  EXPECT_THROW(io::read_glb("/nonexistent/x.glb"), IoError);
+}
+
+// ------------------------------------------------------------------------------------- Maya
+namespace {
+struct MayaRun {
+  std::vector<RowMatrix3d> positions;
+  json summary;
+};
+MayaRun run_maya(const Rig& r, const std::vector<Activations>& cases, const std::string& tag) {
+  const std::string d = test::temp_dir(tag);
+  io::write_maya_script(d + "/rig.py", r);
+  test::write_cases(d + "/cases.json", cases);
+  std::string out;
+  // Debian's python3 (scripts/packages.txt installs numpy for it), not whatever python3 is first on PATH.
+  const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  const int st = test::run_command(py + " " + kTests + "/io/maya_standin/run_rig.py " + d + "/rig.py " + d + "/cases.json " + d +
+                                       "/out.bin",
+                                   &out, false);
+  MayaRun m;
+  EXPECT_EQ(st, 0) << out;
+  if (st != 0) return m;
+  m.summary = json::parse(out);
+  m.positions = test::read_f64_cases(d + "/out.bin", cases.size(), r.neutral.V.rows());
+  return m;
+}
+}  // namespace
+
+// The demo under the hierarchical rule (multiplyDivide and combinationShape multiply) and the min
+// rule (lowest weighting); the product rule on a synthetic rig below (each run imports 37 OBJs).
+TEST(ExportMaya, DemoGraphEvaluatesLikeSuperposeForHierarchicalAndMin) {
+  const Rig& rig = test::demo_gt_rig();
+  const auto cases = test::demo_cases(rig, 2);
+  for (Rule rule : {Rule::hierarchical, Rule::min}) {
+    const Rig r = with_rule(rig, rule);
+    const MayaRun m = run_maya(r, cases, "maya");
+    ASSERT_EQ(m.positions.size(), cases.size());
+    const double e = max_error(r, cases, [&](size_t i) { return m.positions[i]; });
+    std::printf("maya stand-in graph, rule %s: max error %.3g mm\n", to_string(rule).c_str(), e);
+    EXPECT_LT(e, 1e-6);
+    const json& t = m.summary["node_types"];
+    EXPECT_EQ(t.value("blendShape", 0), 1);
+    if (rule == Rule::hierarchical) {  // two-part drivers by multiplyDivide, the rest (no smaller part) by combinationShape
+      int pairs = 0;
+      for (const auto& d : r.plan().drivers) pairs += d.inputs.size() == 2 ? 1 : 0;
+      EXPECT_GT(pairs, 8);
+      EXPECT_EQ(t.value("multiplyDivide", 0), pairs);
+      EXPECT_EQ(t.value("combinationShape", 0), 16 - pairs);
+    } else {
+      EXPECT_EQ(t.value("combinationShape", 0), 16);
+    }
+    EXPECT_EQ(m.summary["targets"].size(), 36u);
+    EXPECT_EQ(m.summary["unit"], "mm");
+  }
+}
+
+TEST(ExportMaya, EscapesNamesDeterministicallyAndKeepsTheOriginals) {
+  EXPECT_EQ(io::maya_name("AU01_L+AU01_R"), "AU01_L__AU01_R");
+  EXPECT_EQ(io::maya_name("12up"), "n12up");
+  EXPECT_EQ(io::maya_name("brow-L"), "brow_x2D_L");
+  EXPECT_EQ(io::maya_name("weight"), "t_weight");
+  EXPECT_EQ(io::maya_name(""), "n");
+  EXPECT_EQ(io::maya_names({"a-b", "a_x2D_b"}), (std::vector<std::string>{"a_x2D_b", "a_x2D_b_2"}));
+  const Rig r = test::synthetic_rig({"12up", "brow-L", "weight", "AU01 R"}, {{"12up", "brow-L"}, {"brow-L", "weight", "AU01 R"}},
+                                    false, Rule::hierarchical);
+  const std::vector<Activations> cases{{{"12up", 0.4}, {"brow-L", 0.9}, {"weight", 0.7}, {"AU01 R", 0.5}}};
+  const MayaRun m = run_maya(r, cases, "mayaesc");
+  ASSERT_EQ(m.positions.size(), 1u);
+  EXPECT_LT(max_error(r, cases, [&](size_t i) { return m.positions[i]; }), 1e-6);
+  EXPECT_EQ(m.summary["names"]["n12up__brow_x2D_L"], "12up+brow-L");
+  EXPECT_EQ(m.summary["names"]["t_weight"], "weight");
+  EXPECT_EQ(m.summary["names"]["AU01_x20_R"], "AU01 R");
+}
+
+TEST(ExportMaya, ProductRuleByCombinationShapeMultiply) {
+  const Rig r = test::synthetic_rig({"A", "B", "C"}, {{"A", "B"}, {"B", "C"}, {"A", "B", "C"}}, true, Rule::product, 30);
+  const std::vector<Activations> cases{{{"A", 0.3}, {"B", 0.8}, {"C", 0.5}}, {{"A", 1.0}, {"B", 0.5}}, {{"C", 1.0}}};
+  const MayaRun m = run_maya(r, cases, "mayaprod");
+  ASSERT_EQ(m.positions.size(), cases.size());
+  EXPECT_LT(max_error(r, cases, [&](size_t i) { return m.positions[i]; }), 1e-6);
+  EXPECT_EQ(m.summary["node_types"].value("combinationShape", 0), 3);
+  EXPECT_EQ(m.summary["node_types"].value("multiplyDivide", 0), 0);
+  EXPECT_EQ(m.summary["connections"], 2 + 2 + 3 + 3);  // inputs plus one output each
+}
+
+TEST(ExportMaya, RigWithoutCorrectives) {
+  const Rig r = test::synthetic_rig({"AU01_L", "AU02_L"}, {}, true);
+  const std::vector<Activations> cases{{{"AU01_L", 0.3}, {"AU02_L", 1.0}}};
+  const MayaRun m = run_maya(r, cases, "maya0");
+  ASSERT_EQ(m.positions.size(), 1u);
+  EXPECT_LT(max_error(r, cases, [&](size_t i) { return m.positions[i]; }), 1e-6);
+  EXPECT_EQ(m.summary["connections"], 0);
+}
+
+// ---------------------------------------------------------------------------------- Blender
+TEST(ExportBlender, DemoRigInBlenderMatchesEvaluateAndTheGlbImports) {
+  if (!io::blender_available()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+  const std::string d = test::temp_dir("blender");
+  const Rig r = with_rule(test::demo_gt_rig(), Rule::hierarchical);
+  const auto cases = test::demo_cases(r, 4);
+  io::write_blender_script(d + "/rig.py", r);
+  io::write_gltf(d + "/rig.glb", r);
+  test::write_cases(d + "/cases.json", cases);
+  std::string out;
+  const auto t0 = std::chrono::steady_clock::now();
+  const int st = test::run_command("blender -b --factory-startup --python-exit-code 1 --python " + kTests +
+                                       "/io/blender_check.py -- " + d + "/rig.py " + d + "/cases.json " + d + "/rig.bin " + d +
+                                       "/rig.glb " + d + "/glb.bin " + d + "/summary.json",
+                                   &out);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_EQ(st, 0) << out;
+  const json s = io::read_json(d + "/summary.json");
+  std::printf("blender: build %.2f s, %zu cases evaluated in %.2f s, whole run %.1f s\n", s["build_seconds"].get<double>(),
+              cases.size(), s["evaluate_seconds"].get<double>(), secs);
+  // Shape keys: Basis + every target, FACS names; a driver on every corrective.
+  std::vector<std::string> keys = all_names(r);
+  keys.insert(keys.begin(), "Basis");
+  EXPECT_EQ(s["rig_keys"].get<std::vector<std::string>>(), keys);
+  EXPECT_EQ(s["rig_drivers"].get<int>(), 16);
+  EXPECT_EQ(s["key_info"]["shapes"]["AU12_L"]["label"], r.shapes[static_cast<size_t>(r.shape_index("AU12_L"))].label);
+  EXPECT_EQ(s["rig_vertices"].get<int>(), r.neutral.num_vertices());
+  EXPECT_NEAR(s["unit_scale"].get<double>(), 0.001, 1e-9);  // Blender stores it as float32
+  const auto pos = test::read_f64_cases(d + "/rig.bin", cases.size(), r.neutral.V.rows());
+  const double e = max_error(r, cases, [&](size_t i) { return pos[i]; });
+  std::printf("blender rig (drivers firing): max error %.3g mm over %zu cases\n", e, cases.size());
+  EXPECT_LT(e, 1e-3);
+  // The correctives moved: without them the error would be large.
+  EXPECT_GT(max_error(r, cases, [&](size_t i) { return pos[i]; }, false), 0.1);
+  // The glTF import: names from extras.targetNames, same count, and the pure sum.
+  EXPECT_EQ(s["glb_keys"].get<std::vector<std::string>>(), keys);
+  EXPECT_EQ(s["glb_drivers"].get<int>(), 0);
+  const io::GltfMesh g = io::read_glb(d + "/rig.glb");
+  ASSERT_EQ(s["glb_vertices"].get<Eigen::Index>(), g.V.rows());
+  const auto gp = test::read_f64_cases(d + "/glb.bin", cases.size(), g.V.rows());
+  const double scale = g.extras["superpose"]["metres_per_unit"].get<double>();
+  const double eg = max_error(
+      r, cases, [&](size_t i) { return RowMatrix3d(gp[i] / scale); }, false);
+  std::printf("blender glTF import (pure sum): max error %.3g mm\n", eg);
+  EXPECT_LT(eg, 1e-3);
+}
+
+TEST(ExportBlender, SyntheticRigsWithUvsMinRuleAndNoCorrectives) {
+  if (!io::blender_available()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+  const std::string d = test::temp_dir("blender2");
+  const Rig a = test::synthetic_rig({"AU01_L", "AU01_R", "AU02_L"}, {{"AU01_L", "AU01_R"}, {"AU01_L", "AU01_R", "AU02_L"}}, true,
+                                    Rule::min);
+  const Rig b = test::synthetic_rig({"AU01_L", "AU02_L"}, {}, true);
+  int idx = 0;
+  for (const Rig* r : {&a, &b}) {
+    std::vector<Activations> cases{{{"AU01_L", 0.3}, {"AU02_L", 0.6}}, {{"AU01_L", 1.0}}};
+    if (r == &a) cases[0]["AU01_R"] = 0.8;
+    const std::string p = d + "/" + std::to_string(idx++);
+    io::write_blender_script(p + ".py", *r);
+    test::write_cases(p + ".json", cases);
+    std::string out;
+    ASSERT_EQ(test::run_command("blender -b --factory-startup --python-exit-code 1 --python " + kTests + "/io/blender_check.py -- " +
+                                    p + ".py " + p + ".json " + p + ".bin " + p + ".summary.json",
+                                &out),
+              0)
+        << out;
+    const auto pos = test::read_f64_cases(p + ".bin", cases.size(), r->neutral.V.rows());
+    EXPECT_LT(max_error(*r, cases, [&](size_t i) { return pos[i]; }), 1e-3);
+    const json s = io::read_json(p + ".summary.json");
+    EXPECT_EQ(s["uv_layers"].get<int>(), 1);
+    EXPECT_EQ(s["rig_drivers"].get<size_t>(), r->correctives.size());
+  }
+}
+
+TEST(ExportBlender, BlendFileNeedsBlenderAndSaysSo) {
+  const Rig r = test::synthetic_rig({"AU01_L"}, {}, false);
+  const std::string d = test::temp_dir("blend");
+  io::BlendFileOptions o;
+  o.blender = "superpose-no-such-blender";
+  try {
+    io::write_blend_file(d + "/rig.blend", r, {}, o);
+    ADD_FAILURE();
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("not found on PATH"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(d + "/rig.blend"));
+  if (!io::blender_available()) return;
+  io::write_blend_file(d + "/rig.blend", r);
+  ASSERT_TRUE(fs::exists(d + "/rig.blend"));
+  EXPECT_EQ(io::read_file(d + "/rig.blend").substr(0, 7), "BLENDER");
+  for (const auto& e : fs::directory_iterator(d)) EXPECT_EQ(e.path().filename(), "rig.blend");  // no temporaries left
+}
+
+// ----------------------------------------------------------------------------------- the CLI
+TEST(ExportCli, EveryFormatFromARigFolder) {
+  const std::string d = test::temp_dir("cli");
+  const Rig r = test::synthetic_rig({"AU01_L", "AU01_R"}, {{"AU01_L", "AU01_R"}}, false, Rule::hierarchical);
+  io::write_rig_files(d, r, {{"provenance", {{"session", "synthetic"}}}});
+  const std::string bin = SUPERPOSE_BINARY;
+  std::string out;
+  for (const std::string f : {"glb", "maya", "blender", "json"}) {
+    ASSERT_EQ(test::run_command(bin + " export " + d + " --format " + f + " -o " + d + "/out." + f, &out), 0) << out;
+    EXPECT_TRUE(fs::exists(d + "/out." + f));
+  }
+  const json j = io::read_json(d + "/out.json");
+  EXPECT_EQ(j["schema"], io::kRigSchema);
+  EXPECT_EQ(j["rule"], "hierarchical");
+  EXPECT_EQ(j["provenance"]["session"], "synthetic");
+  EXPECT_EQ(io::read_glb(d + "/out.glb").target_names, all_names(r));
+  ASSERT_EQ(test::run_command(bin + " export " + d + " --format obj -o " + d + "/objs", &out), 0) << out;
+  const Rig q = io::read_rig(d + "/objs");
+  const Activations a{{"AU01_L", 0.3}, {"AU01_R", 0.7}};
+  EXPECT_LT((evaluate(q, a) - evaluate(r, a)).cwiseAbs().maxCoeff(), 1e-9);
+  EXPECT_EQ(test::run_command(bin + " export " + d + " --format fbx -o " + d + "/x", &out), 2) << out;
+  EXPECT_EQ(test::run_command(bin + " export " + d + " --format blend --blender no-such-blender -o " + d + "/x.blend", &out), 4);
+  EXPECT_NE(out.find("not found on PATH"), std::string::npos) << out;
+  // A target of another topology is refused with the file named.
+  io::write_text_atomic(d + "/shapes/AU01_R.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+  EXPECT_EQ(test::run_command(bin + " export " + d + " --format glb -o " + d + "/bad.glb", &out), 3) << out;
+  EXPECT_NE(out.find("AU01_R.obj"), std::string::npos) << out;
+  EXPECT_NE(out.find("topology"), std::string::npos) << out;
+}
