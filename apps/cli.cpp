@@ -32,7 +32,7 @@ Args parse_args(int argc, char** argv, const std::set<std::string>& value_option
   for (int i = 0; i < argc; ++i) {
     std::string s = argv[i];
     if (s == "-o") s = "--out";
-    if (s == "-j") s = "--jobs";
+    if (s == "-j") s = "--threads";  // as documented in --help (validate also takes --jobs)
     if (s == "-q") s = "--quiet";
     if (s.size() > 2 && s.rfind("--", 0) == 0) {
       std::string key = s.substr(2), value;

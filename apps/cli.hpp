@@ -42,7 +42,7 @@ class UsageError : public std::exception {
 };
 
 // Parses argv after the command. `value_options` take a value, `flag_options` do not; anything
-// else starting with '-' is a UsageError. "-o" is accepted for "--out", "-j" for "--jobs".
+// else starting with '-' is a UsageError. "-o" is accepted for "--out", "-j" for "--threads", "-q" for "--quiet".
 Args parse_args(int argc, char** argv, const std::set<std::string>& value_options, const std::set<std::string>& flag_options);
 
 }  // namespace superpose::app

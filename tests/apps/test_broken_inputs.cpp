@@ -360,3 +360,16 @@ TEST(BrokenInputs, NonManifoldTemplateIsReported) {
   EXPECT_NE(r.out.find("1 non-manifold edges"), std::string::npos) << r.out;
   fs::remove_all(d);
 }
+
+TEST(BrokenInputs, ThreadOptionsAsDocumented) {
+  const std::string d = make_small_session();
+  for (const char* opt : {"-j 1", "--threads 2", "--threads=1"}) {
+    const Result r = run(std::string("info ") + opt + " " + session_path(d), d + "/err.txt");
+    EXPECT_EQ(r.code, 0) << opt << ": " << r.err;
+    EXPECT_NE(r.out.find("captures (3)"), std::string::npos) << opt;
+  }
+  const Result bad = run("info --threads many " + session_path(d), d + "/err.txt");
+  EXPECT_EQ(bad.code, 2) << bad.err;
+  EXPECT_NE(bad.err.find("--threads: expected a whole number, got 'many'"), std::string::npos) << bad.err;
+  fs::remove_all(d);
+}
