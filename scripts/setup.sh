@@ -17,3 +17,18 @@ if ((${#missing[@]})); then
 else
   echo "setup: all ${#pkgs[@]} Debian packages present"
 fi
+
+# Node tools of the tests (tests/tools: the Khronos glTF validator). npm ships with NodeSource's
+# nodejs but is a separate Debian package; `npm ci` only runs when node_modules is missing or older
+# than the lock file.
+tools="$here/../tests/tools"
+if [ -f "$tools/package-lock.json" ]; then
+  if ! command -v npm >/dev/null 2>&1; then
+    echo "setup: installing npm"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends npm
+  fi
+  if [ ! -f "$tools/node_modules/.package-lock.json" ] || [ "$tools/package-lock.json" -nt "$tools/node_modules/.package-lock.json" ]; then
+    echo "setup: npm ci in tests/tools"
+    (cd "$tools" && npm ci --no-audit --no-fund --loglevel=error)
+  fi
+fi
