@@ -29,6 +29,67 @@ const int* find_marker(const TemplateMarkers& m, const char* name) {
   return it == m.end() ? nullptr : &it->second;
 }
 
+// Vertices not hidden behind another part of the mesh seen from the front (step 4 of the region rule).
+std::vector<bool> front_visible(const RowMatrix3d& V, const RowMatrix3i& F, const FaceFrame& f) {
+  const int nv = static_cast<int>(V.rows());
+  std::vector<bool> visible(static_cast<size_t>(nv), true);
+  if (nv == 0 || F.rows() == 0) return visible;
+  const double edge = median_edge_length(V, F);
+  if (!(edge > 0)) return visible;
+  const double cell = 0.5 * edge, tol = edge;
+  // a = along left, b = along up, depth = along forward (larger: nearer the viewer).
+  std::vector<Eigen::Vector3d> P(static_cast<size_t>(nv));
+  Eigen::Vector2d lo(std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()), hi = -lo;
+  for (int i = 0; i < nv; ++i) {
+    const Eigen::Vector3d p = V.row(i).transpose() - f.centre;
+    P[static_cast<size_t>(i)] = Eigen::Vector3d(p.dot(f.left), p.dot(f.up), p.dot(f.forward));
+    lo = lo.cwiseMin(P[static_cast<size_t>(i)].head<2>());
+    hi = hi.cwiseMax(P[static_cast<size_t>(i)].head<2>());
+  }
+  const int W = std::min(4096, static_cast<int>(std::ceil((hi.x() - lo.x()) / cell)) + 1);
+  const int H = std::min(4096, static_cast<int>(std::ceil((hi.y() - lo.y()) / cell)) + 1);
+  const double cx = (hi.x() - lo.x()) / std::max(1, W - 1), cy = (hi.y() - lo.y()) / std::max(1, H - 1);
+  std::vector<double> z(static_cast<size_t>(W) * static_cast<size_t>(H), -std::numeric_limits<double>::infinity());
+  auto gx = [&](double a) { return (a - lo.x()) / (cx > 0 ? cx : 1.0); };
+  auto gy = [&](double b) { return (b - lo.y()) / (cy > 0 ? cy : 1.0); };
+  for (Eigen::Index t = 0; t < F.rows(); ++t) {
+    const Eigen::Vector3d& A = P[static_cast<size_t>(F(t, 0))];
+    const Eigen::Vector3d& B = P[static_cast<size_t>(F(t, 1))];
+    const Eigen::Vector3d& C = P[static_cast<size_t>(F(t, 2))];
+    const double ax = gx(A.x()), ay = gy(A.y()), bx = gx(B.x()), by = gy(B.y()), qx = gx(C.x()), qy = gy(C.y());
+    const double area = (bx - ax) * (qy - ay) - (by - ay) * (qx - ax);
+    if (std::abs(area) < 1e-12) continue;
+    const int x0 = std::max(0, static_cast<int>(std::ceil(std::min({ax, bx, qx}))));
+    const int x1 = std::min(W - 1, static_cast<int>(std::floor(std::max({ax, bx, qx}))));
+    const int y0 = std::max(0, static_cast<int>(std::ceil(std::min({ay, by, qy}))));
+    const int y1 = std::min(H - 1, static_cast<int>(std::floor(std::max({ay, by, qy}))));
+    for (int y = y0; y <= y1; ++y)
+      for (int x = x0; x <= x1; ++x) {
+        const double l0 = ((bx - x) * (qy - y) - (by - y) * (qx - x)) / area;
+        const double l1 = ((qx - x) * (ay - y) - (qy - y) * (ax - x)) / area;
+        const double l2 = 1.0 - l0 - l1;
+        if (l0 < -1e-9 || l1 < -1e-9 || l2 < -1e-9) continue;
+        const double d = l0 * A.z() + l1 * B.z() + l2 * C.z();
+        double& zz = z[static_cast<size_t>(y) * static_cast<size_t>(W) + static_cast<size_t>(x)];
+        zz = std::max(zz, d);
+      }
+  }
+  for (int i = 0; i < nv; ++i) {
+    const Eigen::Vector3d& p = P[static_cast<size_t>(i)];
+    const int x = static_cast<int>(std::lround(gx(p.x()))), y = static_cast<int>(std::lround(gy(p.y())));
+    bool hidden = true;
+    for (int dy = -1; dy <= 1 && hidden; ++dy)
+      for (int dx = -1; dx <= 1 && hidden; ++dx) {
+        const int u = x + dx, v = y + dy;
+        if (u < 0 || v < 0 || u >= W || v >= H) { hidden = false; break; }
+        const double front = z[static_cast<size_t>(v) * static_cast<size_t>(W) + static_cast<size_t>(u)];
+        if (!(front > p.z() + tol)) hidden = false;  // an empty cell, or this vertex is (near) the front
+      }
+    visible[static_cast<size_t>(i)] = !hidden;
+  }
+  return visible;
+}
+
 }  // namespace
 
 // ------------------------------------------------------------------------------------ face regions
@@ -75,6 +136,15 @@ std::vector<int> face_regions(const Mesh& neutral, const TemplateMarkers& marker
     }
     return best;
   };
+  {
+    const int* ll = find_marker(markers, "lower_lip_mid");
+    const int* ch = find_marker(markers, "chin");
+    if (ll && ch) seeds.push_back({nearest_vertex(0.5 * (neutral.vertex(*ll) + neutral.vertex(*ch))), chin});
+    for (const char* jaw : {"jaw_L", "jaw_R"}) {
+      const int* j = find_marker(markers, jaw);
+      if (ch && j) seeds.push_back({nearest_vertex(neutral.vertex(*ch) + (neutral.vertex(*j) - neutral.vertex(*ch)) / 3.0), chin});
+    }
+  }
   for (const char* side : {"L", "R"}) {
     const std::string s(side);
     const int* eo = find_marker(markers, ("eye_outer_" + s).c_str());
@@ -119,6 +189,11 @@ std::vector<int> face_regions(const Mesh& neutral, const TemplateMarkers& marker
   }
   for (int i = 0; i < nv; ++i)
     if (dist[static_cast<size_t>(i)] > reach) label[static_cast<size_t>(i)] = kOutside;
+  if (options.front_visible_only) {
+    const std::vector<bool> visible = front_visible(neutral.V, neutral.F, face_frame(neutral, markers));
+    for (int i = 0; i < nv; ++i)
+      if (!visible[static_cast<size_t>(i)]) label[static_cast<size_t>(i)] = kOutside;
+  }
   return label;
 }
 
@@ -200,17 +275,52 @@ struct Directional {
 };
 
 // rig->scan for every rig vertex, scan->rig for the scan vertices over the face.
+// Scan triangles that carry no data of their own: touching a border or hole, or stretched over an
+// occlusion (longest edge above stretch x the scan's median edge length).
+std::vector<bool> unreliable_faces(const MeshSurface& scan, double stretch) {
+  const RowMatrix3d& V = scan.vertices();
+  const RowMatrix3i& F = scan.faces();
+  const auto& border = scan.border_vertices();
+  const double limit = stretch > 0 ? stretch * median_edge_length(V, F) : std::numeric_limits<double>::infinity();
+  std::vector<bool> bad(static_cast<size_t>(F.rows()), false);
+  for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    double longest = 0.0;
+    bool on_border = false;
+    for (int k = 0; k < 3; ++k) {
+      on_border = on_border || border[static_cast<size_t>(F(f, k))];
+      longest = std::max(longest, (V.row(F(f, k)) - V.row(F(f, (k + 1) % 3))).norm());
+    }
+    bad[static_cast<size_t>(f)] = on_border || longest > limit;
+  }
+  return bad;
+}
+
 Directional measure(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<int>& region, const MeshSurface& scan,
-                    const ValidateOptions& o) {
+                    const std::vector<bool>& scan_unreliable, const ValidateOptions& o) {
   Directional r;
   const int nv = static_cast<int>(X.rows());
   r.rig_to_scan.assign(static_cast<size_t>(nv), kNaN);
+  const RowMatrix3d NX = vertex_normals(X, F);
+  const bool check_normals = o.max_normal_angle_deg > 0;
+  const double min_cos = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
+  std::vector<double> cosines(static_cast<size_t>(nv), 0.0);
+  double sign_sum = 0.0;
   for (int i = 0; i < nv; ++i) {
     if (region[static_cast<size_t>(i)] < 0) continue;
     const SurfaceHit h = scan.closest(X.row(i).transpose(), o.max_distance_mm);
-    if (!h.valid() || scan.touches_border(h)) continue;
+    if (!h.valid() || scan_unreliable[static_cast<size_t>(h.face)]) continue;
     r.rig_to_scan[static_cast<size_t>(i)] = std::sqrt(h.squared_distance);
+    if (check_normals) {
+      cosines[static_cast<size_t>(i)] = NX.row(i).dot(scan.normal_at(h).transpose());
+      sign_sum += cosines[static_cast<size_t>(i)] >= 0 ? 1.0 : -1.0;
+    }
   }
+  // The scan's winding is its own: orient its normals by the majority.
+  const double orient = sign_sum < 0 ? -1.0 : 1.0;
+  if (check_normals)
+    for (int i = 0; i < nv; ++i)
+      if (std::isfinite(r.rig_to_scan[static_cast<size_t>(i)]) && orient * cosines[static_cast<size_t>(i)] < min_cos)
+        r.rig_to_scan[static_cast<size_t>(i)] = kNaN;
   if (!o.scan_to_rig) return r;
   // Scan vertices whose closest rig point is on a face-region triangle away from the rig's borders.
   const MeshSurface rig_surface(X, F);
@@ -224,6 +334,9 @@ Directional measure(const RowMatrix3d& X, const RowMatrix3i& F, const std::vecto
     bool face = true;
     for (int k = 0; k < 3; ++k) face = face && region[static_cast<size_t>(F(h.face, k))] >= 0;
     if (!face) continue;
+    if (check_normals &&
+        orient * rig_surface.normal_at(h).dot(scan.vertex_normals().row(i).transpose()) < min_cos)
+      continue;
     r.scan_to_rig[static_cast<size_t>(i)] = std::sqrt(h.squared_distance);
   }
   return r;
@@ -257,6 +370,8 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
   const auto t0 = std::chrono::steady_clock::now();
   if (!(options.max_distance_mm > 0))
     throw InvalidInputError("validate: max_distance_mm must be > 0, got " + std::to_string(options.max_distance_mm));
+  if (!(options.max_normal_angle_deg <= 180.0))
+    throw InvalidInputError("validate: max_normal_angle_deg must be <= 180, got " + std::to_string(options.max_normal_angle_deg));
   if (!(options.coverage_mm > 0))
     throw InvalidInputError("validate: coverage_mm must be > 0, got " + std::to_string(options.coverage_mm));
   if (options.holdout && !options.refit)
@@ -305,15 +420,28 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     const Eigen::VectorXd a = plan.activations(weights[c]);
     out.correctives_active = a.size() > 0 && a.cwiseAbs().maxCoeff() > 0.0;
     const MeshSurface surface(res.alignment[c].scan_to_neutral.apply(scan.mesh.V), scan.mesh.F);
+    const std::vector<bool> unreliable = unreliable_faces(surface, options.max_stretch);
+    // The face region of this pose: vertices hidden from the front in it (pressed lips) are left out.
+    auto pose_region = [&](const RowMatrix3d& X) {
+      std::vector<int> r = res.vertex_region;
+      if (!options.visible_only) return r;
+      const std::vector<bool> visible = front_visible(X, rig.neutral.F, res.frame);
+      for (size_t i = 0; i < r.size(); ++i)
+        if (!visible[i]) r[i] = kOutside;
+      return r;
+    };
     const RowMatrix3d X = evaluate(rig, plan, weights[c]);
-    const Directional dc = measure(X, rig.neutral.F, res.vertex_region, surface, options);
+    const std::vector<int> region = pose_region(X);
+    const Directional dc = measure(X, rig.neutral.F, region, surface, unreliable, options);
     Directional dp = dc;
     RowMatrix3d X0 = X;
+    std::vector<int> region0 = region;
     if (out.correctives_active) {
       EvaluateOptions eo;
       eo.correctives = false;
       X0 = evaluate(rig, plan, weights[c], eo);
-      dp = measure(X0, rig.neutral.F, res.vertex_region, surface, options);
+      region0 = pose_region(X0);
+      dp = measure(X0, rig.neutral.F, region0, surface, unreliable, options);
     }
     out.rig_to_scan = distance_stats(dc.rig_to_scan);
     out.scan_to_rig = distance_stats(dc.scan_to_rig);
@@ -321,15 +449,15 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     out.scan_to_rig_pure = distance_stats(dp.scan_to_rig);
     const Eigen::VectorXd area = vertex_areas(X, rig.neutral.F);
     const Eigen::VectorXd area0 = out.correctives_active ? vertex_areas(X0, rig.neutral.F) : area;
-    out.coverage = coverage(dc.rig_to_scan, area, res.vertex_region, -1, options.coverage_mm);
-    out.coverage_pure = coverage(dp.rig_to_scan, area0, res.vertex_region, -1, options.coverage_mm);
+    out.coverage = coverage(dc.rig_to_scan, area, region, -1, options.coverage_mm);
+    out.coverage_pure = coverage(dp.rig_to_scan, area0, region0, -1, options.coverage_mm);
     for (int r = 0; r < kNumRegions; ++r) {
       if (!present[static_cast<size_t>(r)]) continue;
       RegionValidation rv;
       rv.region = static_cast<FaceRegion>(r);
-      rv.rig_to_scan = distance_stats(select(dc.rig_to_scan, res.vertex_region, r));
-      rv.rig_to_scan_pure = distance_stats(select(dp.rig_to_scan, res.vertex_region, r));
-      rv.coverage = coverage(dc.rig_to_scan, area, res.vertex_region, r, options.coverage_mm);
+      rv.rig_to_scan = distance_stats(select(dc.rig_to_scan, region, r));
+      rv.rig_to_scan_pure = distance_stats(select(dp.rig_to_scan, region0, r));
+      rv.coverage = coverage(dc.rig_to_scan, area, region, r, options.coverage_mm);
       out.regions.push_back(rv);
     }
     out.rig_to_scan_distance = dc.rig_to_scan;
@@ -351,7 +479,15 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
                           std::to_string(rig.neutral.num_vertices()));
       const MeshSurface surface(res.alignment[c].scan_to_neutral.apply(scans[c].mesh.V), scans[c].mesh.F);
       const RowMatrix3d X = evaluate(refit, scans[c].activations);
-      res.captures[c].holdout = distance_stats(measure(X, refit.neutral.F, res.vertex_region, surface, one).rig_to_scan);
+      std::vector<int> region = res.vertex_region;
+      if (options.visible_only) {
+        const std::vector<bool> visible = front_visible(X, refit.neutral.F, res.frame);
+        for (size_t i = 0; i < region.size(); ++i)
+          if (!visible[i]) region[i] = kOutside;
+      }
+      res.captures[c].holdout =
+          distance_stats(measure(X, refit.neutral.F, region, surface, unreliable_faces(surface, options.max_stretch), one)
+                             .rig_to_scan);
     }
   }
 

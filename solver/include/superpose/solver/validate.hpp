@@ -5,12 +5,19 @@
 // Distances (mm, the neutral scan's frame):
 //   rig->scan  every rig vertex to the closest point of the aligned scan surface. No data (NaN) when
 //              the closest point lies on a scan triangle touching a border or hole
-//              (MeshSurface::touches_border) or farther than max_distance_mm.
+//              (MeshSurface::touches_border) or stretched over an occlusion (its longest edge above
+//              max_stretch x the scan's median edge: a range scan's "skirt" between depth layers, which
+//              interpolates nothing the scanner saw), is farther than max_distance_mm, or the two surfaces'
+//              normals there differ by more than max_normal_angle_deg (the scan bridged a fold the
+//              rig has, e.g. between the lips).
 //   scan->rig  every scan vertex (not itself on a scan border) to the closest point of the evaluated
 //              rig surface, kept only when that point lies on a rig triangle whose three vertices are
 //              in the face region and which does not touch a rig border (eye, mouth openings, the
-//              cropped edge), within max_distance_mm.
-// Statistics are over the face region only (vertices with a region, see face_regions()).
+//              cropped edge), within max_distance_mm and max_normal_angle_deg. Scan normals are
+//              oriented per capture by the majority sign against the rig's (a scan wound the other
+//              way is not penalised).
+// Statistics are over the face region only (vertices with a region, see face_regions()), in the
+// capture's pose without the vertices hidden from the front (ValidateOptions::visible_only).
 #pragma once
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/markers.hpp"
@@ -39,13 +46,21 @@ namespace superpose::solver {
 //       cheeks: jaw_{L,R}, and per side two points placed on the surface (nearest vertex) at the
 //               midpoint of eye_outer and mouth_corner, and of eye_outer and nostril_wing
 //     and the rigid head markers mk_temple_{L,R}, mk_scalp_C seed "outside the face".
+//     chin also gets points at the midpoint of lower_lip_mid and chin, and a third of the way from
+//     chin to each jaw marker.
 //  2. Multi-source Dijkstra along the mesh edges (edge length = Euclidean length on the neutral):
 //     each vertex takes the label of its geodesically nearest seed (a geodesic Voronoi partition).
 //  3. A vertex farther than max_distance_factor x (outer eye-corner distance) from its seed, or
 //     whose nearest seed is an "outside" marker, is outside the face (-1).
+//  4. Hidden from the front (front_visible_only): the neutral is rasterised orthographically along
+//     the face frame's forward axis (cells of half the median edge length); a vertex behind the
+//     front-most surface by more than one median edge length in its cell and all 8 neighbouring cells
+//     (the inside of the mouth and nostrils, behind the lips, under the eyelids) is outside the face:
+//     no scanner sees it, and it would count as missing coverage.
 // Markers that are absent are skipped; without eye corners the scale is the bounding-box diagonal / 2.
 struct RegionOptions {
   double max_distance_factor = 0.45;  // geodesic reach of a seed, in outer eye-corner distances
+  bool front_visible_only = true;     // step 4
 };
 
 // #V labels: static_cast<int>(FaceRegion) or -1 (outside the face). Throws InvalidInputError when a
@@ -115,8 +130,14 @@ using RefitFunction = std::function<Rig(int index, const std::string& capture_na
 
 struct ValidateOptions {
   double max_distance_mm = 10.0;  // correspondences farther than this are "no data"
+  double max_normal_angle_deg = 45.0;  // ... and those whose normals differ more (<= 0: no check)
+  double max_stretch = 0.0;       // scan triangles longer than this x median edge are no data (<= 0: off)
   double coverage_mm = 2.0;       // a vertex covers its area when its rig->scan distance is within this
   bool scan_to_rig = true;        // measure the scan->rig direction too
+  // Leave out the rig vertices hidden from the front in the capture's own pose (the face region's
+  // step 4 applied to the evaluated rig: lips pressed together, a closed eyelid's fold): no data,
+  // and not part of the coverage's face area.
+  bool visible_only = true;
   RegionOptions regions;
   AlignOptions align;             // used when no alignment is passed in
   // Leave-one-out for every combination capture (two or more active muscles); needs `refit`.
