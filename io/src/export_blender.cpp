@@ -217,6 +217,7 @@ void write_blend_file(const std::string& blend_path, const Rig& rig, const Blend
   const std::string tmp = blend_path + ".tmp-" + tag + ".blend";
   write_text_atomic(py, script);
   const std::string log = run.log.empty() ? blend_path + ".tmp-" + tag + ".log" : run.log;
+  std::fflush(nullptr);  // the child must not inherit (and write out again) unflushed output
   pid_t pid = ::fork();
   if (pid < 0) {
     std::remove(py.c_str());
