@@ -1,3 +1,3 @@
-add_executable(superpose main.cpp cli.cpp commands.cpp cmd_validate.cpp cmd_export.cpp)
+add_executable(superpose main.cpp cli.cpp commands.cpp cmd_validate.cpp validate_report.cpp cmd_export.cpp)
 target_link_libraries(superpose PRIVATE superpose::io superpose::solver superpose::mesh superpose::warnings)
 target_compile_definitions(superpose PRIVATE SUPERPOSE_VERSION="${PROJECT_VERSION}")
