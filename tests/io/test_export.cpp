@@ -16,6 +16,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 
 namespace fs = std::filesystem;
@@ -155,6 +156,32 @@ TEST(ExportGltf, DemoPassesTheKhronosValidator) {
   const json rep = validate(d + "/demo.glb");
   std::printf("validator: %d errors, %d warnings, %d infos, %d hints\n", rep["issues"].value("numErrors", -1),
               rep["issues"].value("numWarnings", -1), rep["issues"].value("numInfos", -1), rep["issues"].value("numHints", -1));
+}
+
+TEST(ExportGltf, TheValidatorCheckCatchesABrokenFile) {
+  // The same check on a file whose POSITION max is wrong must fail: the validator really looks.
+  const Rig r = test::synthetic_rig({"AU01_L"}, {}, false);
+  const std::string b = io::gltf_bytes(r);
+  uint32_t jl;
+  std::memcpy(&jl, b.data() + 12, 4);
+  json doc = json::parse(b.substr(20, jl));
+  doc["accessors"][0]["max"][0] = doc["accessors"][0]["max"][0].get<double>() + 1.0;
+  std::string js = doc.dump();
+  while (js.size() % 4) js.push_back(' ');
+  std::string out = b.substr(0, 12);
+  const uint32_t n = static_cast<uint32_t>(js.size()), total = static_cast<uint32_t>(12 + 8 + js.size() + (b.size() - 20 - jl));
+  out.append(b.data() + 16, 4);
+  std::memcpy(&out[8], &total, 4);
+  out.insert(12, reinterpret_cast<const char*>(&n), 4);
+  out += js;
+  out += b.substr(20 + jl);
+  const std::string d = test::temp_dir("glbbad");
+  io::write_text_atomic(d + "/bad.glb", out);
+  EXPECT_NO_THROW(io::read_glb(d + "/bad.glb"));  // well-formed GLB, wrong bounds
+  std::string rep;
+  EXPECT_EQ(test::run_command("node " + kTests + "/io/validate_gltf.mjs " + d + "/bad.glb", &rep, false), 1);
+  EXPECT_GT(json::parse(rep)["issues"]["numErrors"].get<int>(), 0);
+  EXPECT_NE(rep.find("ACCESSOR_MAX_MISMATCH"), std::string::npos) << rep;
 }
 
 TEST(ExportGltf, SyntheticWithUvsSparseTargetsAndNoCorrectivesValidates) {
