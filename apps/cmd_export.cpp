@@ -1,4 +1,4 @@
-// superpose export RIG_DIR --format obj|glb|maya|blender|blend|json -o FILE
+// superpose export RIG_DIR --format obj|glb|maya|blender|blend|json -o FILE [--animate SESSION] [--blender EXE]
 #include "commands.hpp"
 
 #include "superpose/io/atomic_file.hpp"
@@ -9,6 +9,7 @@
 #include "superpose/io/json_util.hpp"
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/io/rig_io.hpp"
+#include "superpose/io/session_io.hpp"
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
 
@@ -50,12 +51,13 @@ void write_obj_folder(const std::string& out, const Rig& rig, const json& rig_js
 }  // namespace
 
 int cmd_export(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"format", "out", "blender"}, {});
+  const Args a = parse_args(argc, argv, {"format", "out", "blender", "animate"}, {});
   if (a.positional.size() != 1) throw UsageError("export takes one RIG_DIR (a folder written by fit)");
   if (!a.has("format")) throw UsageError("export needs --format obj|glb|maya|blender|blend|json");
   if (!a.has("out")) throw UsageError("export needs -o FILE (a folder for --format obj)");
   const std::string fmt = a.get("format"), out = a.get("out");
   static const std::set<std::string> formats{"obj", "glb", "gltf", "maya", "blender", "blend", "json"};
+  if (a.has("animate") && fmt != "glb" && fmt != "gltf") throw UsageError("--animate SESSION is for --format glb");
   if (!formats.count(fmt)) throw UsageError("unknown export format '" + fmt + "' (expected obj, glb, maya, blender, blend or json)");
   const auto t0 = std::chrono::steady_clock::now();
   json rig_json;
@@ -65,7 +67,12 @@ int cmd_export(int argc, char** argv, const Console& con) {
   if (fmt == "obj") {
     write_obj_folder(out, rig, rig_json);
   } else if (fmt == "glb" || fmt == "gltf") {
-    io::write_gltf(out, rig);
+    io::GltfExportOptions go;
+    if (a.has("animate")) {  // one keyframe per capture of the session, in session order
+      const Session s = io::read_session(a.get("animate"));
+      for (const auto& sc : s.scans) go.animation.push_back({sc.name, sc.activations});
+    }
+    io::write_gltf(out, rig, go);
   } else if (fmt == "maya") {
     io::write_maya_script(out, rig);
   } else if (fmt == "blender") {

@@ -192,6 +192,29 @@ std::string gltf_bytes(const Rig& rig, const GltfExportOptions& opt) {
   json node{{"name", "superpose_rig"}, {"mesh", 0},
             {"translation", {centre.x() * scale, centre.y() * scale, centre.z() * scale}}};
 
+  json animations = json::array();
+  if (!opt.animation.empty() && !targets.empty()) {
+    std::vector<float> times, values;
+    json keys = json::array();
+    for (size_t i = 0; i < opt.animation.size(); ++i) {
+      times.push_back(static_cast<float>(i));
+      const Eigen::VectorXd w = rig.weights(opt.animation[i].second);
+      const Eigen::VectorXd a = plan.activations(w);
+      for (Eigen::Index k = 0; k < w.size(); ++k) values.push_back(static_cast<float>(w(k)));
+      for (Eigen::Index c = 0; c < a.size(); ++c) values.push_back(static_cast<float>(a(c)));
+      keys.push_back(opt.animation[i].first);
+    }
+    const int in = b.accessor({{"bufferView", b.view(times.data(), times.size() * 4, 0)}, {"componentType", kFloat},
+                               {"count", times.size()}, {"type", "SCALAR"},
+                               {"min", {static_cast<double>(times.front())}}, {"max", {static_cast<double>(times.back())}}});
+    const int outp = b.accessor({{"bufferView", b.view(values.data(), values.size() * 4, 0)}, {"componentType", kFloat},
+                                 {"count", values.size()}, {"type", "SCALAR"}});
+    animations.push_back({{"name", "captures"},
+                          {"samplers", json::array({json{{"input", in}, {"output", outp}, {"interpolation", "STEP"}}})},
+                          {"channels", json::array({json{{"sampler", 0}, {"target", {{"node", 0}, {"path", "weights"}}}}})},
+                          {"extras", {{"keyframes", keys}, {"seconds_per_keyframe", 1.0}}}});
+  }
+
   b.align4();
   json doc{{"asset", {{"version", "2.0"}, {"generator", opt.generator}}},
            {"scene", 0},
@@ -201,6 +224,7 @@ std::string gltf_bytes(const Rig& rig, const GltfExportOptions& opt) {
            {"accessors", b.accessors},
            {"bufferViews", b.views},
            {"buffers", json::array({json{{"byteLength", b.bin.size()}}})}};
+  if (!animations.empty()) doc["animations"] = animations;
   std::string js = doc.dump();
   while (js.size() % 4) js.push_back(' ');
   auto u32 = [](std::string& s, uint32_t x) {

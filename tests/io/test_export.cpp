@@ -158,6 +158,34 @@ TEST(ExportGltf, DemoPassesTheKhronosValidator) {
               rep["issues"].value("numWarnings", -1), rep["issues"].value("numInfos", -1), rep["issues"].value("numHints", -1));
 }
 
+TEST(ExportGltf, CaptureAnimationValidatesAndKeysTheDrivenWeights) {
+  const Rig r = with_rule(test::demo_gt_rig(), Rule::hierarchical);
+  const auto cases = test::demo_cases(r, 0);
+  io::GltfExportOptions o;
+  for (size_t i = 0; i < cases.size(); ++i) o.animation.push_back({"case" + std::to_string(i), cases[i]});
+  const std::string d = test::temp_dir("glbanim");
+  io::write_gltf(d + "/anim.glb", r, o);
+  validate(d + "/anim.glb");
+  const io::GltfMesh g = io::read_glb(d + "/anim.glb");
+  const json& an = g.document["animations"][0];
+  EXPECT_EQ(an["channels"][0]["target"]["path"], "weights");
+  EXPECT_EQ(an["extras"]["keyframes"].size(), cases.size());
+  // Keyframe 20 (AU01_L+AU01_R at 1, 1) scaled: keyframe 20 + 36 has both at 0.6; the corrective is keyed at 0.36.
+  const int out = an["samplers"][0]["output"].get<int>();
+  const json& acc = g.document["accessors"][static_cast<size_t>(out)];
+  EXPECT_EQ(acc["count"].get<size_t>(), cases.size() * 36);
+  const json& bv = g.document["bufferViews"][acc["bufferView"].get<size_t>()];
+  const std::string bytes = io::read_file(d + "/anim.glb");
+  uint32_t jl;
+  std::memcpy(&jl, bytes.data() + 12, 4);
+  const size_t bin = 20 + jl + 8 + bv["byteOffset"].get<size_t>();
+  const size_t key = 36 + 20, target = static_cast<size_t>(r.shapes.size()) + static_cast<size_t>(r.corrective_index({"AU01_L", "AU01_R"}));
+  float v;
+  std::memcpy(&v, bytes.data() + bin + 4 * (key * 36 + target), 4);
+  EXPECT_EQ(cases[key].size(), 2u);
+  EXPECT_NEAR(v, 0.36, 1e-6);
+}
+
 TEST(ExportGltf, TheValidatorCheckCatchesABrokenFile) {
   // The same check on a file whose POSITION max is wrong must fail: the validator really looks.
   const Rig r = test::synthetic_rig({"AU01_L"}, {}, false);
@@ -427,6 +455,23 @@ TEST(ExportBlender, BlendFileNeedsBlenderAndSaysSo) {
 }
 
 // ----------------------------------------------------------------------------------- the CLI
+TEST(ExportCli, DemoRigAsGlbWithTheSessionAnimated) {
+  const std::string d = test::temp_dir("clidemo");
+  fs::create_directories(d + "/rig");
+  io::write_rig_files(d + "/rig", test::demo_gt_rig());
+  std::string out;
+  const std::string session = std::string(SUPERPOSE_DATASETS) + "/ict-demo/session.json";
+  ASSERT_EQ(test::run_command(std::string(SUPERPOSE_BINARY) + " export " + d + "/rig --format glb --animate " + session + " -o " + d +
+                                  "/demo.glb",
+                              &out),
+            0)
+      << out;
+  validate(d + "/demo.glb");
+  const io::GltfMesh g = io::read_glb(d + "/demo.glb");
+  EXPECT_EQ(g.document["animations"][0]["extras"]["keyframes"].size(), 36u);
+  EXPECT_EQ(g.target_names.size(), 36u);
+}
+
 TEST(ExportCli, EveryFormatFromARigFolder) {
   const std::string d = test::temp_dir("cli");
   const Rig r = test::synthetic_rig({"AU01_L", "AU01_R"}, {{"AU01_L", "AU01_R"}}, false, Rule::hierarchical);
@@ -447,6 +492,7 @@ TEST(ExportCli, EveryFormatFromARigFolder) {
   const Activations a{{"AU01_L", 0.3}, {"AU01_R", 0.7}};
   EXPECT_LT((evaluate(q, a) - evaluate(r, a)).cwiseAbs().maxCoeff(), 1e-9);
   EXPECT_EQ(test::run_command(bin + " export " + d + " --format fbx -o " + d + "/x", &out), 2) << out;
+  EXPECT_EQ(test::run_command(bin + " export " + d + " --format maya --animate x.json -o " + d + "/x", &out), 2) << out;
   EXPECT_EQ(test::run_command(bin + " export " + d + " --format blend --blender no-such-blender -o " + d + "/x.blend", &out), 4);
   EXPECT_NE(out.find("not found on PATH"), std::string::npos) << out;
   // A target of another topology is refused with the file named.

@@ -10,14 +10,23 @@
 #include "superpose/mesh/rig.hpp"
 
 #include <string>
+#include <utility>
+#include <vector>
 
 namespace superpose::io {
+
+// One keyframe of the optional weight animation: a capture's name and its muscle activations.
+using GltfKeyframe = std::pair<std::string, Activations>;
 
 struct GltfExportOptions {
   bool normals = true;         // NORMAL on the neutral and NORMAL deltas on every target
   bool uvs = true;             // TEXCOORD_0 when the neutral has UVs
   double sparse_ratio = 0.5;   // a target is stored sparse when it touches at most this fraction of vertices
   std::string generator = "superpose";
+  // Optional: an animation "captures" stepping through these activations, one per second
+  // (STEP interpolation); every morph weight is keyed, the correctives by the plan's drivers, so a
+  // player without the superpose extras shows the full rig. Names go to animation.extras.
+  std::vector<GltfKeyframe> animation;
 };
 
 // The .glb bytes. Throws InvalidInputError (check_exportable) for a rig that cannot be exported.
