@@ -8,7 +8,10 @@
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/topology.hpp"
+#include "superpose/io/rig_io.hpp"
 #include "superpose/solver/align.hpp"
+#include "superpose/solver/fit_neutral.hpp"
+#include "superpose/solver/fit_rig.hpp"
 
 #include <chrono>
 #include <cmath>
@@ -20,6 +23,11 @@
 
 namespace fs = std::filesystem;
 using nlohmann::json;
+
+#ifndef SUPERPOSE_VERSION
+#define SUPERPOSE_VERSION "0.0.0"
+#endif
+#define SUPERPOSE_VERSION_STRING SUPERPOSE_VERSION
 
 namespace superpose::app {
 
@@ -201,11 +209,103 @@ int cmd_align(int argc, char** argv, const Console& con) {
 
 // ---------------------------------------------------------------------------------------- fit
 int cmd_fit(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "threads"}, {});
+  const Args a = parse_args(argc, argv, {"out", "threads"}, {"write-aligned", "no-pose-refinement"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION");
   if (!a.has("out")) throw UsageError("fit needs -o OUT");
-  (void)con;
-  throw SolverError("fit: the neutral, muscle and corrective stages are not built yet; run 'superpose align' for the alignment");
+  const int threads = a.get_int("threads", 0);
+  const auto t0 = std::chrono::steady_clock::now();
+  auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
+  io::SessionData d = load(a.positional[0], con, threads);
+  io::StagedDirectory out(a.get("out"));
+
+  // 1. Alignment.
+  solver::AlignOptions align_opt;
+  align_opt.threads = threads;
+  const auto alignment = solver::align_scans(d.scans, d.neutral, align_opt, [&](int i, int n, const std::string& name) {
+    con.progress("[align " + std::to_string(i) + "/" + std::to_string(n) + "] " + name);
+  });
+  for (const auto& r : alignment)
+    for (const auto& f : r.flags) con.warn("alignment of " + r.name + ": " + f);
+  con.progress("[align] done at " + fmt("%.1f", elapsed()) + " s");
+
+  // 2. Neutral.
+  solver::NeutralFitOptions nopt;
+  nopt.threads = threads;
+  const solver::NeutralFitResult nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, nopt);
+  con.progress("[neutral] " + std::to_string(nf.iterations) + " iterations, " + fmt("%.3f", nf.rms_mm) + " mm RMS to the scan, " +
+               fmt("%.0f", 100 * nf.coverage) + " % coverage, at " + fmt("%.1f", elapsed()) + " s");
+
+  // 3-4. Muscles and correctives.
+  std::vector<solver::CaptureData> caps;
+  caps.reserve(d.scans.size());
+  for (size_t i = 0; i < d.scans.size(); ++i) {
+    solver::CaptureData c;
+    c.name = d.scans[i].name;
+    c.activations = d.scans[i].activations;
+    c.scan = std::move(d.scans[i]);
+    c.pose = alignment[i].scan_to_neutral;
+    caps.push_back(std::move(c));
+  }
+  solver::RigFitOptions ropt;
+  ropt.threads = threads;
+  if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
+  const solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.session, caps, d.neutral.markers, ropt,
+                                                  [&](const std::string& s) { con.progress(s); });
+  con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
+
+  // 5. Outputs.
+  json extra;
+  extra["name"] = d.session.name;
+  extra["provenance"] = {{"tool", "superpose"}, {"version", SUPERPOSE_VERSION_STRING}, {"session", d.session.file}};
+  json caps_json = json::array();
+  for (const auto& c : fr.captures)
+    caps_json.push_back({{"name", c.name}, {"active", c.num_active}, {"pure_sum_rms_mm", c.pure_sum_rms_mm},
+                         {"corrected_rms_mm", c.corrected_rms_mm}, {"coverage", c.coverage}, {"pose_change_mm", c.pose_change_mm}});
+  json sugg = json::array();
+  for (const auto& s : fr.suggestions) sugg.push_back({{"members", s.members}, {"capture", s.capture}, {"rms_mm", s.rms_mm},
+                                                        {"declared", s.declared}, {"text", s.text}});
+  extra["residuals"] = {{"noise_sigma_mm", fr.noise_sigma_mm}, {"neutral_rms_mm", nf.rms_mm}, {"captures", caps_json}};
+  extra["interference"] = sugg;
+  extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
+                               {"landmark_rms_mm", nf.landmark_rms_mm}}},
+                  {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
+                  {"corrective_sweeps", ropt.corrective_sweeps}, {"pose_refinement", ropt.refine_combination_poses}};
+  io::write_rig_files(out.path(), fr.rig, extra);
+  json aj;
+  aj["convention"] = "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)";
+  aj["scans"] = json::object();
+  for (size_t i = 0; i < alignment.size(); ++i) {
+    json e = alignment_json(alignment[i]);
+    json m = json::array();
+    const Eigen::Matrix4d M = caps[i].pose.matrix();
+    for (int r = 0; r < 4; ++r) m.push_back({M(r, 0), M(r, 1), M(r, 2), M(r, 3)});
+    e["fit_pose"] = m;
+    aj["scans"][alignment[i].name] = e;
+  }
+  io::write_json(out.path() + "/alignment.json", aj);
+  if (a.flag("write-aligned")) {
+    io::make_directories(out.path() + "/aligned");
+    for (const auto& c : caps) {
+      Mesh m = c.scan.mesh;
+      transform_mesh(m, c.pose);
+      io::write_ply(out.path() + "/aligned/" + c.name + ".ply", m);
+    }
+  }
+  out.commit();
+  // Summary.
+  std::ostringstream o;
+  char line[256];
+  std::snprintf(line, sizeof line, "%-42s %10s %10s %8s\n", "capture", "pure sum", "corrected", "coverage");
+  o << line;
+  for (const auto& c : fr.captures) {
+    std::snprintf(line, sizeof line, "%-42s %8.3f mm %8.3f mm %7.0f %%\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm,
+                  100 * c.coverage);
+    o << line;
+  }
+  for (const auto& s : fr.suggestions) o << "suggestion: " << s.text << "\n";
+  o << "rig written to " << out.final_path() << " in " << fmt("%.1f", elapsed()) << " s\n";
+  std::cout << o.str();
+  return kOk;
 }
 
 }  // namespace superpose::app

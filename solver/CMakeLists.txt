@@ -1,5 +1,8 @@
 add_library(superpose_solver
   src/align.cpp
+  src/fit_neutral.cpp
+  src/fit_rig.cpp
+  src/surface_fit.cpp
   src/validate.cpp
 )
 add_library(superpose::solver ALIAS superpose_solver)

@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <limits>
+#include <unordered_map>
 
 namespace superpose {
 
@@ -90,6 +91,19 @@ MeshSurface::MeshSurface(const RowMatrix3d& V, const RowMatrix3i& F) : V_(V), F_
   vertex_normals_ = superpose::vertex_normals(V_, F_);
   border_ = boundary_vertices(static_cast<int>(V_.rows()), F_);
   const int nf = static_cast<int>(F_.rows());
+  {
+    std::unordered_map<long long, int> count;
+    auto key = [](int a, int b) {
+      if (a > b) std::swap(a, b);
+      return (static_cast<long long>(a) << 32) | static_cast<unsigned int>(b);
+    };
+    for (int f = 0; f < nf; ++f)
+      for (int k = 0; k < 3; ++k) ++count[key(F_(f, k), F_(f, (k + 1) % 3))];
+    border_edges_.assign(static_cast<size_t>(nf), 0);
+    for (int f = 0; f < nf; ++f)
+      for (int k = 0; k < 3; ++k)
+        if (count[key(F_(f, k), F_(f, (k + 1) % 3))] == 1) border_edges_[static_cast<size_t>(f)] |= static_cast<unsigned char>(1u << k);
+  }
   order_.resize(static_cast<size_t>(nf));
   std::vector<Eigen::Vector3d> centroids(static_cast<size_t>(nf));
   for (int f = 0; f < nf; ++f) {
@@ -189,6 +203,17 @@ Eigen::Vector3d MeshSurface::normal_at(const SurfaceHit& hit) const {
   for (int k = 0; k < 3; ++k) n += hit.barycentric(k) * vertex_normals_.row(F_(hit.face, k)).transpose();
   const double len = n.norm();
   return len > 0 ? Eigen::Vector3d(n / len) : face_normal(hit.face);
+}
+
+bool MeshSurface::on_border(const SurfaceHit& hit) const {
+  const unsigned char edges = border_edges_[static_cast<size_t>(hit.face)];
+  for (int k = 0; k < 3; ++k) {
+    // Edge (k, k+1) holds the point when the barycentric weight of the opposite vertex is zero.
+    if ((edges & (1u << k)) && hit.barycentric((k + 2) % 3) <= 1e-12) return true;
+    // At a vertex: the other two weights vanish.
+    if (border_[static_cast<size_t>(F_(hit.face, k))] && hit.barycentric(k) >= 1.0 - 1e-12) return true;
+  }
+  return false;
 }
 
 bool MeshSurface::touches_border(const SurfaceHit& hit) const {

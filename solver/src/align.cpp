@@ -183,8 +183,12 @@ AlignmentTarget::AlignmentTarget(const Mesh& neutral_scan, const MarkerSet& neut
   for (size_t i = 0; i < s.size(); ++i) face_points_.row(static_cast<Eigen::Index>(i)) = mesh_.V.row(s[i]);
 }
 
+namespace {
+void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTransform& initial, const AlignOptions& options,
+                AlignmentResult& res);
+}  // namespace
+
 AlignmentResult align_scan(const Scan& scan, const AlignmentTarget& target, const AlignOptions& options) {
-  const IcpOptions& io = options.icp;
   AlignmentResult res;
   res.name = scan.name;
   if (scan.mesh.num_faces() == 0 || scan.mesh.num_vertices() < 3)
@@ -194,12 +198,32 @@ AlignmentResult align_scan(const Scan& scan, const AlignmentTarget& target, cons
   for (const auto& n : shared_marker_names(scan.markers, target.markers())) res.markers_used.push_back(n);
   res.scan_to_neutral = res.marker_transform;
   res.marker_weights = mw;
-  const RowMatrix3d& face = target.face_points();
   if (!options.refine_with_icp) {
     res.stop = IcpStop::markers_only;
     return res;
   }
+  icp_refine(scan, target, res.marker_transform, options, res);
+  return res;
+}
 
+AlignmentResult refine_alignment(const Scan& scan, const AlignmentTarget& target, const RigidTransform& initial,
+                                 const AlignOptions& options) {
+  AlignmentResult res;
+  res.name = scan.name;
+  if (scan.mesh.num_faces() == 0 || scan.mesh.num_vertices() < 3)
+    throw InvalidInputError("scan '" + scan.name + "': empty mesh, nothing to align");
+  res.marker_transform = initial;
+  res.scan_to_neutral = initial;
+  for (const auto& n : shared_marker_names(scan.markers, target.markers())) res.markers_used.push_back(n);
+  icp_refine(scan, target, initial, options, res);
+  return res;
+}
+
+namespace {
+void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTransform& initial, const AlignOptions& options,
+                AlignmentResult& res) {
+  const IcpOptions& io = options.icp;
+  const RowMatrix3d& face = target.face_points();
   const Mesh& sm = scan.mesh;
   RowMatrix3d scan_normals = sm.has_normals() ? sm.N : vertex_normals(sm.V, sm.F);
   const std::vector<bool> border = dilate(boundary_vertices(sm.num_vertices(), sm.F), sm.F, io.border_rings);
@@ -216,7 +240,7 @@ AlignmentResult align_scan(const Scan& scan, const AlignmentTarget& target, cons
     mdst.push_back(target.markers().at(n));
   }
 
-  RigidTransform T = res.marker_transform;
+  RigidTransform T = initial;
   double window = io.initial_window_mm;
   int total_iterations = 0;
   IcpStop stop = IcpStop::max_iterations;
@@ -447,8 +471,8 @@ AlignmentResult align_scan(const Scan& scan, const AlignmentTarget& target, cons
       res.flags.push_back(buf);
     }
   }
-  return res;
 }
+}  // namespace
 
 std::vector<AlignmentResult> align_scans(const std::vector<Scan>& scans, const Scan& neutral, const AlignOptions& options,
                                          const std::function<void(int, int, const std::string&)>& progress) {

@@ -41,8 +41,11 @@ class MeshSurface {
   // The face normal of the hit's triangle.
   Eigen::Vector3d face_normal(int face) const { return face_normals_.row(face).transpose(); }
 
-  // True when the hit's triangle has a vertex on a border or hole (unreliable correspondence).
+  // True when the hit's triangle has a vertex on a border or hole.
   bool touches_border(const SurfaceHit& hit) const;
+  // True when the closest point lies on a border edge (or border vertex): the query point is
+  // beyond the surface's border or over a hole, so the pair is not a real correspondence.
+  bool on_border(const SurfaceHit& hit) const;
 
   const RowMatrix3d& vertices() const { return V_; }
   const RowMatrix3i& faces() const { return F_; }
@@ -63,6 +66,7 @@ class MeshSurface {
   RowMatrix3d face_normals_;
   RowMatrix3d vertex_normals_;
   std::vector<bool> border_;
+  std::vector<unsigned char> border_edges_;  // per face: bit k set when edge (k, k+1) is a border edge
   std::vector<int> order_;
   std::vector<Node> nodes_;
 };

@@ -117,6 +117,11 @@ class AlignmentTarget {
 // Aligns one scan. Deterministic.
 AlignmentResult align_scan(const Scan& scan, const AlignmentTarget& target, const AlignOptions& options = {});
 
+// ICP only, from a given pose, against any target in the neutral frame (e.g. the fitted model of
+// a capture): the pose refinement of the fit. marker_transform in the result is `initial`.
+AlignmentResult refine_alignment(const Scan& scan, const AlignmentTarget& target, const RigidTransform& initial,
+                                 const AlignOptions& options = {});
+
 // Aligns every scan in parallel (one scan per task, so the result does not depend on the thread
 // count). progress(i, n, name) is called after each scan.
 std::vector<AlignmentResult> align_scans(const std::vector<Scan>& scans, const Scan& neutral, const AlignOptions& options = {},

@@ -1,0 +1,55 @@
+// The template fitted to the neutral scan: landmark similarity, then non-rigid ICP with a
+// bi-Laplacian regulariser on the displacement and a stiff-to-soft schedule.
+#pragma once
+#include "superpose/mesh/markers.hpp"
+#include "superpose/mesh/mesh.hpp"
+#include "superpose/mesh/rigid.hpp"
+#include "superpose/mesh/session.hpp"
+#include "superpose/solver/surface_fit.hpp"
+
+#include <string>
+#include <vector>
+
+namespace superpose::solver {
+
+struct NeutralFitOptions {
+  // Stiff to soft: the smoothing length (mm) of the displacement field at each stage.
+  std::vector<double> smoothness_schedule_mm = {16.0, 8.0, 4.0, 2.0, 1.2, 0.8, 0.6};
+  // Landmark weight at each stage (relative to the data over the whole face); faded to zero.
+  std::vector<double> landmark_schedule = {1.0, 0.5, 0.25, 0.1, 0.0, 0.0, 0.0};
+  // Correspondence rejection distance at each stage (mm).
+  std::vector<double> max_distance_schedule_mm = {20.0, 10.0, 6.0, 4.0, 3.0, 3.0, 3.0};
+  int iterations_per_stage = 3;
+  double magnitude = 1e-6;            // keeps the system definite where nothing else does
+  double convergence_mm = 1e-3;       // a stage ends early when no vertex moves more than this
+  bool scan_to_model = true;          // also pull the template by every scan point (both directions)
+  bool similarity_scale = true;       // the template is a generic head: estimate its size
+  CorrespondenceOptions correspondences;
+  int threads = 0;
+};
+
+struct FitIteration {
+  int stage = 0;
+  int iteration = 0;
+  double rms_mm = 0.0;            // weighted point-to-plane RMS over valid vertices
+  int valid = 0;                  // vertices with a correspondence
+  double data = 0.0;              // data energy after the solve
+  double regulariser = 0.0;
+  double max_change_mm = 0.0;
+};
+
+struct NeutralFitResult {
+  Mesh neutral;                   // template topology, neutral-scan frame
+  RigidTransform similarity;      // template -> neutral scan from the landmarks
+  double landmark_rms_mm = 0.0;   // landmarks after the similarity
+  std::vector<FitIteration> history;
+  int iterations = 0;
+  std::string stop;
+  double rms_mm = 0.0;
+  double coverage = 0.0;          // share of template vertices with scan data at the end
+};
+
+NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& template_markers, const Scan& neutral,
+                             const NeutralFitOptions& options = {});
+
+}  // namespace superpose::solver

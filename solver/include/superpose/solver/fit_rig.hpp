@@ -1,0 +1,93 @@
+// The muscle and corrective solves: one delta per muscle action so that neutral + sum w_k delta_k
+// matches the single-action captures, then one delta per declared corrective (pairs, then larger
+// combinations) under the session's activation rule, and the interference analysis.
+#pragma once
+#include "superpose/mesh/markers.hpp"
+#include "superpose/mesh/rig.hpp"
+#include "superpose/mesh/session.hpp"
+#include "superpose/solver/align.hpp"
+#include "superpose/solver/surface_fit.hpp"
+
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace superpose::solver {
+
+// One capture as the fit sees it: the scan in its own frame and its current pose.
+struct CaptureData {
+  std::string name;
+  Activations activations;
+  Scan scan;
+  RigidTransform pose;  // scan -> neutral frame (from the alignment; the fit may refine it)
+  bool use = true;      // false: left out of the fit (e.g. --drop-bad)
+};
+
+struct RigFitOptions {
+  CorrespondenceOptions correspondences;
+  int max_iterations = 12;               // ICP outer iterations per field
+  int min_iterations = 4;
+  double initial_max_distance_mm = 20.0; // correspondence distance anneals to the final value
+  double final_max_distance_mm = 3.0;
+  double initial_smoothness_mm = 6.0;    // smoothing length anneals to the final value
+  double muscle_smoothness_mm = 1.0;
+  double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
+  double corrective_smoothness_mm = 1.0;
+  double corrective_magnitude_inside = 1e-4;   // prior where all members move
+  double corrective_magnitude_outside = 0.5;   // prior where they do not (keeps it at zero there)
+  double overlap_scale_mm = 0.5;         // a member "moves" at a vertex above this displacement
+  double convergence_mm = 2e-3;          // stop when no vertex moves more than this
+  int corrective_sweeps = 2;             // 1: staged only; more: block-coordinate refinement over all captures
+  bool joint_refinement = false;         // re-solve muscles from all captures in the sweeps too
+  bool refine_combination_poses = true;  // re-pose combination captures against the model
+  bool refine_single_poses = false;      // re-pose single-action captures against their fit
+  AlignOptions pose;                     // ICP used for the pose refinement
+  double suggestion_threshold_sigmas = 3.0;  // interference above this many noise sigmas is reported
+  int threads = 0;
+};
+
+// How one field's fit ended.
+struct FieldReport {
+  std::string name;
+  std::vector<std::string> captures;  // the captures it was fitted from
+  int iterations = 0;
+  std::string stop;                   // "converged" or "max_iterations"
+  double data_rms_mm = 0.0;           // weighted point-to-plane RMS at the end (over its captures)
+  double regulariser = 0.0;
+  std::vector<double> cost_history;   // data + regulariser after each outer iteration
+};
+
+struct CaptureResidual {
+  std::string name;
+  int num_active = 0;
+  double pure_sum_rms_mm = 0.0;   // point-to-plane RMS of the model without correctives
+  double corrected_rms_mm = 0.0;  // with correctives
+  double coverage = 0.0;          // share of model vertices with scan data
+  double pose_change_mm = 0.0;    // how far the fit's pose refinement moved the scan (mean over the face)
+};
+
+struct InterferenceSuggestion {
+  std::vector<std::string> members;
+  std::string capture;
+  double rms_mm = 0.0;            // residual over the members' overlap region
+  bool declared = false;          // a declared corrective (then: below the noise, could be dropped)
+  std::string text;
+};
+
+struct RigFitResult {
+  Rig rig;
+  std::vector<FieldReport> muscles;
+  std::vector<FieldReport> correctives;
+  std::vector<CaptureResidual> captures;
+  std::vector<InterferenceSuggestion> suggestions;
+  double noise_sigma_mm = 0.0;    // robust scan noise estimate used for the thresholds
+};
+
+using FitProgress = std::function<void(const std::string&)>;
+
+// Fits the rig. `captures` poses are updated in place when pose refinement is on.
+// `neutral_markers` are the neutral scan's markers (neutral frame), used by the pose refinement.
+RigFitResult fit_rig(const Mesh& neutral, const Session& session, std::vector<CaptureData>& captures,
+                     const MarkerSet& neutral_markers, const RigFitOptions& options = {}, const FitProgress& progress = {});
+
+}  // namespace superpose::solver

@@ -1,0 +1,111 @@
+// The shared machinery of the non-rigid fits: correspondences from a template-topology model to
+// an aligned scan surface, and the regularised linear solve for one displacement field.
+//
+// Every stage (neutral, muscles, correctives) fits fields D (#V by 3) so that for each capture c
+//   x_c = B_c + a_c D            (B_c: the part of the model already known, a_c: D's coefficient)
+// lies on the capture's scan. For fixed correspondences the energy is
+//   sum_c sum_i m_i w_ci |x_ci - t_ci|^2 + lambda D^T (L^T M^-1 L) D + sum_i mu_i m_i |D_i|^2
+//   + landmark terms,
+// with m_i the vertex areas (so weights are per unit area, independent of the mesh density),
+// t_ci the projection of x_ci onto the scan's tangent plane at its closest point blended with the
+// closest point itself (point-to-plane with a little point-to-point), and w_ci robust weights.
+// This is a #V by #V sparse SPD system, the same matrix for x, y and z; its pattern never changes,
+// so it is assembled into a fixed sparsity pattern and factorised by sparse Cholesky.
+#pragma once
+#include "superpose/mesh/closest_point.hpp"
+#include "superpose/mesh/laplacian.hpp"
+#include "superpose/mesh/mesh.hpp"
+
+#include <Eigen/SparseCholesky>
+#include <memory>
+#include <vector>
+
+namespace superpose::solver {
+
+struct CorrespondenceOptions {
+  double max_distance_mm = 4.0;        // pairs farther apart are rejected
+  double max_normal_angle_deg = 60.0;  // between the model normal and the scan normal
+  bool reject_border = true;           // reject pairs whose closest point is on a scan border/hole rim
+  double robust_scale_factor = 2.5;    // Cauchy weight scale in robust sigmas of the residual
+  double min_robust_scale_mm = 0.05;
+  double point_to_point = 0.1;         // blend towards the closest point (0 = pure point-to-plane)
+};
+
+// Per model vertex: where it should go and how much it is trusted.
+struct Correspondences {
+  RowMatrix3d target;        // #V by 3 targets t_i
+  Eigen::VectorXd weight;    // #V robust weights in [0, 1] (0: rejected)
+  Eigen::VectorXd residual;  // #V signed point-to-plane residuals (mm), 0 where rejected
+  double robust_sigma = 0.0; // robust scale of the residuals (mm)
+  int num_valid = 0;
+  double weighted_rms = 0.0; // sqrt(sum m w r^2 / sum m w)
+};
+
+// Closest points on `scan` for the model positions X (with vertex normals NX); only vertices with
+// active[i] are considered (empty: all). Parallel over vertices, deterministic.
+Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
+                                     const std::vector<bool>& active, const CorrespondenceOptions& options, int threads = 0);
+
+// The other direction: every usable scan point pulls the model surface at its closest point
+// (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
+// has a hole nothing pulls, so the regulariser fills it instead of the hole's rim.
+struct BaryConstraint {
+  int v[3] = {0, 0, 0};
+  double b[3] = {0, 0, 0};
+  Eigen::Vector3d target = Eigen::Vector3d::Zero();
+  double weight = 0.0;  // robust weight times the scan point's area
+};
+struct ScanToModel {
+  std::vector<BaryConstraint> constraints;
+  double weighted_rms = 0.0;
+  int num_valid = 0;
+};
+// `scan_points` are scan vertices in the model's frame with their normals and areas; `usable`
+// marks those not on or next to the scan's border (empty: all).
+ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const RowMatrix3d& scan_points,
+                               const RowMatrix3d& scan_normals, const Eigen::VectorXd& scan_areas,
+                               const std::vector<bool>& usable, const CorrespondenceOptions& options, int threads = 0);
+
+// A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
+struct PointConstraint {
+  int vertex = 0;
+  Eigen::Vector3d position = Eigen::Vector3d::Zero();
+  double weight = 0.0;
+};
+
+// The data of one capture in a field solve: x = base + coefficient * D.
+struct FieldData {
+  double coefficient = 1.0;
+  const RowMatrix3d* base = nullptr;
+  const Correspondences* correspondences = nullptr;
+  const ScanToModel* scan_to_model = nullptr;
+  std::vector<PointConstraint> points;  // in the same frame as base
+};
+
+// Operators of the model's topology, built once per stage from a rest shape.
+class FieldSolver {
+ public:
+  FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F);
+
+  int num_vertices() const { return static_cast<int>(mass_.size()); }
+  const Eigen::VectorXd& vertex_areas() const { return mass_; }
+  const SparseMatrix& bilaplacian() const { return K_; }
+
+  // Minimises the energy above for one field. smoothness_length_mm sets lambda = l^4 (the length
+  // over which the field is smoothed); magnitude holds mu_i per vertex (or one value for all).
+  // Thread-safe for concurrent calls (each call factorises its own matrix).
+  RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
+
+  // The regulariser's value for a field: lambda D^T K D + sum mu_i m_i |D_i|^2.
+  double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
+
+ private:
+  SparseMatrix K_;          // L^T M^-1 L
+  Eigen::VectorXd mass_;    // lumped vertex areas
+  SparseMatrix pattern_;    // K + I with explicit entries, the fixed pattern
+};
+
+// The data term's value for fixed correspondences: sum_c sum_i m_i w_ci |x_ci - t_ci|^2.
+double data_energy(const FieldSolver& solver, const std::vector<FieldData>& data, const RowMatrix3d& D);
+
+}  // namespace superpose::solver

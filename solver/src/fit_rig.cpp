@@ -1,0 +1,467 @@
+#include "superpose/solver/fit_rig.hpp"
+
+#include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/facs.hpp"
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/parallel.hpp"
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <set>
+
+namespace superpose::solver {
+namespace {
+
+struct Context {
+  const Mesh& neutral;
+  const RigFitOptions& o;
+  const FieldSolver solver;
+  std::vector<CaptureData>& captures;
+  std::vector<std::unique_ptr<MeshSurface>> surfaces;  // aligned scans, neutral frame
+  std::vector<Eigen::VectorXd> weights;                // muscle weights per capture
+  Rig& rig;
+  ActivationPlan plan;
+  std::mutex progress_mutex;
+  const FitProgress& progress;
+
+  Context(const Mesh& n, const RigFitOptions& opt, std::vector<CaptureData>& caps, Rig& r, const FitProgress& p)
+      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), rig(r), progress(p) {}
+
+  void say(const std::string& s) {
+    if (!progress) return;
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    progress(s);
+  }
+
+  void build_surface(size_t c) {
+    Mesh m = captures[c].scan.mesh;
+    transform_mesh(m, captures[c].pose);
+    surfaces[c] = std::make_unique<MeshSurface>(m.V, m.F);
+  }
+
+  // The model of capture c with every field, or without corrective `skip_corrective`/muscle `skip_muscle`.
+  RowMatrix3d model(size_t c, int skip_muscle = -1, int skip_corrective = -1) const {
+    RowMatrix3d X = neutral.V;
+    const Eigen::VectorXd& w = weights[c];
+    for (size_t k = 0; k < rig.shapes.size(); ++k)
+      if (static_cast<int>(k) != skip_muscle && w(static_cast<Eigen::Index>(k)) != 0.0) X += w(static_cast<Eigen::Index>(k)) * rig.shapes[k].delta;
+    const Eigen::VectorXd a = plan.activations(w);
+    for (size_t k = 0; k < rig.correctives.size(); ++k)
+      if (static_cast<int>(k) != skip_corrective && a(static_cast<Eigen::Index>(k)) != 0.0) X += a(static_cast<Eigen::Index>(k)) * rig.correctives[k].delta;
+    return X;
+  }
+};
+
+struct FieldProblem {
+  std::string name;
+  std::vector<size_t> captures;
+  std::vector<double> coefficients;
+  std::vector<RowMatrix3d> bases;
+  Eigen::VectorXd magnitude;
+  double final_smoothness = 3.0;
+  double initial_smoothness = 12.0;
+  double initial_max_distance = 20.0;
+};
+
+// Non-rigid ICP for one field with the others fixed.
+FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
+  const RigFitOptions& o = ctx.o;
+  FieldReport rep;
+  rep.name = p.name;
+  for (size_t c : p.captures) rep.captures.push_back(ctx.captures[c].name);
+  rep.stop = "max_iterations";
+  std::vector<Correspondences> corr(p.captures.size());
+  for (int it = 0; it < o.max_iterations; ++it) {
+    check_interrupt();
+    const double smooth = std::max(p.final_smoothness, p.initial_smoothness * std::pow(0.7, it));
+    CorrespondenceOptions co = o.correspondences;
+    co.max_distance_mm = std::max(o.final_max_distance_mm, p.initial_max_distance * std::pow(0.6, it));
+    std::vector<FieldData> data(p.captures.size());
+    double wr2 = 0, wsum = 0;
+    for (size_t j = 0; j < p.captures.size(); ++j) {
+      const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
+      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], {}, co, threads);
+      data[j].coefficient = p.coefficients[j];
+      data[j].base = &p.bases[j];
+      data[j].correspondences = &corr[j];
+      wr2 += corr[j].weighted_rms * corr[j].weighted_rms * corr[j].num_valid;
+      wsum += corr[j].num_valid;
+    }
+    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude);
+    const double change = D.rows() ? (Dn - D).rowwise().norm().maxCoeff() : 0.0;
+    D = Dn;
+    rep.iterations = it + 1;
+    rep.data_rms_mm = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
+    rep.regulariser = ctx.solver.regulariser(D, smooth, p.magnitude);
+    rep.cost_history.push_back(data_energy(ctx.solver, data, D) + rep.regulariser);
+    if (it + 1 >= o.min_iterations && smooth <= p.final_smoothness * 1.0001 && change < o.convergence_mm) {
+      rep.stop = "converged";
+      break;
+    }
+  }
+  return rep;
+}
+
+// Per-vertex overlap of a corrective's members in [0, 1]: 1 where every member moves.
+Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale) {
+  const Eigen::Index nv = rig.neutral.V.rows();
+  Eigen::VectorXd o = Eigen::VectorXd::Ones(nv);
+  for (int m : c.member_indices) {
+    const Eigen::VectorXd mag = rig.shapes[static_cast<size_t>(m)].delta.rowwise().norm();
+    for (Eigen::Index i = 0; i < nv; ++i) o(i) = std::min(o(i), std::min(1.0, mag(i) / scale));
+  }
+  return o;
+}
+
+std::string fmt_mm(double x) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.2f", x);
+  return b;
+}
+
+}  // namespace
+
+RigFitResult fit_rig(const Mesh& neutral, const Session& session, std::vector<CaptureData>& captures,
+                     const MarkerSet& neutral_markers, const RigFitOptions& o, const FitProgress& progress) {
+  RigFitResult result;
+  Rig& rig = result.rig;
+  rig.neutral = neutral;
+  rig.rule = session.rule;
+  rig.units = to_string(session.units);
+  const int nv = neutral.num_vertices();
+  for (const auto& s : session.shapes) rig.shapes.push_back({s.name, s.label, RowMatrix3d::Zero(nv, 3)});
+  for (const auto& m : session.correctives) {
+    Corrective c;
+    c.members = m;
+    for (const auto& x : m) c.member_indices.push_back(rig.shape_index(x));
+    c.delta = RowMatrix3d::Zero(nv, 3);
+    rig.correctives.push_back(std::move(c));
+  }
+  Context ctx(neutral, o, captures, rig, progress);
+  ctx.plan = rig.plan();
+  const size_t nc = captures.size();
+  ctx.surfaces.resize(nc);
+  ctx.weights.resize(nc);
+  for (size_t c = 0; c < nc; ++c) ctx.weights[c] = rig.weights(captures[c].activations);
+  parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_surface(static_cast<size_t>(c)); });
+
+  const int ns = static_cast<int>(rig.shapes.size());
+  // Which captures inform which muscle.
+  std::vector<std::vector<size_t>> single(static_cast<size_t>(ns)), containing(static_cast<size_t>(ns));
+  for (size_t c = 0; c < nc; ++c) {
+    if (!captures[c].use) continue;
+    const Eigen::VectorXd& w = ctx.weights[c];
+    int active = 0, last = -1;
+    for (int k = 0; k < ns; ++k)
+      if (w(k) > 0) {
+        ++active;
+        last = k;
+        containing[static_cast<size_t>(k)].push_back(c);
+      }
+    if (active == 1) single[static_cast<size_t>(last)].push_back(c);
+  }
+  result.muscles.resize(static_cast<size_t>(ns));
+  const Eigen::VectorXd muscle_mu = Eigen::VectorXd::Constant(1, o.muscle_magnitude);
+
+  // 1. Muscles with captures of their own: independent problems, in parallel.
+  std::vector<int> independent, coupled;
+  for (int k = 0; k < ns; ++k) {
+    if (!single[static_cast<size_t>(k)].empty()) independent.push_back(k);
+    else if (!containing[static_cast<size_t>(k)].empty()) coupled.push_back(k);
+    else result.muscles[static_cast<size_t>(k)] = {rig.shapes[static_cast<size_t>(k)].name, {}, 0, "no capture", 0, 0, {}};
+  }
+  std::atomic<int> done{0};
+  parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
+    const int k = independent[static_cast<size_t>(j)];
+    FieldProblem p;
+    p.name = rig.shapes[static_cast<size_t>(k)].name;
+    for (size_t c : single[static_cast<size_t>(k)]) {
+      p.captures.push_back(c);
+      p.coefficients.push_back(ctx.weights[c](k));
+      p.bases.push_back(neutral.V);
+    }
+    p.magnitude = muscle_mu;
+    p.final_smoothness = o.muscle_smoothness_mm;
+    p.initial_smoothness = o.initial_smoothness_mm;
+    p.initial_max_distance = o.initial_max_distance_mm;
+    RowMatrix3d D = RowMatrix3d::Zero(nv, 3);
+    result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, 1);
+    rig.shapes[static_cast<size_t>(k)].delta = D;
+    ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " + p.name +
+            ": " + result.muscles[static_cast<size_t>(k)].stop + " after " + std::to_string(result.muscles[static_cast<size_t>(k)].iterations) +
+            " iterations, " + fmt_mm(result.muscles[static_cast<size_t>(k)].data_rms_mm) + " mm RMS");
+  });
+
+  // 2. Muscles seen only in combinations: coupled through those captures; block Gauss-Seidel.
+  for (int sweep = 0; sweep < 3 && !coupled.empty(); ++sweep)
+    for (int k : coupled) {
+      FieldProblem p;
+      p.name = rig.shapes[static_cast<size_t>(k)].name;
+      for (size_t c : containing[static_cast<size_t>(k)]) {
+        p.captures.push_back(c);
+        p.coefficients.push_back(ctx.weights[c](k));
+        p.bases.push_back(ctx.model(c, k));
+      }
+      p.magnitude = muscle_mu;
+      p.final_smoothness = o.muscle_smoothness_mm;
+      p.initial_smoothness = sweep == 0 ? o.initial_smoothness_mm : o.muscle_smoothness_mm;
+      p.initial_max_distance = sweep == 0 ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;
+      RowMatrix3d D = rig.shapes[static_cast<size_t>(k)].delta;
+      result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, o.threads);
+      rig.shapes[static_cast<size_t>(k)].delta = D;
+      if (sweep == 0) ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " +
+                              p.name + " (from combinations only)");
+    }
+
+  std::vector<double> pose_change(nc, 0.0);
+  auto refine_poses = [&](bool combos, bool singles) {
+    parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
+      const size_t c = static_cast<size_t>(ci);
+      if (!captures[c].use) return;
+      const bool is_combo = captures[c].activations.size() > 1;
+      if ((is_combo && !combos) || (!is_combo && !singles)) return;
+      Mesh model = neutral;
+      model.V = ctx.model(c);
+      compute_normals(model);
+      const AlignmentTarget target(model, neutral_markers, o.pose.icp.border_rings);
+      const AlignmentResult r = refine_alignment(captures[c].scan, target, captures[c].pose, o.pose);
+      if (r.stop == IcpStop::too_few_correspondences) return;
+      pose_change[c] += transform_difference(r.scan_to_neutral, captures[c].pose, neutral.V).mean;
+      captures[c].pose = r.scan_to_neutral;
+      ctx.build_surface(c);
+    });
+  };
+  if (o.refine_single_poses) {
+    refine_poses(false, true);
+    ctx.say("[pose] single-action captures re-posed against their fitted shapes; muscles re-solved");
+    parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
+      const int k = independent[static_cast<size_t>(j)];
+      FieldProblem p;
+      p.name = rig.shapes[static_cast<size_t>(k)].name;
+      for (size_t c : single[static_cast<size_t>(k)]) {
+        p.captures.push_back(c);
+        p.coefficients.push_back(ctx.weights[c](k));
+        p.bases.push_back(neutral.V);
+      }
+      p.magnitude = muscle_mu;
+      p.final_smoothness = p.initial_smoothness = o.muscle_smoothness_mm;
+      p.initial_max_distance = o.final_max_distance_mm * 2;
+      RowMatrix3d D = rig.shapes[static_cast<size_t>(k)].delta;
+      result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, 1);
+      rig.shapes[static_cast<size_t>(k)].delta = D;
+    });
+  }
+
+  // 3. Correctives, in order of size; the first sweep uses for each corrective the captures in
+  //    which it is the largest active corrective (lower orders already in the model); later sweeps
+  //    refine every corrective over all captures that activate it.
+  const int ncorr = static_cast<int>(rig.correctives.size());
+  result.correctives.resize(static_cast<size_t>(ncorr));
+  if (ncorr > 0 && o.refine_combination_poses) {
+    refine_poses(true, false);
+    ctx.say("[pose] combination captures re-posed against the sum of their muscle actions");
+  }
+  std::vector<Eigen::VectorXd> corr_mu(static_cast<size_t>(ncorr));
+  std::vector<size_t> order_size(static_cast<size_t>(ncorr));
+  for (int k = 0; k < ncorr; ++k) {
+    const Eigen::VectorXd ov = overlap(rig, rig.correctives[static_cast<size_t>(k)], o.overlap_scale_mm);
+    corr_mu[static_cast<size_t>(k)] =
+        (o.corrective_magnitude_inside + o.corrective_magnitude_outside * (1.0 - ov.array()).square()).matrix();
+    order_size[static_cast<size_t>(k)] = rig.correctives[static_cast<size_t>(k)].members.size();
+  }
+  std::set<size_t> sizes(order_size.begin(), order_size.end());
+  const int sweeps = std::max(1, o.corrective_sweeps);
+  for (int sweep = 0; sweep < sweeps && ncorr > 0; ++sweep) {
+    if (sweep > 0 && o.refine_combination_poses) refine_poses(true, false);
+    for (size_t size : sizes) {
+      std::vector<int> group;
+      for (int k = 0; k < ncorr; ++k)
+        if (order_size[static_cast<size_t>(k)] == size) group.push_back(k);
+      // Within one order the correctives are fitted from the same state (Jacobi), in parallel.
+      std::vector<RowMatrix3d> updated(group.size());
+      std::vector<FieldReport> reports(group.size());
+      parallel_for(static_cast<int>(group.size()), o.threads, [&](int gj) {
+        const int k = group[static_cast<size_t>(gj)];
+        FieldProblem p;
+        p.name = rig.correctives[static_cast<size_t>(k)].name();
+        for (size_t c = 0; c < nc; ++c) {
+          if (!captures[c].use) continue;
+          const Eigen::VectorXd a = ctx.plan.activations(ctx.weights[c]);
+          if (a(k) <= 0) continue;
+          if (sweep == 0) {
+            // Only captures where no larger corrective is active.
+            bool larger = false;
+            for (int q = 0; q < ncorr; ++q)
+              if (q != k && a(q) > 0 && order_size[static_cast<size_t>(q)] > size) larger = true;
+            if (larger) continue;
+          }
+          p.captures.push_back(c);
+          p.coefficients.push_back(a(k));
+          p.bases.push_back(ctx.model(c, -1, k));
+        }
+        if (p.captures.empty() && sweep == 0) {
+          // No minimal capture: use every capture that activates it.
+          for (size_t c = 0; c < nc; ++c) {
+            if (!captures[c].use) continue;
+            const Eigen::VectorXd a = ctx.plan.activations(ctx.weights[c]);
+            if (a(k) <= 0) continue;
+            p.captures.push_back(c);
+            p.coefficients.push_back(a(k));
+            p.bases.push_back(ctx.model(c, -1, k));
+          }
+        }
+        updated[static_cast<size_t>(gj)] = rig.correctives[static_cast<size_t>(k)].delta;
+        if (p.captures.empty()) {
+          reports[static_cast<size_t>(gj)] = {p.name, {}, 0, "no capture", 0, 0, {}};
+          return;
+        }
+        p.magnitude = corr_mu[static_cast<size_t>(k)];
+        p.final_smoothness = p.initial_smoothness = o.corrective_smoothness_mm;
+        p.initial_max_distance = o.final_max_distance_mm * 2;
+        reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], 1);
+      });
+      for (size_t gj = 0; gj < group.size(); ++gj) {
+        rig.correctives[static_cast<size_t>(group[gj])].delta = updated[gj];
+        result.correctives[static_cast<size_t>(group[gj])] = reports[gj];
+      }
+      ctx.say("[correctives] sweep " + std::to_string(sweep + 1) + ", order " + std::to_string(size) + ": " +
+              std::to_string(group.size()) + " fitted");
+    }
+    if (o.joint_refinement && sweep + 1 < sweeps) {
+      // Muscles re-solved over every capture that contains them, correctives fixed.
+      for (int k = 0; k < ns; ++k) {
+        if (containing[static_cast<size_t>(k)].empty()) continue;
+        FieldProblem p;
+        p.name = rig.shapes[static_cast<size_t>(k)].name;
+        for (size_t c : containing[static_cast<size_t>(k)]) {
+          p.captures.push_back(c);
+          p.coefficients.push_back(ctx.weights[c](k));
+          p.bases.push_back(ctx.model(c, k));
+        }
+        p.magnitude = muscle_mu;
+        p.final_smoothness = p.initial_smoothness = o.muscle_smoothness_mm;
+        p.initial_max_distance = o.final_max_distance_mm * 2;
+        RowMatrix3d D = rig.shapes[static_cast<size_t>(k)].delta;
+        result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, o.threads);
+        rig.shapes[static_cast<size_t>(k)].delta = D;
+      }
+    }
+  }
+
+  // 4. Residuals per capture and the interference analysis.
+  CorrespondenceOptions co = o.correspondences;
+  co.max_distance_mm = o.final_max_distance_mm;
+  result.captures.resize(nc);
+  std::vector<Correspondences> final_corr(nc);
+  std::vector<double> sigmas(nc, 0.0);
+  parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
+    const size_t c = static_cast<size_t>(ci);
+    CaptureResidual& r = result.captures[c];
+    r.name = captures[c].name;
+    r.num_active = static_cast<int>(captures[c].activations.size());
+    r.pose_change_mm = pose_change[c];
+    const Eigen::VectorXd& m = ctx.solver.vertex_areas();
+    auto rms_of = [&](const Correspondences& k) {
+      double s2 = 0, sa = 0;
+      for (int i = 0; i < nv; ++i)
+        if (k.weight(i) > 0) {
+          s2 += m(i) * k.residual(i) * k.residual(i);
+          sa += m(i);
+        }
+      return sa > 0 ? std::sqrt(s2 / sa) : 0.0;
+    };
+    const RowMatrix3d Xc = ctx.model(c);
+    final_corr[c] = find_correspondences(Xc, vertex_normals(Xc, neutral.F), *ctx.surfaces[c], {}, co, 1);
+    r.corrected_rms_mm = rms_of(final_corr[c]);
+    r.coverage = static_cast<double>(final_corr[c].num_valid) / nv;
+    sigmas[c] = final_corr[c].robust_sigma;
+    if (ncorr > 0 && r.num_active > 1) {
+      RowMatrix3d Xp = neutral.V;
+      for (int k = 0; k < ns; ++k) Xp += ctx.weights[c](k) * rig.shapes[static_cast<size_t>(k)].delta;
+      r.pure_sum_rms_mm = rms_of(find_correspondences(Xp, vertex_normals(Xp, neutral.F), *ctx.surfaces[c], {}, co, 1));
+    } else {
+      r.pure_sum_rms_mm = r.corrected_rms_mm;
+    }
+  });
+  {
+    std::vector<double> s = sigmas;
+    std::nth_element(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(s.size() / 2), s.end());
+    result.noise_sigma_mm = s.empty() ? 0.0 : s[s.size() / 2];
+  }
+  const double threshold = o.suggestion_threshold_sigmas * result.noise_sigma_mm;
+  std::set<std::set<std::string>> declared;
+  for (const auto& c : rig.correctives) declared.insert(std::set<std::string>(c.members.begin(), c.members.end()));
+  std::map<std::set<std::string>, InterferenceSuggestion> best;
+  const Eigen::VectorXd& m = ctx.solver.vertex_areas();
+  for (size_t c = 0; c < nc; ++c) {
+    if (!captures[c].use || captures[c].activations.size() < 2) continue;
+    std::vector<int> active;
+    for (int k = 0; k < ns; ++k)
+      if (ctx.weights[c](k) > 0) active.push_back(k);
+    std::vector<std::vector<int>> candidates;
+    for (size_t a = 0; a < active.size(); ++a)
+      for (size_t b = a + 1; b < active.size(); ++b) candidates.push_back({active[a], active[b]});
+    if (active.size() > 2) candidates.push_back(active);
+    for (const auto& cand : candidates) {
+      std::set<std::string> names;
+      std::vector<std::string> ordered;
+      for (int k : cand) {
+        names.insert(rig.shapes[static_cast<size_t>(k)].name);
+        ordered.push_back(rig.shapes[static_cast<size_t>(k)].name);
+      }
+      if (declared.count(names)) continue;
+      Corrective tmp;
+      tmp.members = ordered;
+      tmp.member_indices = cand;
+      const Eigen::VectorXd ov = overlap(rig, tmp, o.overlap_scale_mm);
+      double s2 = 0, sa = 0;
+      for (int i = 0; i < nv; ++i)
+        if (ov(i) >= 1.0 && final_corr[c].weight(i) > 0) {
+          s2 += m(i) * final_corr[c].residual(i) * final_corr[c].residual(i);
+          sa += m(i);
+        }
+      if (sa <= 0) continue;
+      const double rms = std::sqrt(s2 / sa);
+      if (rms <= threshold) continue;
+      auto& slot = best[names];
+      if (rms > slot.rms_mm) {
+        slot.members = ordered;
+        slot.capture = captures[c].name;
+        slot.rms_mm = rms;
+        slot.text = corrective_name(ordered) + ": " + fmt_mm(rms) + " mm RMS interference in capture " + captures[c].name +
+                    ", add it as a corrective";
+      }
+    }
+  }
+  for (auto& [k, s] : best) result.suggestions.push_back(s);
+  std::sort(result.suggestions.begin(), result.suggestions.end(),
+            [](const auto& a, const auto& b) { return a.rms_mm > b.rms_mm; });
+  for (int k = 0; k < ncorr; ++k) {
+    const Corrective& cr = rig.correctives[static_cast<size_t>(k)];
+    const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm);
+    double s2 = 0, sa = 0;
+    for (int i = 0; i < nv; ++i)
+      if (ov(i) >= 1.0) {
+        s2 += m(i) * cr.delta.row(i).squaredNorm();
+        sa += m(i);
+      }
+    const double rms = sa > 0 ? std::sqrt(s2 / sa) : 0.0;
+    if (rms < threshold) {
+      InterferenceSuggestion s;
+      s.members = cr.members;
+      s.declared = true;
+      s.rms_mm = rms;
+      s.text = cr.name() + ": declared, but its interference (" + fmt_mm(rms) + " mm RMS over the overlap) is below the noise (" +
+               fmt_mm(threshold) + " mm); it could be dropped";
+      result.suggestions.push_back(s);
+    }
+  }
+  return result;
+}
+
+}  // namespace superpose::solver

@@ -1,0 +1,247 @@
+#include "superpose/solver/surface_fit.hpp"
+
+#include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/parallel.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace superpose::solver {
+
+namespace {
+double median_of(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
+  std::nth_element(v.begin(), mid, v.end());
+  return *mid;
+}
+}  // namespace
+
+Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
+                                     const std::vector<bool>& active, const CorrespondenceOptions& o, int threads) {
+  const int nv = static_cast<int>(X.rows());
+  Correspondences c;
+  c.target = X;
+  c.weight = Eigen::VectorXd::Zero(nv);
+  c.residual = Eigen::VectorXd::Zero(nv);
+  const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
+  std::vector<char> ok(static_cast<size_t>(nv), 0);
+  std::vector<Eigen::Vector3d> q(static_cast<size_t>(nv)), n(static_cast<size_t>(nv));
+  std::vector<double> dots(static_cast<size_t>(nv), 0.0);
+  parallel_for(nv, threads, [&](int i) {
+    if (!active.empty() && !active[static_cast<size_t>(i)]) return;
+    const Eigen::Vector3d x = X.row(i).transpose();
+    const SurfaceHit h = scan.closest(x, o.max_distance_mm);
+    if (!h.valid()) return;
+    if (o.reject_border && scan.on_border(h)) return;
+    const Eigen::Vector3d sn = scan.normal_at(h);
+    const Eigen::Vector3d mn = NX.row(i).transpose();
+    dots[static_cast<size_t>(i)] = mn.squaredNorm() > 0.5 ? sn.dot(mn) : 1.0;
+    q[static_cast<size_t>(i)] = h.point;
+    n[static_cast<size_t>(i)] = sn;
+    ok[static_cast<size_t>(i)] = 1;
+  });
+  // The scan may be wound the other way round: take the orientation the majority agrees on, then
+  // reject pairs facing the other way (the far wall of a nostril, the inside of a lip).
+  {
+    std::vector<double> d;
+    for (int i = 0; i < nv; ++i)
+      if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
+    const double orientation = median_of(d) < 0 ? -1.0 : 1.0;
+    for (int i = 0; i < nv; ++i)
+      if (ok[static_cast<size_t>(i)] && orientation * dots[static_cast<size_t>(i)] < cos_max) ok[static_cast<size_t>(i)] = 0;
+  }
+  std::vector<double> absr;
+  for (int i = 0; i < nv; ++i) {
+    if (!ok[static_cast<size_t>(i)]) continue;
+    const Eigen::Vector3d x = X.row(i).transpose();
+    const double r = n[static_cast<size_t>(i)].dot(x - q[static_cast<size_t>(i)]);
+    c.residual(i) = r;
+    absr.push_back(std::abs(r));
+  }
+  c.num_valid = static_cast<int>(absr.size());
+  c.robust_sigma = std::max(o.min_robust_scale_mm / o.robust_scale_factor, 1.4826 * median_of(absr));
+  const double scale = std::max(o.min_robust_scale_mm, o.robust_scale_factor * c.robust_sigma);
+  double wsum = 0, wr2 = 0;
+  for (int i = 0; i < nv; ++i) {
+    if (!ok[static_cast<size_t>(i)]) continue;
+    const Eigen::Vector3d x = X.row(i).transpose();
+    const double r = c.residual(i);
+    const double u = r / scale;
+    const double w = 1.0 / (1.0 + u * u);  // Cauchy
+    c.weight(i) = w;
+    const Eigen::Vector3d on_plane = x - r * n[static_cast<size_t>(i)];
+    c.target.row(i) = ((1.0 - o.point_to_point) * on_plane + o.point_to_point * q[static_cast<size_t>(i)]).transpose();
+    wsum += w;
+    wr2 += w * r * r;
+  }
+  c.weighted_rms = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
+  return c;
+}
+
+ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const RowMatrix3d& P, const RowMatrix3d& NP,
+                               const Eigen::VectorXd& areas, const std::vector<bool>& usable, const CorrespondenceOptions& o,
+                               int threads) {
+  ScanToModel out;
+  const MeshSurface model(X, F);
+  const int np = static_cast<int>(P.rows());
+  const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
+  std::vector<SurfaceHit> hits(static_cast<size_t>(np));
+  std::vector<double> dots(static_cast<size_t>(np), 0.0), r(static_cast<size_t>(np), 0.0);
+  std::vector<char> ok(static_cast<size_t>(np), 0);
+  parallel_for(np, threads, [&](int i) {
+    if (!usable.empty() && !usable[static_cast<size_t>(i)]) return;
+    const Eigen::Vector3d p = P.row(i).transpose();
+    const SurfaceHit h = model.closest(p, o.max_distance_mm);
+    if (!h.valid() || (o.reject_border && model.on_border(h))) return;
+    const Eigen::Vector3d mn = model.normal_at(h);
+    dots[static_cast<size_t>(i)] = NP.row(i).squaredNorm() > 0.5 ? mn.dot(NP.row(i).transpose()) : 1.0;
+    r[static_cast<size_t>(i)] = mn.dot(h.point - p);
+    hits[static_cast<size_t>(i)] = h;
+    ok[static_cast<size_t>(i)] = 1;
+  });
+  std::vector<double> d, absr;
+  for (int i = 0; i < np; ++i)
+    if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
+  const double orientation = median_of(d) < 0 ? -1.0 : 1.0;
+  for (int i = 0; i < np; ++i) {
+    if (ok[static_cast<size_t>(i)] && orientation * dots[static_cast<size_t>(i)] < cos_max) ok[static_cast<size_t>(i)] = 0;
+    if (ok[static_cast<size_t>(i)]) absr.push_back(std::abs(r[static_cast<size_t>(i)]));
+  }
+  const double sigma = std::max(o.min_robust_scale_mm / o.robust_scale_factor, 1.4826 * median_of(absr));
+  const double scale = std::max(o.min_robust_scale_mm, o.robust_scale_factor * sigma);
+  double wsum = 0, wr2 = 0;
+  out.constraints.reserve(absr.size());
+  for (int i = 0; i < np; ++i) {
+    if (!ok[static_cast<size_t>(i)]) continue;
+    const SurfaceHit& h = hits[static_cast<size_t>(i)];
+    const double ri = r[static_cast<size_t>(i)];
+    const double u = ri / scale;
+    const double w = 1.0 / (1.0 + u * u);
+    BaryConstraint c;
+    for (int k = 0; k < 3; ++k) {
+      c.v[k] = F(h.face, k);
+      c.b[k] = h.barycentric(k);
+    }
+    const Eigen::Vector3d mn = model.normal_at(h);
+    const Eigen::Vector3d on_plane = h.point - ri * mn;
+    c.target = (1.0 - o.point_to_point) * on_plane + o.point_to_point * P.row(i).transpose();
+    c.weight = w * areas(i);
+    out.constraints.push_back(c);
+    wsum += w;
+    wr2 += w * ri * ri;
+  }
+  out.num_valid = static_cast<int>(out.constraints.size());
+  out.weighted_rms = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
+  return out;
+}
+
+FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F) {
+  const SparseMatrix L = cotangent_laplacian(rest, F);
+  mass_ = superpose::vertex_areas(rest, F);
+  const double mean_area = mass_.sum() / std::max<Eigen::Index>(1, mass_.size());
+  Eigen::VectorXd inv(mass_.size());
+  for (Eigen::Index i = 0; i < mass_.size(); ++i) inv(i) = 1.0 / std::max(mass_(i), 1e-6 * mean_area);
+  K_ = SparseMatrix(L.transpose() * inv.asDiagonal() * L);
+  SparseMatrix I(K_.rows(), K_.cols());
+  I.setIdentity();
+  pattern_ = K_ + I;
+  pattern_.makeCompressed();
+}
+
+RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm,
+                               const Eigen::VectorXd& magnitude) const {
+  const int nv = num_vertices();
+  const double lambda = std::pow(smoothness_length_mm, 4);
+  Eigen::VectorXd diag = Eigen::VectorXd::Zero(nv);
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(nv, 3);
+  for (const FieldData& d : data) {
+    const double a = d.coefficient;
+    if (d.correspondences) {
+      const Correspondences& c = *d.correspondences;
+      for (int i = 0; i < nv; ++i) {
+        const double w = c.weight(i) * mass_(i);
+        if (w <= 0) continue;
+        diag(i) += a * a * w;
+        rhs.row(i) += a * w * (c.target.row(i) - d.base->row(i));
+      }
+    }
+    for (const PointConstraint& p : d.points) {
+      diag(p.vertex) += a * a * p.weight;
+      rhs.row(p.vertex) += a * p.weight * (p.position.transpose() - d.base->row(p.vertex));
+    }
+    if (d.scan_to_model)
+      for (const BaryConstraint& c : d.scan_to_model->constraints) {
+        Eigen::RowVector3d xb = Eigen::RowVector3d::Zero();
+        for (int j = 0; j < 3; ++j) xb += c.b[j] * d.base->row(c.v[j]);
+        const Eigen::RowVector3d res = c.target.transpose() - xb;
+        for (int j = 0; j < 3; ++j) rhs.row(c.v[j]) += a * c.weight * c.b[j] * res;
+      }
+  }
+  for (int i = 0; i < nv; ++i) diag(i) += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i);
+  // Assemble into the fixed pattern: lambda K + diag.
+  SparseMatrix A = pattern_;
+  for (int k = 0; k < A.outerSize(); ++k) {
+    SparseMatrix::InnerIterator ki(K_, k);
+    for (SparseMatrix::InnerIterator it(A, k); it; ++it) {
+      double v = 0;
+      while (ki && ki.row() < it.row()) ++ki;
+      if (ki && ki.row() == it.row()) v = lambda * ki.value();
+      if (it.row() == it.col()) v += diag(it.row());
+      it.valueRef() = v;
+    }
+  }
+  for (const FieldData& d : data) {
+    if (!d.scan_to_model) continue;
+    const double a2 = d.coefficient * d.coefficient;
+    for (const BaryConstraint& c : d.scan_to_model->constraints)
+      for (int j = 0; j < 3; ++j)
+        for (int k = 0; k < 3; ++k) A.coeffRef(c.v[j], c.v[k]) += a2 * c.weight * c.b[j] * c.b[k];
+  }
+  Eigen::SimplicialLLT<SparseMatrix> llt;
+  llt.compute(A);
+  if (llt.info() != Eigen::Success)
+    throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
+  const Eigen::MatrixXd D = llt.solve(rhs);
+  RowMatrix3d out(nv, 3);
+  out = D;
+  return out;
+}
+
+double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const {
+  const double lambda = std::pow(smoothness_length_mm, 4);
+  double e = 0;
+  for (int k = 0; k < 3; ++k) {
+    const Eigen::VectorXd d = D.col(k);
+    e += lambda * d.dot(K_ * d);
+  }
+  for (int i = 0; i < num_vertices(); ++i)
+    e += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i) * D.row(i).squaredNorm();
+  return e;
+}
+
+double data_energy(const FieldSolver& solver, const std::vector<FieldData>& data, const RowMatrix3d& D) {
+  double e = 0;
+  const Eigen::VectorXd& m = solver.vertex_areas();
+  for (const FieldData& d : data) {
+    if (d.correspondences) {
+      const Correspondences& c = *d.correspondences;
+      for (int i = 0; i < solver.num_vertices(); ++i) {
+        if (c.weight(i) <= 0) continue;
+        e += m(i) * c.weight(i) * (d.base->row(i) + d.coefficient * D.row(i) - c.target.row(i)).squaredNorm();
+      }
+    }
+    if (d.scan_to_model)
+      for (const BaryConstraint& c : d.scan_to_model->constraints) {
+        Eigen::Vector3d xb = Eigen::Vector3d::Zero();
+        for (int j = 0; j < 3; ++j) xb += c.b[j] * (d.base->row(c.v[j]) + d.coefficient * D.row(c.v[j])).transpose();
+        e += c.weight * (xb - c.target).squaredNorm();
+      }
+    for (const PointConstraint& p : d.points)
+      e += p.weight * (d.base->row(p.vertex).transpose() + d.coefficient * D.row(p.vertex).transpose() - p.position).squaredNorm();
+  }
+  return e;
+}
+
+}  // namespace superpose::solver

@@ -1,0 +1,174 @@
+// Fit benchmark: align + neutral + muscles + correctives on a dataset, with the time split and
+// peak memory, and the errors against gt/ (vertex RMS of the neutral and of every delta).
+// usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|muscles|all] [--set key=value ...]
+//   keys: neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, pose(0/1), single_pose(0/1), joint(0/1)
+#include "bench_util.hpp"
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/rig_io.hpp"
+#include "superpose/io/session_io.hpp"
+#include "superpose/mesh/closest_point.hpp"
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/parallel.hpp"
+#include "superpose/solver/align.hpp"
+#include "superpose/solver/fit_neutral.hpp"
+#include "superpose/solver/fit_rig.hpp"
+
+#include <cstring>
+#include <map>
+
+using namespace superpose;
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    std::fprintf(stderr, "usage: bench_fit DATASET_DIR [--out DIR] [--stage neutral|muscles|all] [--set k=v]...\n");
+    return 2;
+  }
+  const std::string ds = argv[1];
+  std::string out, stage = "all";
+  std::map<std::string, double> set;
+  for (int i = 2; i + 1 < argc; i += 2) {
+    if (!std::strcmp(argv[i], "--out")) out = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--stage")) stage = argv[i + 1];
+    else if (!std::strcmp(argv[i], "--set")) {
+      const std::string kv = argv[i + 1];
+      set[kv.substr(0, kv.find('='))] = std::atof(kv.substr(kv.find('=') + 1).c_str());
+    }
+  }
+  auto get = [&](const std::string& k, double def) { return set.count(k) ? set[k] : def; };
+  bench::Timer total, t;
+  const Session s = io::read_session(ds + "/session.json");
+  io::SessionData d = io::load_session(s);
+  const double t_read = t.seconds();
+  t.reset();
+  // The unavoidable work: one k-d tree per scan and 20 nearest-neighbour passes of the template.
+  {
+    std::vector<double> sinks(d.scans.size(), 0.0);
+    parallel_for(static_cast<int>(d.scans.size()), 0, [&](int i) {
+      const KdTree tree(d.scans[static_cast<size_t>(i)].mesh.V);
+      std::vector<int> idx;
+      std::vector<double> d2;
+      for (int pass = 0; pass < 20; ++pass) {
+        tree.nearest_all(d.template_mesh.V, idx, d2, 1);
+        sinks[static_cast<size_t>(i)] += d2[0];
+      }
+    });
+    double sink = 0;
+    for (double x : sinks) sink += x;
+    std::printf("unavoidable work (read + trees + 20 NN passes): %.2f s (sink %g)\n", t_read + t.seconds(), sink);
+  }
+  const double t_unavoidable = t_read + t.seconds();
+  t.reset();
+  solver::AlignOptions ao;
+  const auto al = solver::align_scans(d.scans, d.neutral, ao);
+  const double t_align = t.seconds();
+  t.reset();
+  solver::NeutralFitOptions no;
+  if (set.count("neutral_final_mm")) {
+    const double f = get("neutral_final_mm", 1.0);
+    for (auto& x : no.smoothness_schedule_mm) x = std::max(x * f / no.smoothness_schedule_mm.back(), 0.0);
+  }
+  no.correspondences.reject_border = get("border", 1) != 0;
+  no.correspondences.max_normal_angle_deg = get("angle", no.correspondences.max_normal_angle_deg);
+  if (set.count("maxd")) for (auto& x : no.max_distance_schedule_mm) x = std::max(x, get("maxd", 3));
+  no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
+  no.scan_to_model = get("s2m", 1) != 0;
+  const auto nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, no);
+  const double t_neutral = t.seconds();
+  const Mesh gN = io::read_obj(ds + "/gt/neutral.obj");
+  const auto region = bench::read_face_region(ds + "/gt/face_region.json");
+  auto vrms = [&](const RowMatrix3d& E) {
+    double s2 = 0;
+    for (int v : region) s2 += E.row(v).squaredNorm();
+    return std::sqrt(s2 / static_cast<double>(region.size()));
+  };
+  // Symmetric surface RMS over the face region (as score.py measures, vertices only).
+  auto surf_rms = [&](const RowMatrix3d& A, const RowMatrix3d& B) {
+    const MeshSurface sa(A, gN.F), sb(B, gN.F);
+    double s2 = 0;
+    for (int v : region) {
+      s2 += sb.closest(A.row(v).transpose()).squared_distance;
+      s2 += sa.closest(B.row(v).transpose()).squared_distance;
+    }
+    return std::sqrt(s2 / (2.0 * static_cast<double>(region.size())));
+  };
+  std::printf("neutral surface rms vs gt %.4f mm\n", surf_rms(nf.neutral.V, gN.V));
+  {
+    const MeshSurface scan_surf(d.neutral.mesh.V, d.neutral.mesh.F), gs(gN.V, gN.F);
+    solver::CorrespondenceOptions co;
+    co.max_distance_mm = 3.0;
+    co.reject_border = get("border", 1) != 0;
+    const auto cc = solver::find_correspondences(nf.neutral.V, nf.neutral.N, scan_surf, {}, co, 0);
+    double s2v = 0, s2i = 0;
+    int nvld = 0, ninv = 0;
+    for (int v : region) {
+      const double e = gs.closest(nf.neutral.V.row(v).transpose()).squared_distance;
+      if (cc.weight(v) > 0) { s2v += e; ++nvld; } else { s2i += e; ++ninv; }
+    }
+    if (FILE* f = std::fopen("/tmp/neutral_diag.txt", "w")) {
+      for (int v = 0; v < nf.neutral.num_vertices(); ++v)
+        std::fprintf(f, "%d %g %g\n", v, std::sqrt(gs.closest(nf.neutral.V.row(v).transpose()).squared_distance), cc.weight(v));
+      std::fclose(f);
+    }
+    std::printf("face region: %d with data (surf rms %.4f), %d without (surf rms %.4f)\n", nvld, std::sqrt(s2v / std::max(1, nvld)),
+                ninv, std::sqrt(s2i / std::max(1, ninv)));
+  }
+  std::printf("neutral: %d iterations, scan rms %.4f, coverage %.3f, vertex rms vs gt %.4f mm, landmark rms %.3f\n", nf.iterations,
+              nf.rms_mm, nf.coverage, vrms(nf.neutral.V - gN.V), nf.landmark_rms_mm);
+  for (const auto& h : nf.history)
+    std::printf("  stage %d it %d rms %.4f valid %d data %.4g reg %.4g change %.4f\n", h.stage, h.iteration, h.rms_mm, h.valid, h.data,
+                h.regulariser, h.max_change_mm);
+  if (!out.empty()) {
+    io::make_directories(out);
+    io::write_obj(out + "/neutral.obj", nf.neutral);
+  }
+  if (stage == "neutral") return 0;
+  std::vector<solver::CaptureData> caps;
+  for (size_t i = 0; i < d.scans.size(); ++i) {
+    solver::CaptureData c;
+    c.name = d.scans[i].name;
+    c.activations = d.scans[i].activations;
+    c.scan = d.scans[i];
+    c.pose = al[i].scan_to_neutral;
+    caps.push_back(std::move(c));
+  }
+  solver::RigFitOptions ro;
+  ro.muscle_smoothness_mm = get("muscle_mm", ro.muscle_smoothness_mm);
+  ro.corrective_smoothness_mm = get("corrective_mm", ro.corrective_smoothness_mm);
+  ro.initial_smoothness_mm = get("initial_mm", ro.initial_smoothness_mm);
+  ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
+  ro.refine_combination_poses = get("pose", 1) != 0;
+  ro.refine_single_poses = get("single_pose", 0) != 0;
+  ro.joint_refinement = get("joint", 0) != 0;
+  ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
+  ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
+  if (stage == "muscles") ro.corrective_sweeps = 0;
+  Session s2 = d.session;
+  if (stage == "muscles") s2.correctives.clear();
+  t.reset();
+  const auto fr = solver::fit_rig(nf.neutral, s2, caps, d.neutral.markers, ro, [](const std::string& m) { std::fprintf(stderr, "%s\n", m.c_str()); });
+  const double t_rig = t.seconds();
+  double sum = 0;
+  for (const auto& sh : fr.rig.shapes) {
+    const Mesh g = io::read_obj(ds + "/gt/shapes/" + sh.name + ".obj");
+    const double e = vrms(sh.delta - (g.V - gN.V));
+    sum += e;
+    const auto& rep = fr.muscles[static_cast<size_t>(fr.rig.shape_index(sh.name))];
+    std::printf("  shape %-8s delta err %.4f  it %d %s rms %.4f\n", sh.name.c_str(), e, rep.iterations, rep.stop.c_str(), rep.data_rms_mm);
+  }
+  std::printf("mean shape delta err %.4f\n", sum / static_cast<double>(fr.rig.shapes.size()));
+  for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
+    const auto& c = fr.rig.correctives[k];
+    const Mesh g = io::read_obj(ds + "/gt/correctives/" + c.name() + ".obj");
+    std::printf("  corrective %-40s err %.4f gt %.4f  it %d %s\n", c.name().c_str(), vrms(c.delta - (g.V - gN.V)), vrms(g.V - gN.V),
+                fr.correctives[k].iterations, fr.correctives[k].stop.c_str());
+  }
+  for (const auto& c : fr.captures) std::printf("  capture %-40s pure %.4f corrected %.4f pose %.4f\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, c.pose_change_mm);
+  std::printf("time: read %.2f, align %.2f, neutral %.2f, rig %.2f, total %.2f s; unavoidable %.2f s; ratio (align+neutral+rig)/unavoidable %.2f\n",
+              t_read, t_align, t_neutral, t_rig, total.seconds(), t_unavoidable, (t_read + t_align + t_neutral + t_rig) / t_unavoidable);
+  std::printf("peak memory %.0f MB\n", bench::peak_rss_mb());
+  if (!out.empty()) {
+    io::make_directories(out);
+    io::write_rig_files(out, fr.rig);
+  }
+  return 0;
+}
