@@ -9,34 +9,38 @@
 namespace superpose::io {
 
 nlohmann::json parse_json(const std::string& text, const std::string& file) {
-  // Track the keys of every open object to catch duplicates (nlohmann keeps the last one silently), and where
-  // each container sits so that the message can say which object holds the duplicate.
+  // Track the keys of every open object to catch duplicates (nlohmann keeps the last one silently). Each open
+  // container remembers only where its current child sits, so that the path of a duplicate can be spelled out
+  // when one is found; nesting deeper than kMaxDepth is refused (nobody writes that, and it would only cost memory).
+  constexpr int kMaxDepth = 512;
   struct Frame {
     bool object = false;
-    std::string path;      // "scans[3].activations"; "" at the top level
     std::set<std::string> keys;
     std::string last_key;  // objects: the member being parsed
     size_t index = 0;      // arrays: the element being parsed
   };
   std::vector<Frame> stack;
   std::string duplicate, duplicate_in;
-  auto child_path = [&]() -> std::string {
-    if (stack.empty()) return {};
-    const Frame& f = stack.back();
-    if (f.object) return f.path.empty() ? f.last_key : f.path + "." + f.last_key;
-    return f.path + "[" + std::to_string(f.index) + "]";
+  auto path_of_top = [&]() {
+    std::string p;
+    for (size_t i = 0; i + 1 < stack.size(); ++i) {
+      const Frame& f = stack[i];
+      if (f.object) p += (p.empty() ? "" : ".") + f.last_key;
+      else p += "[" + std::to_string(f.index) + "]";
+    }
+    return p;
   };
   auto element_done = [&]() {
     if (!stack.empty() && !stack.back().object) ++stack.back().index;
   };
-  auto cb = [&](int /*depth*/, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
+  auto cb = [&](int depth, nlohmann::json::parse_event_t event, nlohmann::json& parsed) {
     using E = nlohmann::json::parse_event_t;
     switch (event) {
       case E::object_start:
       case E::array_start: {
+        if (depth >= kMaxDepth) throw IoError(file + ": JSON nested deeper than " + std::to_string(kMaxDepth) + " levels");
         Frame f;
         f.object = event == E::object_start;
-        f.path = child_path();
         stack.push_back(std::move(f));
         break;
       }
@@ -51,7 +55,7 @@ nlohmann::json parse_json(const std::string& text, const std::string& file) {
           f.last_key = parsed.get<std::string>();
           if (!f.keys.insert(f.last_key).second && duplicate.empty()) {
             duplicate = f.last_key;
-            duplicate_in = f.path;
+            duplicate_in = path_of_top();
           }
         }
         break;

@@ -14,6 +14,7 @@
 #include <initializer_list>
 #include <limits>
 #include <map>
+#include <random>
 #include <string>
 
 using namespace superpose;
@@ -397,6 +398,70 @@ TEST(MeshIoErrors, ParseFromMemoryNamesTheGivenName) {
   o.allow_empty = true;
   EXPECT_EQ(io::parse_obj("", "empty.obj", o).num_vertices(), 0);
   EXPECT_EQ(io::parse_obj("v 0 0 0\n", "points.obj", o).num_faces(), 0);
+}
+
+TEST(MeshIoErrors, MutatedFilesFailCleanlyOrReadValidMeshes) {
+  // Seeds of every format, then random damage: bytes overwritten, cut, a slice repeated, digits inserted. Every
+  // parse must either throw IoError or give a mesh whose indices are in range and coordinates finite.
+  std::string stl_bin(80, ' ');
+  put<uint32_t>(stl_bin, 3);
+  for (int f = 0; f < 3; ++f) {
+    for (int k = 0; k < 3; ++k) put<float>(stl_bin, 0.0f);
+    for (int c = 0; c < 3; ++c)
+      for (int k = 0; k < 3; ++k) put<float>(stl_bin, static_cast<float>(kV[kF[f][c]][k]));
+    put<uint16_t>(stl_bin, 0);
+  }
+  PlySpec be;
+  be.big_endian = true;
+  be.extra_props = true;
+  const std::vector<std::pair<std::string, std::string>> seeds = {
+      {"ply", ply_binary(PlySpec{})},
+      {"ply", ply_binary(be)},
+      {"ply", "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+              "element face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n3 0 2 3\n"},
+      {"obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\nf -4/1 -2/3 -1/2\n"},
+      {"off", "OFF\n4 2 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n3 0 1 2\n4 0 2 3 1\n"},
+      {"stl", "solid s\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 1 1 0\nendloop\nendfacet\nendsolid\n"},
+      {"stl", stl_bin},
+  };
+  std::mt19937 rng(20261214);
+  int failures = 0, successes = 0;
+  for (const auto& [ext, seed] : seeds)
+    for (int trial = 0; trial < 600; ++trial) {
+      std::string d = seed;
+      const int op = trial % 4;
+      auto pos = [&](size_t n) { return n == 0 ? size_t{0} : static_cast<size_t>(rng() % n); };
+      if (op == 0) {
+        for (int k = 0, n = 1 + static_cast<int>(rng() % 4); k < n && !d.empty(); ++k) d[pos(d.size())] = static_cast<char>(rng());
+      } else if (op == 1) {
+        d.resize(pos(d.size()));
+      } else if (op == 2) {
+        const size_t a = pos(d.size()), len = pos(std::min<size_t>(40, d.size() - a) + 1);
+        d.insert(pos(d.size()), d.substr(a, len));
+      } else {
+        d.insert(pos(d.size()), std::to_string(rng() % 100000000) + (rng() % 2 ? " " : "\n"));
+      }
+      const std::string name = "fuzz." + ext;
+      try {
+        const Mesh m = ext == "ply" ? io::parse_ply(d, name) : ext == "obj" ? io::parse_obj(d, name)
+                       : ext == "off" ? io::parse_off(d, name) : io::parse_stl(d, name);
+        ++successes;
+        ASSERT_GT(m.num_faces(), 0);
+        ASSERT_TRUE(m.V.allFinite());
+        ASSERT_GE(m.F.minCoeff(), 0);
+        ASSERT_LT(m.F.maxCoeff(), m.num_vertices());
+        if (m.has_uvs()) {
+          ASSERT_GE(m.FUV.minCoeff(), 0);
+          ASSERT_LT(m.FUV.maxCoeff(), m.UV.rows());
+        }
+      } catch (const IoError& e) {
+        ++failures;
+        ASSERT_EQ(std::string(e.what()).rfind(name + ": ", 0), 0u) << e.what();
+      }
+    }
+  // Both outcomes occur: damage that the formats tolerate (a changed coordinate) and damage they do not.
+  EXPECT_GT(failures, 500);
+  EXPECT_GT(successes, 500);
 }
 
 // ------------------------------------------------------------------------------------------ topology

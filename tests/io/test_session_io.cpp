@@ -248,6 +248,8 @@ TEST(SessionIo, InvalidJsonAndDuplicateKeys) {
   dup.replace(dup.find("\"AU01_L\":1.0"), 12, "\"AU01_L\":1.0,\"AU01_L\":0.5");
   expect_rejected<IoError>(dup, {"duplicate key 'AU01_L' in scans[0].activations"});
   expect_rejected<IoError>("{\"units\": \"mm\", \"units\": \"cm\"}", {"duplicate key 'units' in the top-level object"});
+  expect_rejected<IoError>(std::string(600, '[') + std::string(600, ']'), {"JSON nested deeper than 512 levels"});
+  EXPECT_NO_THROW(io::parse_json(std::string(100, '[') + std::string(100, ']'), "x.json"));
   // Keys may repeat in different objects.
   EXPECT_NO_THROW(io::parse_json("{\"a\": {\"k\": 1}, \"b\": {\"k\": 2}, \"c\": [{\"k\": 1}, {\"k\": 2}]}", "x.json"));
   expect_error<IoError>([] { io::parse_json("{\"c\": [{\"k\": 1}, [0, {\"k\": 2, \"k\": 3}]]}", "x.json"); },
