@@ -420,10 +420,11 @@ TEST(ExportBlender, SyntheticRigsWithUvsMinRuleAndNoCorrectives) {
     if (r == &a) cases[0]["AU01_R"] = 0.8;
     const std::string p = d + "/" + std::to_string(idx++);
     io::write_blender_script(p + ".py", *r);
+    io::write_gltf(p + ".glb", *r);
     test::write_cases(p + ".json", cases);
     std::string out;
     ASSERT_EQ(test::run_command("blender -b --factory-startup --python-exit-code 1 --python " + kTests + "/io/blender_check.py -- " +
-                                    p + ".py " + p + ".json " + p + ".bin " + p + ".summary.json",
+                                    p + ".py " + p + ".json " + p + ".bin " + p + ".glb " + p + ".glb.bin " + p + ".summary.json",
                                 &out),
               0)
         << out;
@@ -432,6 +433,19 @@ TEST(ExportBlender, SyntheticRigsWithUvsMinRuleAndNoCorrectives) {
     const json s = io::read_json(p + ".summary.json");
     EXPECT_EQ(s["uv_layers"].get<int>(), 1);
     EXPECT_EQ(s["rig_drivers"].get<size_t>(), r->correctives.size());
+    // The .glb with vertices split at the UV seam imports with the split kept; back through vertex_map.
+    const io::GltfMesh g = io::read_glb(p + ".glb");
+    ASSERT_EQ(s["glb_vertices"].get<Eigen::Index>(), g.V.rows());
+    const auto map = g.extras["superpose"]["vertex_map"].get<std::vector<int>>();
+    ASSERT_EQ(static_cast<Eigen::Index>(map.size()), g.V.rows());
+    const auto gp = test::read_f64_cases(p + ".glb.bin", cases.size(), g.V.rows());
+    double e = 0;
+    for (size_t i = 0; i < cases.size(); ++i) {
+      const RowMatrix3d X = evaluate(*r, cases[i], {false});
+      for (size_t o = 0; o < map.size(); ++o)
+        e = std::max(e, (gp[i].row(static_cast<Eigen::Index>(o)) / 0.001 - X.row(map[o])).norm());
+    }
+    EXPECT_LT(e, 1e-3);
   }
 }
 
