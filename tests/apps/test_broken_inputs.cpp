@@ -248,6 +248,9 @@ TEST(BrokenInputs, EveryCaseFailsWithItsCodeAndMessage) {
          spit(d + "/session.json", s.substr(0, s.size() / 2));
        },
        false, 4, {"%D/session.json: invalid JSON at byte"}},
+      {"JSON nested 200000 deep",
+       [](const std::string& d, json&) { spit(d + "/session.json", std::string(200000, '[') + std::string(200000, ']')); },
+       false, 4, {"%D/session.json: JSON nested deeper than 512 levels"}},
       {"empty session.json", [](const std::string& d, json&) { spit(d + "/session.json", ""); }, false, 4,
        {"%D/session.json: invalid JSON: the file is empty"}},
       {"duplicate JSON key",
