@@ -112,6 +112,24 @@ TEST(SessionIo, ValidManifestFieldsAndDefaults) {
   EXPECT_EQ(parse(j.dump()).rule, Rule::hierarchical);
 }
 
+TEST(SessionIo, WarningsForReusedMeshesAndUnknownScanFields) {
+  json j = base_session();
+  j["scans"][1]["mesh"] = "scans/a.ply";
+  j["scans"][0]["activation"] = {{"AU01_L", 1}};  // a typo next to the real field
+  std::vector<std::string> w;
+  const Session s = parse(j.dump(), &w);
+  EXPECT_EQ(s.scans.size(), 2u);
+  ASSERT_EQ(w.size(), 2u);
+  EXPECT_NE(w[0].find("scans[0] (AU01_L): unknown field 'activation' ignored"), std::string::npos) << w[0];
+  EXPECT_NE(w[1].find("scans (AU01_L+AU01_R).mesh: the same file as AU01_L's (/nowhere/scans/a.ply)"), std::string::npos) << w[1];
+  j = base_session();
+  j["scans"][0]["mesh"] = "scans/neutral.ply";
+  w.clear();
+  parse(j.dump(), &w);
+  ASSERT_EQ(w.size(), 1u);
+  EXPECT_NE(w[0].find("the same file as neutral's"), std::string::npos) << w[0];
+}
+
 TEST(SessionIo, UnknownShapeNames) {
   json j = base_session();
   j["scans"][0]["activations"]["AU99"] = 1.0;
