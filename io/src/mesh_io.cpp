@@ -524,6 +524,7 @@ Mesh parse_ply(const std::string& data, const std::string& name, const ReadMeshO
     Cursor c{data.data() + h.body, data.data() + data.size()};
     for (const auto& e : h.elements) {
       const bool is_v = &e == vertex_el, is_f = &e == face_el;
+      if (e.props.empty()) continue;  // nothing to read, whatever its count
       for (long long r = 0; r < e.count; ++r) {
         double xyz[3] = {0, 0, 0};
         poly.clear();
@@ -582,6 +583,7 @@ Mesh parse_ply(const std::string& data, const std::string& name, const ReadMeshO
   };
   for (const auto& e : h.elements) {
     const bool is_v = &e == vertex_el, is_f = &e == face_el;
+    if (e.props.empty()) continue;  // nothing to read, whatever its count
     bool fixed = true;
     size_t stride = 0;
     for (const auto& pr : e.props) {

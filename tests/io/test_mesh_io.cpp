@@ -323,6 +323,13 @@ TEST(MeshIoErrors, HeaderCountsTheDataDoesNotHold) {
                                       "element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"
                                       "3 0 2 1\n"),
                   {"continues after the last element", "line 14"});
+  // An element without properties holds no data, whatever its count: read at once.
+  const Mesh e = io::parse_ply("ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                               "property float z\nelement nothing 700000000\nelement face 1\n"
+                               "property list uchar int vertex_indices\nend_header\n" + std::string(36, '\0') +
+                               std::string("\x03\x00\x00\x00\x00\x01\x00\x00\x00\x02\x00\x00\x00", 13), "e.ply");
+  EXPECT_EQ(e.num_faces(), 1);
+  EXPECT_EQ(e.F(0, 2), 2);
   expect_io_error(write(d + "/a.off", "OFF\n9 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"), {"9 vertices"});
   expect_io_error(write(d + "/b.off", "OFF\n3 2 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n"), {"ends inside face 1", "2 faces"});
   expect_io_error(write(d + "/c.off", "OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n3 0 2 1\n"), {"continues after the last face"});
