@@ -62,6 +62,7 @@ int cmd_export(int argc, char** argv, const Console& con) {
   const auto t0 = std::chrono::steady_clock::now();
   json rig_json;
   const Rig rig = io::read_rig(a.positional[0], &rig_json);
+  const auto t1 = std::chrono::steady_clock::now();
   con.progress("[export] " + a.positional[0] + ": " + std::to_string(rig.shapes.size()) + " muscle actions, " +
                std::to_string(rig.correctives.size()) + " correctives, rule " + to_string(rig.rule));
   if (fmt == "obj") {
@@ -93,10 +94,12 @@ int cmd_export(int argc, char** argv, const Console& con) {
       if (!base.contains(k)) extra[k] = v;
     io::write_json(out, io::rig_to_json(rig, extra));
   }
-  const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  char line[64];
-  std::snprintf(line, sizeof line, "%.2f", s);
-  con.progress("[export] wrote " + out + " (" + fmt + ") in " + line + " s");
+  const auto t2 = std::chrono::steady_clock::now();
+  char line[96];
+  std::snprintf(line, sizeof line, "%.2f s (reading the rig %.2f s, writing %.2f s)",
+                std::chrono::duration<double>(t2 - t0).count(), std::chrono::duration<double>(t1 - t0).count(),
+                std::chrono::duration<double>(t2 - t1).count());
+  con.progress("[export] wrote " + out + " (" + fmt + ") in " + line);
   return kOk;
 }
 

@@ -90,8 +90,6 @@ nlohmann::json driver_json(const Rig& rig, const ActivationPlan& plan, int c) {
   return {{"kind", d.kind == Driver::Kind::product ? "product" : "min"}, {"inputs", inputs}};
 }
 
-std::vector<int> corrective_order(const ActivationPlan& plan) { return plan.evaluation_order; }
-
 double metres_per_unit(const std::string& units) {
   if (units == "mm") return 0.001;
   if (units == "cm") return 0.01;

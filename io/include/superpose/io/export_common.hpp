@@ -31,11 +31,8 @@ struct SplitVertices {
 SplitVertices split_uv_seams(const Mesh& mesh);
 
 // The plan's driver of corrective c as JSON: {"kind": "product"|"min", "inputs": [{"shape": n} |
-// {"corrective": n}]}, and all of them in evaluation order.
+// {"corrective": n}]} (the form rig.json uses).
 nlohmann::json driver_json(const Rig& rig, const ActivationPlan& plan, int c);
-
-// Corrective names in the plan's evaluation order (every corrective after those it reads).
-std::vector<int> corrective_order(const ActivationPlan& plan);
 
 // The unit's length in metres ("mm" -> 0.001, "cm" -> 0.01, "m" -> 1); InvalidInputError otherwise.
 double metres_per_unit(const std::string& units);
