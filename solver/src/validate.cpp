@@ -5,6 +5,7 @@
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/rigid.hpp"
+#include "superpose/mesh/topology.hpp"
 
 #include <Eigen/Eigenvalues>
 #include <algorithm>
@@ -275,28 +276,86 @@ struct Directional {
 };
 
 // rig->scan for every rig vertex, scan->rig for the scan vertices over the face.
-// Scan triangles that carry no data of their own: touching a border or hole, or stretched over an
-// occlusion (longest edge above stretch x the scan's median edge length).
-std::vector<bool> unreliable_faces(const MeshSurface& scan, double stretch) {
-  const RowMatrix3d& V = scan.vertices();
-  const RowMatrix3i& F = scan.faces();
-  const auto& border = scan.border_vertices();
-  const double limit = stretch > 0 ? stretch * median_edge_length(V, F) : std::numeric_limits<double>::infinity();
-  std::vector<bool> bad(static_cast<size_t>(F.rows()), false);
+// The aligned scan, cropped to the faces that can matter (within max_distance of the box around the
+// rig's face in this capture), with per face "no data of its own" and per vertex "on a border", both
+// taken from the whole scan so that the crop adds no border: a triangle touching a border or hole of
+// the scan, or stretched over an occlusion (longest edge above stretch x the median edge length).
+struct PreparedScan {
+  MeshSurface surface;
+  std::vector<bool> unreliable_face;  // per cropped face
+  std::vector<bool> border_vertex;    // per cropped vertex
+};
+
+PreparedScan prepare_scan(const RowMatrix3d& S, const RowMatrix3i& F, const BoundingBox& box, double max_distance,
+                          double stretch) {
+  const std::vector<bool> border = boundary_vertices(static_cast<int>(S.rows()), F);
+  const double limit = stretch > 0 ? stretch * median_edge_length(S, F) : std::numeric_limits<double>::infinity();
+  const Eigen::Vector3d lo = box.min.array() - max_distance, hi = box.max.array() + max_distance;
+  std::vector<int> remap(static_cast<size_t>(S.rows()), -1);
+  std::vector<int> kept;
   for (Eigen::Index f = 0; f < F.rows(); ++f) {
+    Eigen::Vector3d flo = S.row(F(f, 0)).transpose(), fhi = flo;
+    for (int k = 1; k < 3; ++k) {
+      flo = flo.cwiseMin(S.row(F(f, k)).transpose());
+      fhi = fhi.cwiseMax(S.row(F(f, k)).transpose());
+    }
+    if ((fhi.array() < lo.array()).any() || (flo.array() > hi.array()).any()) continue;
+    kept.push_back(static_cast<int>(f));
+  }
+  PreparedScan p;
+  int nv = 0;
+  for (int f : kept)
+    for (int k = 0; k < 3; ++k) {
+      int& m = remap[static_cast<size_t>(F(f, k))];
+      if (m < 0) m = nv++;
+    }
+  RowMatrix3d V(nv, 3);
+  p.border_vertex.assign(static_cast<size_t>(nv), false);
+  for (Eigen::Index i = 0; i < S.rows(); ++i) {
+    const int m = remap[static_cast<size_t>(i)];
+    if (m < 0) continue;
+    V.row(m) = S.row(i);
+    p.border_vertex[static_cast<size_t>(m)] = border[static_cast<size_t>(i)];
+  }
+  RowMatrix3i G(static_cast<Eigen::Index>(kept.size()), 3);
+  p.unreliable_face.assign(kept.size(), false);
+  for (size_t j = 0; j < kept.size(); ++j) {
+    const int f = kept[j];
     double longest = 0.0;
     bool on_border = false;
     for (int k = 0; k < 3; ++k) {
+      G(static_cast<Eigen::Index>(j), k) = remap[static_cast<size_t>(F(f, k))];
       on_border = on_border || border[static_cast<size_t>(F(f, k))];
-      longest = std::max(longest, (V.row(F(f, k)) - V.row(F(f, (k + 1) % 3))).norm());
+      longest = std::max(longest, (S.row(F(f, k)) - S.row(F(f, (k + 1) % 3))).norm());
     }
-    bad[static_cast<size_t>(f)] = on_border || longest > limit;
+    p.unreliable_face[j] = on_border || longest > limit;
   }
-  return bad;
+  p.surface = MeshSurface(V, G);
+  return p;
 }
 
-Directional measure(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<int>& region, const MeshSurface& scan,
-                    const std::vector<bool>& scan_unreliable, const ValidateOptions& o) {
+BoundingBox face_box(const RowMatrix3d& X, const std::vector<int>& region) {
+  BoundingBox b;
+  b.min = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  b.max = -b.min;
+  for (Eigen::Index i = 0; i < X.rows(); ++i)
+    if (region[static_cast<size_t>(i)] >= 0) {
+      b.min = b.min.cwiseMin(X.row(i).transpose());
+      b.max = b.max.cwiseMax(X.row(i).transpose());
+    }
+  return b;
+}
+
+BoundingBox merge(const BoundingBox& a, const BoundingBox& b) {
+  BoundingBox m;
+  m.min = a.min.cwiseMin(b.min);
+  m.max = a.max.cwiseMax(b.max);
+  return m;
+}
+
+Directional measure(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<int>& region, const PreparedScan& ps,
+                    const ValidateOptions& o) {
+  const MeshSurface& scan = ps.surface;
   Directional r;
   const int nv = static_cast<int>(X.rows());
   r.rig_to_scan.assign(static_cast<size_t>(nv), kNaN);
@@ -308,7 +367,7 @@ Directional measure(const RowMatrix3d& X, const RowMatrix3i& F, const std::vecto
   for (int i = 0; i < nv; ++i) {
     if (region[static_cast<size_t>(i)] < 0) continue;
     const SurfaceHit h = scan.closest(X.row(i).transpose(), o.max_distance_mm);
-    if (!h.valid() || scan_unreliable[static_cast<size_t>(h.face)]) continue;
+    if (!h.valid() || ps.unreliable_face[static_cast<size_t>(h.face)]) continue;
     r.rig_to_scan[static_cast<size_t>(i)] = std::sqrt(h.squared_distance);
     if (check_normals) {
       cosines[static_cast<size_t>(i)] = NX.row(i).dot(scan.normal_at(h).transpose());
@@ -322,18 +381,23 @@ Directional measure(const RowMatrix3d& X, const RowMatrix3i& F, const std::vecto
       if (std::isfinite(r.rig_to_scan[static_cast<size_t>(i)]) && orient * cosines[static_cast<size_t>(i)] < min_cos)
         r.rig_to_scan[static_cast<size_t>(i)] = kNaN;
   if (!o.scan_to_rig) return r;
-  // Scan vertices whose closest rig point is on a face-region triangle away from the rig's borders.
-  const MeshSurface rig_surface(X, F);
+  // Scan vertices whose closest rig point is on a face-region triangle away from the borders of the
+  // face region (the rig's own borders and the edge of the region): a surface of those triangles only.
+  std::vector<int> face_tris;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    if (region[static_cast<size_t>(F(f, 0))] >= 0 && region[static_cast<size_t>(F(f, 1))] >= 0 &&
+        region[static_cast<size_t>(F(f, 2))] >= 0)
+      face_tris.push_back(static_cast<int>(f));
+  RowMatrix3i FF(static_cast<Eigen::Index>(face_tris.size()), 3);
+  for (size_t j = 0; j < face_tris.size(); ++j) FF.row(static_cast<Eigen::Index>(j)) = F.row(face_tris[j]);
   const RowMatrix3d& S = scan.vertices();
-  const auto& scan_border = scan.border_vertices();
   r.scan_to_rig.assign(static_cast<size_t>(S.rows()), kNaN);
+  if (FF.rows() == 0) return r;
+  const MeshSurface rig_surface(X, FF);
   for (Eigen::Index i = 0; i < S.rows(); ++i) {
-    if (scan_border[static_cast<size_t>(i)]) continue;
+    if (ps.border_vertex[static_cast<size_t>(i)]) continue;
     const SurfaceHit h = rig_surface.closest(S.row(i).transpose(), o.max_distance_mm);
     if (!h.valid() || rig_surface.touches_border(h)) continue;
-    bool face = true;
-    for (int k = 0; k < 3; ++k) face = face && region[static_cast<size_t>(F(h.face, k))] >= 0;
-    if (!face) continue;
     if (check_normals &&
         orient * rig_surface.normal_at(h).dot(scan.vertex_normals().row(i).transpose()) < min_cos)
       continue;
@@ -419,8 +483,6 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     out.activations = scan.activations;
     const Eigen::VectorXd a = plan.activations(weights[c]);
     out.correctives_active = a.size() > 0 && a.cwiseAbs().maxCoeff() > 0.0;
-    const MeshSurface surface(res.alignment[c].scan_to_neutral.apply(scan.mesh.V), scan.mesh.F);
-    const std::vector<bool> unreliable = unreliable_faces(surface, options.max_stretch);
     // The face region of this pose: vertices hidden from the front in it (pressed lips) are left out.
     auto pose_region = [&](const RowMatrix3d& X) {
       std::vector<int> r = res.vertex_region;
@@ -432,8 +494,6 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     };
     const RowMatrix3d X = evaluate(rig, plan, weights[c]);
     const std::vector<int> region = pose_region(X);
-    const Directional dc = measure(X, rig.neutral.F, region, surface, unreliable, options);
-    Directional dp = dc;
     RowMatrix3d X0 = X;
     std::vector<int> region0 = region;
     if (out.correctives_active) {
@@ -441,8 +501,12 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
       eo.correctives = false;
       X0 = evaluate(rig, plan, weights[c], eo);
       region0 = pose_region(X0);
-      dp = measure(X0, rig.neutral.F, region0, surface, unreliable, options);
     }
+    const PreparedScan ps = prepare_scan(res.alignment[c].scan_to_neutral.apply(scan.mesh.V), scan.mesh.F,
+                                         merge(face_box(X, region), face_box(X0, region0)), options.max_distance_mm,
+                                         options.max_stretch);
+    const Directional dc = measure(X, rig.neutral.F, region, ps, options);
+    Directional dp = out.correctives_active ? measure(X0, rig.neutral.F, region0, ps, options) : dc;
     out.rig_to_scan = distance_stats(dc.rig_to_scan);
     out.scan_to_rig = distance_stats(dc.scan_to_rig);
     out.rig_to_scan_pure = distance_stats(dp.rig_to_scan);
@@ -477,7 +541,6 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
         throw SolverError("validate: the holdout refit without '" + scans[c].name + "' returned a rig of " +
                           std::to_string(refit.neutral.num_vertices()) + " vertices, expected " +
                           std::to_string(rig.neutral.num_vertices()));
-      const MeshSurface surface(res.alignment[c].scan_to_neutral.apply(scans[c].mesh.V), scans[c].mesh.F);
       const RowMatrix3d X = evaluate(refit, scans[c].activations);
       std::vector<int> region = res.vertex_region;
       if (options.visible_only) {
@@ -485,9 +548,9 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
         for (size_t i = 0; i < region.size(); ++i)
           if (!visible[i]) region[i] = kOutside;
       }
-      res.captures[c].holdout =
-          distance_stats(measure(X, refit.neutral.F, region, surface, unreliable_faces(surface, options.max_stretch), one)
-                             .rig_to_scan);
+      const PreparedScan ps = prepare_scan(res.alignment[c].scan_to_neutral.apply(scans[c].mesh.V), scans[c].mesh.F,
+                                           face_box(X, region), options.max_distance_mm, options.max_stretch);
+      res.captures[c].holdout = distance_stats(measure(X, refit.neutral.F, region, ps, one).rig_to_scan);
     }
   }
 
