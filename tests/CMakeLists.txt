@@ -21,6 +21,7 @@ superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io
 superpose_test(test_solver solver/test_align.cpp)
 superpose_test(test_report io/test_render.cpp io/test_report.cpp)
 superpose_test(test_validate solver/test_validate.cpp)
+superpose_test(test_validate_cli apps/test_validate_cli.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 superpose_test(test_export io/test_export.cpp io/export_test_util.cpp)
 

@@ -1,0 +1,108 @@
+// `superpose validate` end to end on the bundled demo: the ground-truth rig passes the limits, a rig
+// with a deliberately wrong shape exits 6 naming the captures it spoils, the report is written, and
+// bad command lines and rigs get their exit codes.
+#include "bench/gt_rig.hpp"
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/json_util.hpp"
+#include "superpose/io/rig_io.hpp"
+#include "superpose/io/session_io.hpp"
+#include "support/fixtures.hpp"
+
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+using namespace superpose;
+
+namespace {
+
+struct CmdResult {
+  int code;
+  std::string out;
+};
+CmdResult run(const std::string& args) {
+  const std::string cmd = std::string(SUPERPOSE_BINARY) + " " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  std::array<char, 4096> buf;
+  while (fgets(buf.data(), buf.size(), p)) out += buf.data();
+  const int st = pclose(p);
+  return {WEXITSTATUS(st), out};
+}
+
+const std::string kDemo = std::string(SUPERPOSE_DATASETS) + "/ict-demo";
+
+}  // namespace
+
+TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
+  const std::string dir = test::temp_dir("validate-cli");
+  const Session s = io::read_session(kDemo + "/session.json");
+  Rig gt = bench::read_gt_rig(kDemo, s);
+  io::make_directories(dir + "/gt");
+  io::write_rig_files(dir + "/gt", gt);
+  Rig wrong = gt;
+  wrong.shapes[static_cast<size_t>(wrong.shape_index("AU12_L"))].delta *= 2.0;
+  io::make_directories(dir + "/wrong");
+  io::write_rig_files(dir + "/wrong", wrong);
+  const std::string session = kDemo + "/session.json";
+
+  const CmdResult al = run("align " + session + " -o " + dir + "/align -q");
+  ASSERT_EQ(al.code, 0) << al.out;
+  const std::string reuse = " --alignment " + dir + "/align/alignment.json";
+
+  const CmdResult ok = run("validate " + session + " " + dir + "/gt -q --max-rms 0.4" + reuse);
+  ASSERT_EQ(ok.code, 0) << ok.out;
+  EXPECT_NE(ok.out.find("mean rig->scan RMS"), std::string::npos) << ok.out;
+  const auto j = io::read_json(dir + "/gt/report/report.json");  // default REPORT_DIR: RIG_DIR/report
+  EXPECT_EQ(j.at("schema"), "superpose.report/1");
+  ASSERT_EQ(j.at("captures").size(), 36u);
+  EXPECT_LT(j.at("summary").at("mean_rig_to_scan_rms_mm").get<double>(), 0.3);
+  EXPECT_EQ(j["captures"][0].at("images").size(), 2u);
+  EXPECT_TRUE(std::filesystem::exists(dir + "/gt/report/report.csv"));
+  const std::string html = io::read_file(dir + "/gt/report/report.html");
+  EXPECT_GT(html.size(), 100000u);
+  EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);
+
+  const CmdResult bad = run("validate " + session + " " + dir + "/wrong -o " + dir + "/wrong-report --max-rms 0.4" + reuse);
+  EXPECT_EQ(bad.code, 6) << bad.out;
+  EXPECT_NE(bad.out.find("over the limits: AU12_L:"), std::string::npos) << bad.out;
+  EXPECT_NE(bad.out.find("validation thresholds exceeded by"), std::string::npos) << bad.out;
+  EXPECT_EQ(bad.out.find("over the limits: AU12_R:"), std::string::npos) << bad.out;
+  EXPECT_EQ(bad.out.find("over the limits: AU01_L:"), std::string::npos) << bad.out;
+  // The report is written all the same, with the violations in it.
+  const auto jb = io::read_json(dir + "/wrong-report/report.json");
+  bool flagged = false;
+  for (const auto& c : jb.at("captures"))
+    if (c.at("name") == "AU12_L") flagged = !c.at("threshold_violations").empty();
+  EXPECT_TRUE(flagged);
+  // p95 limit alone.
+  EXPECT_EQ(run("validate " + session + " " + dir + "/wrong -o " + dir + "/r2 -q --max-p95 0.6" + reuse).code, 6);
+}
+
+TEST(ValidateCli, BadCommandLinesAndRigs) {
+  const std::string session = kDemo + "/session.json";
+  EXPECT_EQ(run("validate " + session).code, 2);                          // no RIG_DIR
+  EXPECT_EQ(run("validate " + session + " x --max-rms abc").code, 2);      // not a number
+  EXPECT_EQ(run("validate " + session + " x --frobnicate").code, 2);       // unknown option
+  EXPECT_EQ(run("validate " + session + " /nonexistent/rig").code, 4);     // no rig there
+  // A rig of another topology than the session's template.
+  const std::string dir = test::temp_dir("validate-cli-bad");
+  Rig small;
+  small.neutral = test::make_grid(4, 4, 1.0);
+  small.shapes = {{"AU01_L", "Inner Brow Raiser Left", RowMatrix3d::Zero(16, 3)}};
+  io::write_rig_files(dir, small);
+  const CmdResult r = run("validate " + session + " " + dir + " -q");
+  EXPECT_EQ(r.code, 3) << r.out;
+  EXPECT_NE(r.out.find("vertices"), std::string::npos) << r.out;
+  // A broken alignment file names itself.
+  io::write_text_atomic(dir + "/alignment.json", "{\"scans\": {}}");
+  Rig gt = bench::read_gt_rig(kDemo, io::read_session(session));
+  io::make_directories(dir + "/gt");
+  io::write_rig_files(dir + "/gt", gt);
+  const CmdResult a = run("validate " + session + " " + dir + "/gt -q --alignment " + dir + "/alignment.json");
+  EXPECT_EQ(a.code, 3) << a.out;
+  EXPECT_NE(a.out.find("alignment.json"), std::string::npos) << a.out;
+}
