@@ -25,7 +25,20 @@ using nlohmann::json;
 
 namespace {
 
-const std::string kTests = std::string(SUPERPOSE_TEST_DATA) + "/..";
+// tests/ of the source tree (this file is tests/io/test_export.cpp; CMake compiles it by absolute path).
+const std::string kTests = fs::path(__FILE__).parent_path().parent_path().string();
+
+// A temporary folder removed at the end of the test (the exports are several MB each).
+struct ScratchDir {
+  explicit ScratchDir(const std::string& tag) : path(test::temp_dir(tag)) {}
+  ~ScratchDir() {
+    std::error_code ec;
+    fs::remove_all(path, ec);
+  }
+  ScratchDir(const ScratchDir&) = delete;
+  ScratchDir& operator=(const ScratchDir&) = delete;
+  std::string path;
+};
 
 Rig with_rule(Rig r, Rule rule) {
   r.rule = rule;
@@ -150,7 +163,8 @@ TEST(ExportGltf, RulesReallyDifferAtFractionalWeights) {
 }
 
 TEST(ExportGltf, DemoPassesTheKhronosValidator) {
-  const std::string d = test::temp_dir("glb");
+  const ScratchDir scratch("glb");
+  const std::string& d = scratch.path;
   const Rig& rig = test::demo_gt_rig();
   io::write_gltf(d + "/demo.glb", with_rule(rig, Rule::hierarchical));
   const json rep = validate(d + "/demo.glb");
@@ -163,7 +177,8 @@ TEST(ExportGltf, CaptureAnimationValidatesAndKeysTheDrivenWeights) {
   const auto cases = test::demo_cases(r, 0);
   io::GltfExportOptions o;
   for (size_t i = 0; i < cases.size(); ++i) o.animation.push_back({"case" + std::to_string(i), cases[i]});
-  const std::string d = test::temp_dir("glbanim");
+  const ScratchDir scratch("glbanim");
+  const std::string& d = scratch.path;
   io::write_gltf(d + "/anim.glb", r, o);
   validate(d + "/anim.glb");
   const io::GltfMesh g = io::read_glb(d + "/anim.glb");
@@ -203,7 +218,8 @@ TEST(ExportGltf, TheValidatorCheckCatchesABrokenFile) {
   out.insert(12, reinterpret_cast<const char*>(&n), 4);
   out += js;
   out += b.substr(20 + jl);
-  const std::string d = test::temp_dir("glbbad");
+  const ScratchDir scratch("glbbad");
+  const std::string& d = scratch.path;
   io::write_text_atomic(d + "/bad.glb", out);
   EXPECT_NO_THROW(io::read_glb(d + "/bad.glb"));  // well-formed GLB, wrong bounds
   std::string rep;
@@ -213,7 +229,8 @@ TEST(ExportGltf, TheValidatorCheckCatchesABrokenFile) {
 }
 
 TEST(ExportGltf, SyntheticWithUvsSparseTargetsAndNoCorrectivesValidates) {
-  const std::string d = test::temp_dir("glbuv");
+  const ScratchDir scratch("glbuv");
+  const std::string& d = scratch.path;
   const Rig r = test::synthetic_rig({"AU01_L", "AU01_R", "AU12_L"}, {}, true);
   io::write_gltf(d + "/uv.glb", r);
   validate(d + "/uv.glb");
@@ -235,7 +252,8 @@ TEST(ExportGltf, SyntheticWithUvsSparseTargetsAndNoCorrectivesValidates) {
 }
 
 TEST(ExportGltf, SyntheticProductAndMinRulesValidateAndRoundTrip) {
-  const std::string d = test::temp_dir("glbrules");
+  const ScratchDir scratch("glbrules");
+  const std::string& d = scratch.path;
   for (Rule rule : {Rule::product, Rule::min, Rule::hierarchical}) {
     const Rig r = test::synthetic_rig({"A", "B", "C"}, {{"A", "B"}, {"B", "C"}, {"A", "B", "C"}}, false, rule, 40);
     io::write_gltf(d + "/r.glb", r);
@@ -277,7 +295,8 @@ struct MayaRun {
   json summary;
 };
 MayaRun run_maya(const Rig& r, const std::vector<Activations>& cases, const std::string& tag) {
-  const std::string d = test::temp_dir(tag);
+  const ScratchDir scratch(tag);
+  const std::string& d = scratch.path;
   io::write_maya_script(d + "/rig.py", r);
   test::write_cases(d + "/cases.json", cases);
   std::string out;
@@ -364,7 +383,8 @@ TEST(ExportMaya, RigWithoutCorrectives) {
 // ---------------------------------------------------------------------------------- Blender
 TEST(ExportBlender, DemoRigInBlenderMatchesEvaluateAndTheGlbImports) {
   if (!io::blender_available()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
-  const std::string d = test::temp_dir("blender");
+  const ScratchDir scratch("blender");
+  const std::string& d = scratch.path;
   const Rig r = with_rule(test::demo_gt_rig(), Rule::hierarchical);
   const auto cases = test::demo_cases(r, 4);
   io::write_blender_script(d + "/rig.py", r);
@@ -410,7 +430,8 @@ TEST(ExportBlender, DemoRigInBlenderMatchesEvaluateAndTheGlbImports) {
 
 TEST(ExportBlender, SyntheticRigsWithUvsMinRuleAndNoCorrectives) {
   if (!io::blender_available()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
-  const std::string d = test::temp_dir("blender2");
+  const ScratchDir scratch("blender2");
+  const std::string& d = scratch.path;
   const Rig a = test::synthetic_rig({"AU01_L", "AU01_R", "AU02_L"}, {{"AU01_L", "AU01_R"}, {"AU01_L", "AU01_R", "AU02_L"}}, true,
                                     Rule::min);
   const Rig b = test::synthetic_rig({"AU01_L", "AU02_L"}, {}, true);
@@ -451,7 +472,8 @@ TEST(ExportBlender, SyntheticRigsWithUvsMinRuleAndNoCorrectives) {
 
 TEST(ExportBlender, BlendFileNeedsBlenderAndSaysSo) {
   const Rig r = test::synthetic_rig({"AU01_L"}, {}, false);
-  const std::string d = test::temp_dir("blend");
+  const ScratchDir scratch("blend");
+  const std::string& d = scratch.path;
   io::BlendFileOptions o;
   o.blender = "superpose-no-such-blender";
   try {
@@ -470,7 +492,8 @@ TEST(ExportBlender, BlendFileNeedsBlenderAndSaysSo) {
 
 // ----------------------------------------------------------------------------------- the CLI
 TEST(ExportCli, DemoRigAsGlbWithTheSessionAnimated) {
-  const std::string d = test::temp_dir("clidemo");
+  const ScratchDir scratch("clidemo");
+  const std::string& d = scratch.path;
   fs::create_directories(d + "/rig");
   io::write_rig_files(d + "/rig", test::demo_gt_rig());
   std::string out;
@@ -487,7 +510,8 @@ TEST(ExportCli, DemoRigAsGlbWithTheSessionAnimated) {
 }
 
 TEST(ExportCli, EveryFormatFromARigFolder) {
-  const std::string d = test::temp_dir("cli");
+  const ScratchDir scratch("cli");
+  const std::string& d = scratch.path;
   const Rig r = test::synthetic_rig({"AU01_L", "AU01_R"}, {{"AU01_L", "AU01_R"}}, false, Rule::hierarchical);
   io::write_rig_files(d, r, {{"provenance", {{"session", "synthetic"}}}});
   const std::string bin = SUPERPOSE_BINARY;
