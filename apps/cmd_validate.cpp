@@ -5,10 +5,12 @@
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/mesh/errors.hpp"
+#include "superpose/solver/fit_rig.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 #include <mutex>
 #include <set>
@@ -28,7 +30,7 @@ std::string mm(double x) {
 // rig.json may carry the corrective solve's interference suggestions (strings, or objects with "text").
 std::vector<std::string> suggestions_from(const json& rig_json) {
   std::vector<std::string> out;
-  for (const char* key : {"interference_suggestions", "suggestions"}) {
+  for (const char* key : {"interference", "interference_suggestions", "suggestions"}) {
     if (!rig_json.is_object() || !rig_json.contains(key) || !rig_json[key].is_array()) continue;
     for (const auto& s : rig_json[key]) {
       if (s.is_string()) out.push_back(s.get<std::string>());
@@ -46,7 +48,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "jobs", "max-rms", "max-p95", "alignment", "colour-max", "max-distance",
                              "coverage-mm"},
-                            {"holdout"});
+                            {"holdout", "realign"});
   if (a.positional.size() != 2) throw UsageError("validate takes SESSION and RIG_DIR");
   const int threads = a.has("threads") ? a.get_int("threads", 0) : a.get_int("jobs", 0);
   if (threads < 0) throw UsageError("--threads: expected a non-negative number");
@@ -59,9 +61,6 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   vo.max_distance_mm = a.get_double("max-distance", vo.max_distance_mm);
   vo.coverage_mm = a.get_double("coverage-mm", vo.coverage_mm);
   if (!(vo.max_distance_mm > 0) || !(vo.coverage_mm > 0)) throw UsageError("--max-distance/--coverage-mm: expected > 0");
-  if (a.flag("holdout"))
-    throw SolverError("validate --holdout: leave-one-out needs the corrective solve to refit the rig without each "
-                      "capture, and this build's validate command cannot call it yet; run without --holdout");
 
   const std::string session_path = a.positional[0], rig_path = a.positional[1];
   std::vector<std::string> warnings;
@@ -76,9 +75,47 @@ int cmd_validate(int argc, char** argv, const Console& con) {
     throw InvalidInputError(rig_path + "/neutral.obj: " + std::to_string(rig.neutral.num_vertices()) +
                             " vertices, the session's template has " + std::to_string(data.template_mesh.num_vertices()) +
                             " (a rig of another template?)");
+  // The alignment: --alignment FILE, else the fit's own (RIG_DIR/alignment.json, its refined poses),
+  // else computed here (also with --realign).
   std::vector<solver::AlignmentResult> alignment;
-  if (a.has("alignment")) alignment = read_alignment(a.get("alignment"), data.scans);
-  else con.progress("aligning " + std::to_string(data.scans.size()) + " captures (pass --alignment to reuse one)");
+  std::string alignment_source = "computed (markers + ICP)";
+  if (a.has("alignment")) alignment_source = a.get("alignment");
+  else if (!a.flag("realign") && std::filesystem::exists(rig_path + "/alignment.json")) alignment_source = rig_path + "/alignment.json";
+  if (alignment_source != "computed (markers + ICP)") {
+    alignment = read_alignment(alignment_source, data.scans);
+    con.progress("reusing the alignment of " + alignment_source);
+  } else {
+    con.progress("aligning " + std::to_string(data.scans.size()) + " captures (pass --alignment to reuse one)");
+  }
+  // Leave-one-out: refit the muscles and correctives without the capture, on the rig's own neutral.
+  if (a.flag("holdout")) {
+    const std::vector<solver::AlignmentResult> poses =
+        alignment.empty() ? solver::align_scans(data.scans, data.neutral, [&] {
+          solver::AlignOptions ao;
+          ao.threads = threads;
+          return ao;
+        }()) : alignment;
+    if (alignment.empty()) alignment = poses;
+    vo.holdout = true;
+    vo.refit = [&data, &rig, &con, &poses, threads](int index, const std::string& name) {
+      con.progress("[holdout] refitting without " + name);
+      std::vector<solver::CaptureData> caps;
+      for (size_t i = 0; i < data.scans.size(); ++i) {
+        solver::CaptureData c;
+        c.name = data.scans[i].name;
+        c.activations = data.scans[i].activations;
+        c.scan = data.scans[i];
+        c.pose = poses[i].scan_to_neutral;
+        c.use = static_cast<int>(i) != index;
+        caps.push_back(std::move(c));
+      }
+      solver::RigFitOptions ro;
+      ro.threads = threads;
+      Session refit_session = data.session;
+      refit_session.rule = rig.rule;
+      return solver::fit_rig(rig.neutral, refit_session, caps, data.neutral.markers, ro).rig;
+    };
+  }
   std::mutex mu;
   vo.progress = [&](int i, int n, const std::string& name) {
     std::lock_guard<std::mutex> lock(mu);
@@ -102,10 +139,10 @@ int cmd_validate(int argc, char** argv, const Console& con) {
                 {"visible_only", vo.visible_only},
                 {"scan_to_rig", vo.scan_to_rig},
                 {"region_max_distance_factor", vo.regions.max_distance_factor},
-                {"alignment", a.has("alignment") ? a.get("alignment") : std::string("computed (markers + ICP)")},
+                {"alignment", alignment_source},
                 {"max_rms_mm", th.max_rms_mm},
                 {"max_p95_mm", th.max_p95_mm},
-                {"holdout", false}};
+                {"holdout", a.flag("holdout")}};
   con.progress("rendering and writing the report");
   const auto violations = write_validation_report(out.path(), data, rig, res, st);
   out.commit();

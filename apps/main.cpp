@@ -29,6 +29,8 @@ commands:
   validate SESSION RIG_DIR     residuals of a rig against the captures: report.html/json/csv in
                                RIG_DIR/report or -o DIR; --max-rms MM, --max-p95 MM exit 6 naming
                                the captures over them; --alignment FILE reuses an alignment.json
+                               (default: RIG_DIR/alignment.json if present, --realign to redo it);
+                               --holdout refits without each combination capture (leave-one-out)
   export RIG_DIR --format F -o FILE   a fitted rig for DCC tools: obj (folder), glb, maya (.py),
                                blender (.py), blend (runs Blender), json (rig.json alone)
 

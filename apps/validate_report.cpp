@@ -72,8 +72,9 @@ std::vector<solver::AlignmentResult> read_alignment(const std::string& path, con
     solver::AlignmentResult r;
     r.name = sc.name;
     try {
+      // The fit's refined pose when the file comes from `superpose fit`, else the alignment's.
       Eigen::Matrix4d M;
-      const json& m = a.at("scan_to_neutral");
+      const json& m = a.contains("fit_pose") ? a.at("fit_pose") : a.at("scan_to_neutral");
       if (!m.is_array() || m.size() != 4) throw InvalidInputError(where + ".scan_to_neutral: expected 4 rows");
       for (int row = 0; row < 4; ++row) {
         const json& rr = m[static_cast<size_t>(row)];
