@@ -32,3 +32,23 @@ if [ -f "$tools/package-lock.json" ]; then
     (cd "$tools" && npm ci --no-audit --no-fund --loglevel=error)
   fi
 fi
+
+# The rig viewer (apps/viewer: three.js page bundled with esbuild; playwright-core drives chromium
+# in tests/apps/test_viewer.mjs). `npm ci` only when node_modules is missing or older than the
+# lock file; the page is rebuilt only when a source is newer than dist/viewer.js. CMake copies
+# apps/viewer/dist next to the superpose binary at build time.
+viewer="$here/../apps/viewer"
+if [ -f "$viewer/package-lock.json" ]; then
+  if ! command -v npm >/dev/null 2>&1; then
+    echo "setup: installing npm"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends npm
+  fi
+  if [ ! -f "$viewer/node_modules/.package-lock.json" ] || [ "$viewer/package-lock.json" -nt "$viewer/node_modules/.package-lock.json" ]; then
+    echo "setup: npm ci in apps/viewer"
+    (cd "$viewer" && npm ci --no-audit --no-fund --loglevel=error)
+  fi
+  if [ ! -f "$viewer/dist/viewer.js" ] || [ -n "$(find "$viewer/src" "$viewer/build.mjs" "$viewer/package-lock.json" -newer "$viewer/dist/viewer.js" 2>/dev/null | head -1)" ]; then
+    echo "setup: building the viewer (apps/viewer/dist)"
+    (cd "$viewer" && npm run --silent build)
+  fi
+fi
