@@ -13,6 +13,7 @@
 #include <array>
 #include <cstdio>
 #include <filesystem>
+#include <set>
 #include <string>
 
 using namespace superpose;
@@ -105,4 +106,53 @@ TEST(ValidateCli, BadCommandLinesAndRigs) {
   const CmdResult a = run("validate " + session + " " + dir + "/gt -q --alignment " + dir + "/alignment.json");
   EXPECT_EQ(a.code, 3) << a.out;
   EXPECT_NE(a.out.find("alignment.json"), std::string::npos) << a.out;
+}
+
+// Leave-one-out through the fitter, on a small session (the brows: four muscles, one combination).
+TEST(ValidateCli, HoldoutRefitsWithoutEachCombinationCapture) {
+  const std::string dir = test::temp_dir("validate-cli-holdout");
+  nlohmann::json s = io::read_json(kDemo + "/session.json");
+  auto abs = [](nlohmann::json& e) {
+    e["mesh"] = kDemo + "/" + e["mesh"].get<std::string>();
+    e["markers"] = kDemo + "/" + e["markers"].get<std::string>();
+  };
+  abs(s["template"]);
+  abs(s["neutral"]);
+  const std::set<std::string> keep = {"AU01_L", "AU01_R", "AU02_L", "AU02_R"};
+  nlohmann::json scans = nlohmann::json::array(), shapes = nlohmann::json::array();
+  for (auto e : s["scans"]) {
+    bool all = true;
+    for (const auto& [k, w] : e["activations"].items()) all = all && keep.count(k);
+    if (!all || e["activations"].size() > 2) continue;
+    abs(e);
+    scans.push_back(e);
+  }
+  for (const auto& e : s["shapes"])
+    if (keep.count(e["name"].get<std::string>())) shapes.push_back(e);
+  s["scans"] = scans;
+  s["shapes"] = shapes;
+  s["correctives"] = nlohmann::json::array({nlohmann::json::array({"AU01_L", "AU01_R"}), nlohmann::json::array({"AU01_L", "AU02_L"})});
+  io::write_json(dir + "/session.json", s);
+  const Session mini = io::read_session(dir + "/session.json");
+  ASSERT_EQ(mini.scans.size(), 6u);  // four single actions, two pairs
+  io::make_directories(dir + "/rig");
+  io::write_rig_files(dir + "/rig", bench::read_gt_rig(kDemo, mini));
+  const CmdResult r = run("validate " + dir + "/session.json " + dir + "/rig -q --holdout");
+  ASSERT_EQ(r.code, 0) << r.out;
+  const auto j = io::read_json(dir + "/rig/report/report.json");
+  int held = 0;
+  for (const auto& c : j.at("captures")) {
+    const bool combination = c.at("activations").size() > 1;
+    EXPECT_EQ(!c.at("holdout").is_null(), combination) << c.at("name");
+    if (!combination) continue;
+    ++held;
+    // The refit never saw this capture: it predicts it worse than the ground truth does, yet
+    // within the reach of the fitted muscles.
+    const double h = c.at("holdout").at("rms_mm").get<double>();
+    EXPECT_GT(h, c.at("rig_to_scan").at("rms_mm").get<double>()) << c.at("name");
+    EXPECT_LT(h, 3.0) << c.at("name");
+  }
+  EXPECT_EQ(held, 2);
+  EXPECT_TRUE(j.at("summary").at("mean_holdout_rms_mm").is_number());
+  EXPECT_EQ(j.at("options").at("holdout"), true);
 }
