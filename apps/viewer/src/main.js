@@ -78,13 +78,45 @@ function requestRender() {
 controls.addEventListener('change', requestRender);
 window.addEventListener('resize', resize);
 
+// The rig keeps the scan's frame, so the view is found from the rig itself: the face looks along
+// its mean normal, and up runs from the mouth and chin actions' region to the brows'.
+function faceAxes() {
+  const g = state.mesh.geometry;
+  const pos = g.attributes.position, nrm = g.attributes.normal;
+  const front = new THREE.Vector3();
+  if (nrm) for (let i = 0; i < nrm.count; ++i) front.add(new THREE.Vector3().fromBufferAttribute(nrm, i));
+  if (front.lengthSq() === 0) front.set(0, 0, 1);
+  front.normalize();
+  const centroid = (regions) => {
+    const c = new THREE.Vector3(), p = new THREE.Vector3(), d = new THREE.Vector3();
+    let total = 0;
+    for (const s of state.superpose.shapes) {
+      if (!regions.includes(s.region)) continue;
+      const m = g.morphAttributes.position?.[s.target];
+      if (!m) continue;
+      for (let i = 0; i < m.count; ++i) {
+        const w = d.fromBufferAttribute(m, i).length();
+        if (w > 0) {
+          c.addScaledVector(p.fromBufferAttribute(pos, i), w);
+          total += w;
+        }
+      }
+    }
+    return total > 0 ? c.divideScalar(total) : null;
+  };
+  const top = centroid(['brows', 'eyes', 'forehead']), bottom = centroid(['mouth', 'chin', 'jaw', 'lips']);
+  let up = top && bottom ? top.clone().sub(bottom) : new THREE.Vector3(0, 1, 0);
+  up.addScaledVector(front, -up.dot(front));
+  if (up.lengthSq() < 1e-12) up = Math.abs(front.y) < 0.9 ? new THREE.Vector3(0, 1, 0) : new THREE.Vector3(0, 0, 1);
+  return { front, up: up.normalize() };
+}
+
 function frameMesh() {
   const box = new THREE.Box3().setFromObject(state.mesh);
   const centre = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3()).length();
-  // The rig keeps the scan's frame; look along the axis of the box's smallest extent side-on is
-  // unknown, so start from +Z (the usual face-forward axis of scanners and the ICT template).
-  home = { target: centre, position: centre.clone().add(new THREE.Vector3(0, 0, size * 1.6)) };
+  const { front, up } = faceAxes();
+  home = { target: centre, position: centre.clone().addScaledVector(front, size * 1.5), up };
   camera.near = size / 100;
   camera.far = size * 100;
   resetView();
@@ -93,7 +125,12 @@ function resetView() {
   if (!home) return;
   controls.target.copy(home.target);
   camera.position.copy(home.position);
-  camera.up.set(0, 1, 0);
+  camera.up.copy(home.up);
+  // OrbitControls keeps the up axis it was built with; orbit about the face's up instead.
+  if (controls._quat) {
+    controls._quat.setFromUnitVectors(camera.up, new THREE.Vector3(0, 1, 0));
+    controls._quatInverse.copy(controls._quat).invert();
+  }
   camera.updateProjectionMatrix();
   controls.update();
   requestRender();
@@ -188,7 +225,10 @@ function buildSliders() {
       row.dataset.shape = s.name;
       const name = document.createElement('span');
       name.className = 'name';
-      name.innerHTML = `<b>${s.name}</b> ${s.label || ''}`;
+      const code = document.createElement('b');
+      code.textContent = s.name;
+      name.append(code, ` ${s.label || ''}`);
+      name.title = `${s.name} ${s.label || ''}`;
       const input = document.createElement('input');
       Object.assign(input, { type: 'range', min: '0', max: '1', step: '0.01', value: '0' });
       input.id = `slider-${s.name}`;
@@ -449,6 +489,13 @@ Object.assign(api, {
   overlayPoints: () => (state.overlay ? state.overlay.geometry.attributes.position.count : 0),
   heatmapOn: () => Boolean(material.vertexColors && state.mesh.geometry.attributes.color),
   vertexWorld: (i) => vertexWorld(i).toArray(),
+  // Rig vertex i (glTF vertices are split at UV seams; vertex_map maps them back).
+  rigVertexWorld: (i) => {
+    const map = state.superpose.vertex_map;
+    const o = map ? map.indexOf(i) : i;
+    if (o < 0) throw new Error(`rig vertex ${i} not in vertex_map`);
+    return vertexWorld(o).toArray();
+  },
   maxDisplacement,
   screenshot,
   renderNow: () => new Promise((r) => { requestRender(); requestAnimationFrame(() => requestAnimationFrame(r)); }),
