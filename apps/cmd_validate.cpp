@@ -113,7 +113,8 @@ int cmd_validate(int argc, char** argv, const Console& con) {
       ro.threads = threads;
       Session refit_session = data.session;
       refit_session.rule = rig.rule;
-      return solver::fit_rig(rig.neutral, refit_session, caps, data.neutral.markers, ro).rig;
+      ro.refine_neutral = false;  // the rig's neutral is kept; only what the capture informs is refitted
+      return solver::fit_rig(rig.neutral, data.neutral, refit_session, caps, ro).rig;
     };
   }
   std::mutex mu;

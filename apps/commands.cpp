@@ -249,7 +249,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   solver::RigFitOptions ropt;
   ropt.threads = threads;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
-  const solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.session, caps, d.neutral.markers, ropt,
+  const solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
                                                   [&](const std::string& s) { con.progress(s); });
   con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
 

@@ -149,6 +149,36 @@ int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& c
   return id;
 }
 
+void MeshSurface::update_positions(const RowMatrix3d& V) {
+  V_ = V;
+  face_normals_ = face_normals(V_, F_);
+  vertex_normals_ = superpose::vertex_normals(V_, F_);
+  if (!nodes_.empty()) refit(0);
+}
+
+void MeshSurface::refit(int id) {
+  Node& n = nodes_[static_cast<size_t>(id)];
+  if (n.left < 0) {
+    n.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+    n.hi = -n.lo;
+    for (int i = n.begin; i < n.end; ++i) {
+      const int f = order_[static_cast<size_t>(i)];
+      for (int k = 0; k < 3; ++k) {
+        n.lo = n.lo.cwiseMin(V_.row(F_(f, k)).transpose());
+        n.hi = n.hi.cwiseMax(V_.row(F_(f, k)).transpose());
+      }
+    }
+    return;
+  }
+  refit(n.left);
+  refit(n.right);
+  Node& m = nodes_[static_cast<size_t>(id)];
+  const Node& a = nodes_[static_cast<size_t>(m.left)];
+  const Node& b = nodes_[static_cast<size_t>(m.right)];
+  m.lo = a.lo.cwiseMin(b.lo);
+  m.hi = a.hi.cwiseMax(b.hi);
+}
+
 SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance) const {
   SurfaceHit best;
   if (nodes_.empty()) return best;

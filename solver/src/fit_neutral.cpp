@@ -7,6 +7,7 @@
 #include "superpose/solver/align.hpp"
 
 #include <cmath>
+#include <memory>
 
 namespace superpose::solver {
 
@@ -43,6 +44,8 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, o.magnitude);
   const size_t stages = std::min({o.smoothness_schedule_mm.size(), o.landmark_schedule.size(), o.max_distance_schedule_mm.size()});
   Correspondences corr;
+  FieldSolver::Workspace workspace;
+  std::unique_ptr<MeshSurface> model;
   res.stop = "schedule complete";
   for (size_t s = 0; s < stages; ++s) {
     CorrespondenceOptions co = o.correspondences;
@@ -55,13 +58,17 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       if (corr.num_valid < 10) throw SolverError("neutral fit: the template found no scan surface within " +
                                                  std::to_string(co.max_distance_mm) + " mm (are the landmarks right?)");
       ScanToModel s2m;
-      if (o.scan_to_model) s2m = find_scan_to_model(X, template_mesh.F, scan.V, scan.N, scan_areas, scan_usable, co, o.threads);
+      if (o.scan_to_model) {
+        if (!model) model = std::make_unique<MeshSurface>(X, template_mesh.F);
+        else model->update_positions(X);
+        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, scan_usable, co, o.threads);
+      }
       std::vector<FieldData> data(1);
       data[0].base = &X0;
       data[0].correspondences = &corr;
       if (o.scan_to_model) data[0].scan_to_model = &s2m;
       data[0].points = landmarks;
-      const RowMatrix3d Dn = solver.solve(data, o.smoothness_schedule_mm[s], mu);
+      const RowMatrix3d Dn = solver.solve(data, o.smoothness_schedule_mm[s], mu, workspace);
       const double change = (Dn - D).rowwise().norm().maxCoeff();
       D = Dn;
       FitIteration fi;

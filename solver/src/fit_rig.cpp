@@ -4,6 +4,7 @@
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
+#include "superpose/mesh/topology.hpp"
 
 #include <algorithm>
 #include <atomic>
@@ -18,7 +19,7 @@ namespace superpose::solver {
 namespace {
 
 struct Context {
-  const Mesh& neutral;
+  const Mesh neutral;
   const RigFitOptions& o;
   const FieldSolver solver;
   std::vector<CaptureData>& captures;
@@ -29,8 +30,9 @@ struct Context {
   std::mutex progress_mutex;
   const FitProgress& progress;
 
-  Context(const Mesh& n, const RigFitOptions& opt, std::vector<CaptureData>& caps, Rig& r, const FitProgress& p)
-      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), rig(r), progress(p) {}
+  Context(const Mesh& n, const RigFitOptions& opt, std::vector<CaptureData>& caps, Rig& r, const FitProgress& p,
+          std::vector<std::unique_ptr<MeshSurface>> s)
+      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), surfaces(std::move(s)), rig(r), progress(p) {}
 
   void say(const std::string& s) {
     if (!progress) return;
@@ -38,10 +40,41 @@ struct Context {
     progress(s);
   }
 
-  void build_surface(size_t c) {
+  // Aligned scan points for the scan-to-model direction (subsampled), per capture.
+  struct ScanPoints {
+    RowMatrix3d P, N;
+    Eigen::VectorXd area;
+  };
+  std::vector<ScanPoints> points;
+  void build_points(size_t c) {
     Mesh m = captures[c].scan.mesh;
     transform_mesh(m, captures[c].pose);
-    surfaces[c] = std::make_unique<MeshSurface>(m.V, m.F);
+    compute_normals(m);
+    const Eigen::VectorXd a = vertex_areas(m.V, m.F);
+    const std::vector<bool> border = dilate(boundary_vertices(m.num_vertices(), m.F), m.F, 1);
+    const int stride = std::max(1, o.scan_to_model_stride);
+    std::vector<int> keep;
+    for (int i = 0; i < m.num_vertices(); i += 1)
+      if (!border[static_cast<size_t>(i)] && (i % stride) == 0) keep.push_back(i);
+    ScanPoints sp;
+    sp.P.resize(static_cast<Eigen::Index>(keep.size()), 3);
+    sp.N.resize(static_cast<Eigen::Index>(keep.size()), 3);
+    sp.area.resize(static_cast<Eigen::Index>(keep.size()));
+    for (size_t j = 0; j < keep.size(); ++j) {
+      sp.P.row(static_cast<Eigen::Index>(j)) = m.V.row(keep[j]);
+      sp.N.row(static_cast<Eigen::Index>(j)) = m.N.row(keep[j]);
+      sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride;
+    }
+    points[c] = std::move(sp);
+  }
+  void build_surface(size_t c) {
+    surfaces[c] = aligned_surface(captures[c]);
+    if (o.scan_to_model) build_points(c);
+  }
+  static std::unique_ptr<MeshSurface> aligned_surface(const CaptureData& cd) {
+    Mesh m = cd.scan.mesh;
+    transform_mesh(m, cd.pose);
+    return std::make_unique<MeshSurface>(m.V, m.F);
   }
 
   // The model of capture c with every field, or without corrective `skip_corrective`/muscle `skip_muscle`.
@@ -76,11 +109,19 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   for (size_t c : p.captures) rep.captures.push_back(ctx.captures[c].name);
   rep.stop = "max_iterations";
   std::vector<Correspondences> corr(p.captures.size());
+  std::vector<ScanToModel> s2m(p.captures.size());
+  FieldSolver::Workspace workspace;
+  std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
+  // Stiff phase: the smoothing length anneals while the correspondence distance stays wide
+  // (large motions must find their surface first); then the distance tightens.
+  int stiff = 0;
+  while (p.initial_smoothness * std::pow(0.7, stiff) > p.final_smoothness * 1.0001) ++stiff;
   for (int it = 0; it < o.max_iterations; ++it) {
     check_interrupt();
     const double smooth = std::max(p.final_smoothness, p.initial_smoothness * std::pow(0.7, it));
     CorrespondenceOptions co = o.correspondences;
-    co.max_distance_mm = std::max(o.final_max_distance_mm, p.initial_max_distance * std::pow(0.6, it));
+    co.max_distance_mm = it <= stiff ? p.initial_max_distance
+                                     : std::max(o.final_max_distance_mm, p.initial_max_distance * std::pow(0.5, it - stiff));
     std::vector<FieldData> data(p.captures.size());
     double wr2 = 0, wsum = 0;
     for (size_t j = 0; j < p.captures.size(); ++j) {
@@ -89,10 +130,17 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
       data[j].correspondences = &corr[j];
+      if (o.scan_to_model) {
+        const auto& sp = ctx.points[p.captures[j]];
+        if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
+        else model_surface[j]->update_positions(X);
+        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, {}, co, threads);
+        data[j].scan_to_model = &s2m[j];
+      }
       wr2 += corr[j].weighted_rms * corr[j].weighted_rms * corr[j].num_valid;
       wsum += corr[j].num_valid;
     }
-    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude);
+    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace);
     const double change = D.rows() ? (Dn - D).rowwise().norm().maxCoeff() : 0.0;
     D = Dn;
     rep.iterations = it + 1;
@@ -118,6 +166,70 @@ Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale) {
   return o;
 }
 
+double tukey_weight(double r, double c) {
+  const double u = r / c;
+  if (std::abs(u) >= 1) return 0.0;
+  return (1 - u * u) * (1 - u * u);
+}
+
+// Refines the fitted neutral with every capture (see RigFitOptions::refine_neutral).
+Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, const std::vector<CaptureData>& captures,
+                    const std::vector<std::unique_ptr<MeshSurface>>& surfaces, const RigFitOptions& o, std::vector<double>& history) {
+  const FieldSolver solver(neutral.V, neutral.F);
+  const int nv = neutral.num_vertices();
+  const VertexAdjacency adj = vertex_adjacency(nv, neutral.F);
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-6);
+  RowMatrix3d D = RowMatrix3d::Zero(nv, 3);
+  CorrespondenceOptions co = o.correspondences;
+  co.max_distance_mm = o.final_max_distance_mm;
+  std::vector<size_t> used;
+  for (size_t c = 0; c < captures.size(); ++c)
+    if (captures[c].use) used.push_back(c);
+  for (double window : o.neutral_window_schedule_mm) {
+    check_interrupt();
+    const RowMatrix3d X = neutral.V + D;
+    const RowMatrix3d NX = vertex_normals(X, neutral.F);
+    std::vector<Correspondences> corr(used.size() + 1);
+    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads);
+    parallel_for(static_cast<int>(used.size()), o.threads, [&](int j) {
+      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1);
+      // Coherent residual over a few rings: motion of the skin, not noise.
+      Eigen::VectorXd s = c.residual, cnt = (c.weight.array() > 0).cast<double>().matrix();
+      for (int ring = 0; ring < o.neutral_neighbourhood_rings; ++ring) {
+        Eigen::VectorXd s2 = s, c2 = cnt;
+        for (int v = 0; v < nv; ++v)
+          for (int k = adj.offsets[static_cast<size_t>(v)]; k < adj.offsets[static_cast<size_t>(v) + 1]; ++k) {
+            const int u = adj.neighbours[static_cast<size_t>(k)];
+            s2(v) += s(u);
+            c2(v) += cnt(u);
+          }
+        s = s2;
+        cnt = c2;
+      }
+      // Where the neutral scan has data it is the reference and a capture must agree with it
+      // closely; over the neutral's holes the window anneals so the captures' consensus wins.
+      for (int v = 0; v < nv; ++v) {
+        if (c.weight(v) <= 0) continue;
+        const double mean = cnt(v) > 0 ? s(v) / cnt(v) : c.residual(v);
+        const double win = corr[0].weight(v) > 0 ? o.neutral_window_schedule_mm.back() : window;
+        c.weight(v) *= tukey_weight(mean, win);
+      }
+      corr[static_cast<size_t>(j) + 1] = std::move(c);
+    });
+    std::vector<FieldData> data(corr.size());
+    for (size_t j = 0; j < corr.size(); ++j) {
+      data[j].base = &neutral.V;
+      data[j].correspondences = &corr[j];
+    }
+    D = solver.solve(data, o.neutral_smoothness_mm, mu);
+    history.push_back(corr[0].weighted_rms);
+  }
+  Mesh out = neutral;
+  out.V = neutral.V + D;
+  compute_normals(out);
+  return out;
+}
+
 std::string fmt_mm(double x) {
   char b[32];
   std::snprintf(b, sizeof b, "%.2f", x);
@@ -126,10 +238,20 @@ std::string fmt_mm(double x) {
 
 }  // namespace
 
-RigFitResult fit_rig(const Mesh& neutral, const Session& session, std::vector<CaptureData>& captures,
-                     const MarkerSet& neutral_markers, const RigFitOptions& o, const FitProgress& progress) {
+RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
+                     const RigFitOptions& o, const FitProgress& progress) {
   RigFitResult result;
   Rig& rig = result.rig;
+  const MarkerSet& neutral_markers = neutral_scan.markers;
+  const size_t nc = captures.size();
+  std::vector<std::unique_ptr<MeshSurface>> surfaces(nc);
+  parallel_for(static_cast<int>(nc), o.threads, [&](int c) { surfaces[static_cast<size_t>(c)] = Context::aligned_surface(captures[static_cast<size_t>(c)]); });
+  Mesh neutral = neutral_fit;
+  if (o.refine_neutral && nc > 0) {
+    const MeshSurface ns(neutral_scan.mesh.V, neutral_scan.mesh.F);
+    neutral = refine_neutral(neutral_fit, ns, captures, surfaces, o, result.neutral_history_mm);
+    if (progress) progress("[neutral] refined with every capture where it did not move");
+  }
   rig.neutral = neutral;
   rig.rule = session.rule;
   rig.units = to_string(session.units);
@@ -142,13 +264,13 @@ RigFitResult fit_rig(const Mesh& neutral, const Session& session, std::vector<Ca
     c.delta = RowMatrix3d::Zero(nv, 3);
     rig.correctives.push_back(std::move(c));
   }
-  Context ctx(neutral, o, captures, rig, progress);
+  Context ctx(neutral, o, captures, rig, progress, std::move(surfaces));
+  ctx.points.resize(nc);
+  if (o.scan_to_model)
+    parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_points(static_cast<size_t>(c)); });
   ctx.plan = rig.plan();
-  const size_t nc = captures.size();
-  ctx.surfaces.resize(nc);
   ctx.weights.resize(nc);
   for (size_t c = 0; c < nc; ++c) ctx.weights[c] = rig.weights(captures[c].activations);
-  parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_surface(static_cast<size_t>(c)); });
 
   const int ns = static_cast<int>(rig.shapes.size());
   // Which captures inform which muscle.

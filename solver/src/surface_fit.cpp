@@ -83,8 +83,13 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
 ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const RowMatrix3d& P, const RowMatrix3d& NP,
                                const Eigen::VectorXd& areas, const std::vector<bool>& usable, const CorrespondenceOptions& o,
                                int threads) {
+  return find_scan_to_model(MeshSurface(X, F), P, NP, areas, usable, o, threads);
+}
+
+ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, const RowMatrix3d& NP, const Eigen::VectorXd& areas,
+                               const std::vector<bool>& usable, const CorrespondenceOptions& o, int threads) {
   ScanToModel out;
-  const MeshSurface model(X, F);
+  const RowMatrix3i& F = model.faces();
   const int np = static_cast<int>(P.rows());
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<SurfaceHit> hits(static_cast<size_t>(np));
@@ -152,6 +157,12 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F) {
 
 RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm,
                                const Eigen::VectorXd& magnitude) const {
+  Workspace w;
+  return solve(data, smoothness_length_mm, magnitude, w);
+}
+
+RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                               Workspace& ws) const {
   const int nv = num_vertices();
   const double lambda = std::pow(smoothness_length_mm, 4);
   Eigen::VectorXd diag = Eigen::VectorXd::Zero(nv);
@@ -199,8 +210,12 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
       for (int j = 0; j < 3; ++j)
         for (int k = 0; k < 3; ++k) A.coeffRef(c.v[j], c.v[k]) += a2 * c.weight * c.b[j] * c.b[k];
   }
-  Eigen::SimplicialLLT<SparseMatrix> llt;
-  llt.compute(A);
+  Eigen::SimplicialLLT<SparseMatrix>& llt = ws.llt;
+  if (!ws.analysed) {
+    llt.analyzePattern(A);
+    ws.analysed = true;
+  }
+  llt.factorize(A);
   if (llt.info() != Eigen::Success)
     throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
   const Eigen::MatrixXd D = llt.solve(rhs);

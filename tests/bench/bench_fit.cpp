@@ -40,15 +40,25 @@ int main(int argc, char** argv) {
   io::SessionData d = io::load_session(s);
   const double t_read = t.seconds();
   t.reset();
-  // The unavoidable work: one k-d tree per scan and 20 nearest-neighbour passes of the template.
-  {
+  // The unavoidable work: one k-d tree per scan and 20 nearest-neighbour passes of the template
+  // (placed on each scan by its markers, so the queries are where the fit makes them).
+  if (get("unavoidable", 1) != 0) {
     std::vector<double> sinks(d.scans.size(), 0.0);
     parallel_for(static_cast<int>(d.scans.size()), 0, [&](int i) {
-      const KdTree tree(d.scans[static_cast<size_t>(i)].mesh.V);
+      const Scan& sc = d.scans[static_cast<size_t>(i)];
+      const KdTree tree(sc.mesh.V);
+      std::vector<Eigen::Vector3d> a, b;
+      for (const auto& [name, vi] : d.template_markers) {
+        const auto it = sc.markers.find(name);
+        if (it == sc.markers.end()) continue;
+        a.push_back(d.template_mesh.V.row(vi).transpose());
+        b.push_back(it->second);
+      }
+      const RowMatrix3d Q = solver::umeyama(a, b, std::vector<double>(a.size(), 1.0), true).apply(d.template_mesh.V);
       std::vector<int> idx;
       std::vector<double> d2;
       for (int pass = 0; pass < 20; ++pass) {
-        tree.nearest_all(d.template_mesh.V, idx, d2, 1);
+        tree.nearest_all(Q, idx, d2, 1);
         sinks[static_cast<size_t>(i)] += d2[0];
       }
     });
@@ -139,14 +149,38 @@ int main(int argc, char** argv) {
   ro.refine_combination_poses = get("pose", 1) != 0;
   ro.refine_single_poses = get("single_pose", 0) != 0;
   ro.joint_refinement = get("joint", 0) != 0;
+  ro.scan_to_model = get("rs2m", 1) != 0;
+  ro.scan_to_model_stride = static_cast<int>(get("stride", ro.scan_to_model_stride));
+  ro.final_max_distance_mm = get("final_maxd", ro.final_max_distance_mm);
+  ro.max_iterations = static_cast<int>(get("iters", ro.max_iterations));
+  ro.refine_neutral = get("refine_neutral", 1) != 0;
+  ro.neutral_smoothness_mm = get("neutral_refine_mm", ro.neutral_smoothness_mm);
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
   if (stage == "muscles") ro.corrective_sweeps = 0;
+  if (stage == "refine") ro.max_iterations = 0;
   Session s2 = d.session;
+  if (set.count("only")) {  // fit a single capture's muscle (index into scans) for quick experiments
+    const size_t k = static_cast<size_t>(get("only", 0));
+    std::vector<solver::CaptureData> one;
+    one.push_back(caps[k]);
+    caps.swap(one);
+  }
   if (stage == "muscles") s2.correctives.clear();
   t.reset();
-  const auto fr = solver::fit_rig(nf.neutral, s2, caps, d.neutral.markers, ro, [](const std::string& m) { std::fprintf(stderr, "%s\n", m.c_str()); });
+  const auto fr = solver::fit_rig(nf.neutral, d.neutral, s2, caps, ro, [](const std::string& m) { std::fprintf(stderr, "%s\n", m.c_str()); });
   const double t_rig = t.seconds();
+  {
+    const MeshSurface gs(gN.V, gN.F);
+    if (FILE* f = std::fopen("/tmp/neutral_diag_refined.txt", "w")) {
+      for (int v = 0; v < fr.rig.neutral.num_vertices(); ++v)
+        std::fprintf(f, "%d %g 1\n", v, std::sqrt(gs.closest(fr.rig.neutral.V.row(v).transpose()).squared_distance));
+      std::fclose(f);
+    }
+  }
+  std::printf("refined neutral surface rms vs gt %.4f mm (history", surf_rms(fr.rig.neutral.V, gN.V));
+  for (double h : fr.neutral_history_mm) std::printf(" %.4f", h);
+  std::printf(")\n");
   double sum = 0;
   for (const auto& sh : fr.rig.shapes) {
     const Mesh g = io::read_obj(ds + "/gt/shapes/" + sh.name + ".obj");
@@ -161,6 +195,31 @@ int main(int argc, char** argv) {
     const Mesh g = io::read_obj(ds + "/gt/correctives/" + c.name() + ".obj");
     std::printf("  corrective %-40s err %.4f gt %.4f  it %d %s\n", c.name().c_str(), vrms(c.delta - (g.V - gN.V)), vrms(g.V - gN.V),
                 fr.correctives[k].iterations, fr.correctives[k].stop.c_str());
+  }
+  for (size_t ci = 0; ci < caps.size(); ++ci) {
+    const auto& cd = caps[ci];
+    const Mesh gsurf = io::read_obj(ds + "/gt/surfaces/" + cd.name + ".obj");
+    const RowMatrix3d X = evaluate(fr.rig, cd.activations);
+    Mesh aligned = cd.scan.mesh;
+    transform_mesh(aligned, cd.pose);
+    const MeshSurface scan_surf(aligned.V, aligned.F), gs(gsurf.V, gsurf.F);
+    solver::CorrespondenceOptions co;
+    co.max_distance_mm = 3.0;
+    const auto cc = solver::find_correspondences(X, vertex_normals(X, gN.F), scan_surf, {}, co, 0);
+    double s2v = 0, s2i = 0;
+    int nvld = 0, ninv = 0;
+    std::vector<double> ev(static_cast<size_t>(X.rows()), 0.0);
+    for (int v = 0; v < X.rows(); ++v) ev[static_cast<size_t>(v)] = std::sqrt(gs.closest(X.row(v).transpose()).squared_distance);
+    for (int v : region) {
+      const double e = ev[static_cast<size_t>(v)] * ev[static_cast<size_t>(v)];
+      if (cc.weight(v) > 0) { s2v += e; ++nvld; } else { s2i += e; ++ninv; }
+    }
+    std::printf("  capture %-40s rig->gt: with data %d rms %.4f, without %d rms %.4f, all %.4f\n", cd.name.c_str(), nvld,
+                std::sqrt(s2v / std::max(1, nvld)), ninv, std::sqrt(s2i / std::max(1, ninv)), std::sqrt((s2v + s2i) / std::max(1, nvld + ninv)));
+    if (FILE* f = std::fopen(("/tmp/capdiag_" + cd.name + ".txt").c_str(), "w")) {
+      for (int v = 0; v < X.rows(); ++v) std::fprintf(f, "%d %g %g\n", v, ev[static_cast<size_t>(v)], cc.weight(v));
+      std::fclose(f);
+    }
   }
   for (const auto& c : fr.captures) std::printf("  capture %-40s pure %.4f corrected %.4f pose %.4f\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, c.pose_change_mm);
   std::printf("time: read %.2f, align %.2f, neutral %.2f, rig %.2f, total %.2f s; unavoidable %.2f s; ratio (align+neutral+rig)/unavoidable %.2f\n",

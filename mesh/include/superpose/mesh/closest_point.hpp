@@ -29,6 +29,10 @@ class MeshSurface {
   MeshSurface() = default;
   MeshSurface(const RowMatrix3d& V, const RowMatrix3i& F);
 
+  // New positions for the same faces (a deforming model): normals and the hierarchy's boxes are
+  // refitted, the topology (borders, tree structure) is kept. Cheaper than rebuilding.
+  void update_positions(const RowMatrix3d& V);
+
   // Closest point on the mesh to p; when max_distance > 0, faces farther than it are skipped and
   // an invalid hit is returned if none is within it.
   SurfaceHit closest(const Eigen::Vector3d& p, double max_distance = -1.0) const;
@@ -60,6 +64,7 @@ class MeshSurface {
     int begin = 0, end = 0;     // leaf range in order_
   };
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
+  void refit(int node);
 
   RowMatrix3d V_;
   RowMatrix3i F_;

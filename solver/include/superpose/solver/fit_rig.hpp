@@ -25,7 +25,17 @@ struct CaptureData {
 
 struct RigFitOptions {
   CorrespondenceOptions correspondences;
-  int max_iterations = 12;               // ICP outer iterations per field
+  // Neutral refinement from every capture: where a capture did not move, its scan is another view
+  // of the neutral (holes of the neutral scan filled, noise averaged). A capture's data counts at
+  // a vertex only while its neighbourhood-mean residual stays inside an annealed window (skin that
+  // moved in that capture drops out). The neutral scan itself always counts.
+  bool refine_neutral = true;
+  std::vector<double> neutral_window_schedule_mm = {0.3, 0.2, 0.2, 0.2};
+  double neutral_smoothness_mm = 0.8;
+  int neutral_neighbourhood_rings = 2;
+  bool scan_to_model = true;             // also pull the model by the scan's points (both directions)
+  int scan_to_model_stride = 2;          // every n-th scan vertex is used for that
+  int max_iterations = 10;               // ICP outer iterations per field
   int min_iterations = 4;
   double initial_max_distance_mm = 20.0; // correspondence distance anneals to the final value
   double final_max_distance_mm = 3.0;
@@ -76,6 +86,7 @@ struct InterferenceSuggestion {
 
 struct RigFitResult {
   Rig rig;
+  std::vector<double> neutral_history_mm;  // weighted RMS per neutral-refinement iteration
   std::vector<FieldReport> muscles;
   std::vector<FieldReport> correctives;
   std::vector<CaptureResidual> captures;
@@ -87,7 +98,9 @@ using FitProgress = std::function<void(const std::string&)>;
 
 // Fits the rig. `captures` poses are updated in place when pose refinement is on.
 // `neutral_markers` are the neutral scan's markers (neutral frame), used by the pose refinement.
-RigFitResult fit_rig(const Mesh& neutral, const Session& session, std::vector<CaptureData>& captures,
-                     const MarkerSet& neutral_markers, const RigFitOptions& options = {}, const FitProgress& progress = {});
+// `neutral` is the template fitted to the neutral scan (fit_neutral); `neutral_scan` the scan
+// itself with its markers (neutral frame), used by the neutral and pose refinements.
+RigFitResult fit_rig(const Mesh& neutral, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
+                     const RigFitOptions& options = {}, const FitProgress& progress = {});
 
 }  // namespace superpose::solver

@@ -65,6 +65,10 @@ struct ScanToModel {
 ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const RowMatrix3d& scan_points,
                                const RowMatrix3d& scan_normals, const Eigen::VectorXd& scan_areas,
                                const std::vector<bool>& usable, const CorrespondenceOptions& options, int threads = 0);
+// The same against a prepared model surface (positions already updated to the model's).
+ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
+                               const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
+                               const CorrespondenceOptions& options, int threads = 0);
 
 // A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
 struct PointConstraint {
@@ -95,6 +99,15 @@ class FieldSolver {
   // over which the field is smoothed); magnitude holds mu_i per vertex (or one value for all).
   // Thread-safe for concurrent calls (each call factorises its own matrix).
   RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
+
+  // A factorisation whose ordering is computed once and reused by later solves of one field
+  // (the matrix pattern never changes). Not shared between threads.
+  struct Workspace {
+    Eigen::SimplicialLLT<SparseMatrix> llt;
+    bool analysed = false;
+  };
+  RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                    Workspace& workspace) const;
 
   // The regulariser's value for a field: lambda D^T K D + sum mu_i m_i |D_i|^2.
   double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
