@@ -5,6 +5,7 @@ add_library(superpose_io
   src/mesh_io.cpp
   src/rig_io.cpp
   src/session_io.cpp
+  src/session_init.cpp
   src/render.cpp
   src/report.cpp
   src/export_common.cpp
