@@ -25,6 +25,14 @@ superpose_test(test_validate_cli apps/test_validate_cli.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 superpose_test(test_export io/test_export.cpp io/export_test_util.cpp)
 
+# The rig viewer end to end (tests/apps/test_viewer.mjs): view_fixture writes the ict-demo
+# ground-truth rig, `superpose view --port 0` serves it, Playwright drives Debian's chromium.
+add_executable(view_fixture apps/view_fixture.cpp io/export_test_util.cpp)
+target_link_libraries(view_fixture PRIVATE superpose_test_support superpose::io superpose::mesh superpose::warnings)
+add_test(NAME viewer_e2e COMMAND node ${CMAKE_CURRENT_SOURCE_DIR}/apps/test_viewer.mjs
+         $<TARGET_FILE:superpose> $<TARGET_FILE:view_fixture> ${CMAKE_CURRENT_BINARY_DIR}/viewer_e2e)
+set_tests_properties(viewer_e2e PROPERTIES TIMEOUT 180 SKIP_RETURN_CODE 77)
+
 # Benchmarks: programs that print time and peak memory on a dataset (not run by ctest).
 function(superpose_bench name)
   add_executable(${name} bench/${name}.cpp)

@@ -1,0 +1,293 @@
+// superpose view RIG_DIR [--session SESSION] [--port N] [--out DIR]
+//
+// Builds the viewer folder (the page assets installed next to the binary, rig.glb from the glTF
+// exporter, rig.json, viewer.json naming the capture presets and any per-capture scan overlay or
+// residual file) and either writes it to --out DIR or serves it on 127.0.0.1:PORT until Ctrl-C with
+// a small GET-only HTTP server (docs/viewer.md).
+#include "commands.hpp"
+
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/export_gltf.hpp"
+#include "superpose/io/json_util.hpp"
+#include "superpose/io/rig_io.hpp"
+#include "superpose/io/session_io.hpp"
+#include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/parallel.hpp"
+
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <poll.h>
+#include <sys/socket.h>
+#include <sys/time.h>
+#include <unistd.h>
+
+#include <cctype>
+#include <cerrno>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <sstream>
+
+using nlohmann::json;
+namespace fs = std::filesystem;
+
+namespace superpose::app {
+namespace {
+
+constexpr int kDefaultPort = 8173;
+const char* const kAssets[] = {"index.html", "viewer.css", "viewer.js"};
+
+// The built page: $SUPERPOSE_VIEWER_DIR, else <dir of the executable>/viewer (CMake copies
+// apps/viewer/dist there), else apps/viewer/dist of the source tree the binary was built from.
+std::string viewer_assets_dir() {
+  std::vector<std::string> tried;
+  auto ok = [](const fs::path& d) { return fs::is_regular_file(d / "index.html") && fs::is_regular_file(d / "viewer.js"); };
+  if (const char* env = std::getenv("SUPERPOSE_VIEWER_DIR")) {
+    if (ok(env)) return env;
+    tried.push_back(std::string(env) + " ($SUPERPOSE_VIEWER_DIR)");
+  }
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec) {
+    const fs::path d = exe.parent_path() / "viewer";
+    if (ok(d)) return d.string();
+    tried.push_back(d.string());
+  }
+#ifdef SUPERPOSE_VIEWER_SOURCE_DIST
+  if (ok(SUPERPOSE_VIEWER_SOURCE_DIST)) return SUPERPOSE_VIEWER_SOURCE_DIST;
+  tried.push_back(SUPERPOSE_VIEWER_SOURCE_DIST);
+#endif
+  std::string list;
+  for (const auto& t : tried) list += (list.empty() ? "" : ", ") + t;
+  throw IoError("viewer assets (index.html, viewer.js) not found in " + list +
+                ": build the page with scripts/setup.sh (npm ci && npm run build in apps/viewer), then re-run cmake/ninja "
+                "so they are copied next to the superpose binary, or set SUPERPOSE_VIEWER_DIR");
+}
+
+void copy_file(const std::string& from, const std::string& to) {
+  std::ifstream in(from, std::ios::binary);
+  if (!in) throw IoError(from + ": cannot be read");
+  io::write_file_atomic(to, [&](std::ostream& out) { out << in.rdbuf(); });
+}
+
+// Writes the viewer folder into `dir`. Returns the number of capture presets.
+size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, const std::string& session_path,
+                           const Console& con) {
+  const std::string assets = viewer_assets_dir();
+  for (const char* f : kAssets) copy_file(assets + "/" + f, dir + "/" + f);
+  json rig_json;
+  const Rig rig = io::read_rig(rig_dir, &rig_json);
+  con.progress("[view] " + rig_dir + ": " + std::to_string(rig.shapes.size()) + " muscle actions, " +
+               std::to_string(rig.correctives.size()) + " correctives, rule " + to_string(rig.rule));
+  io::write_gltf(dir + "/rig.glb", rig);
+  json extra = json::object();
+  const json base = io::rig_to_json(rig);
+  for (const auto& [k, v] : rig_json.items())
+    if (!base.contains(k)) extra[k] = v;  // provenance, residuals of the fit
+  io::write_json(dir + "/rig.json", io::rig_to_json(rig, extra));
+
+  json captures = json::array();
+  if (!session_path.empty()) {
+    const Session s = io::read_session(session_path);
+    for (const auto& sc : s.scans) {
+      json c{{"name", sc.name}, {"activations", json::object()}};
+      for (const auto& [name, w] : sc.activations) {
+        if (rig.shape_index(name) < 0)
+          throw InvalidInputError(session_path + ": capture '" + sc.name + "': activation '" + name +
+                                  "' is not a muscle action of the rig in " + rig_dir);
+        c["activations"][name] = w;
+      }
+      // Optional per-capture files of the rig folder: the aligned scan (fit --write-aligned) and
+      // per-vertex residual distances ({"distances_mm": [...]} per rig vertex).
+      const std::string scan = rig_dir + "/aligned/" + sc.name + ".ply";
+      const std::string residual = rig_dir + "/residuals/" + sc.name + ".json";
+      if (fs::is_regular_file(scan) || fs::is_regular_file(residual)) io::make_directories(dir + "/captures");
+      if (fs::is_regular_file(scan)) {
+        copy_file(scan, dir + "/captures/" + sc.name + ".ply");
+        c["scan"] = "captures/" + sc.name + ".ply";
+      }
+      if (fs::is_regular_file(residual)) {
+        copy_file(residual, dir + "/captures/" + sc.name + ".residual.json");
+        c["residual"] = "captures/" + sc.name + ".residual.json";
+      }
+      captures.push_back(c);
+    }
+  }
+  io::write_json(dir + "/viewer.json", json{{"schema", "superpose.viewer/1"}, {"glb", "rig.glb"}, {"rig", "rig.json"},
+                                            {"captures", captures}});
+  return captures.size();
+}
+
+// --- the HTTP server ----------------------------------------------------------------------------
+
+std::string content_type(const std::string& path) {
+  static const std::pair<const char*, const char*> types[] = {
+      {".html", "text/html; charset=utf-8"}, {".js", "text/javascript; charset=utf-8"},
+      {".css", "text/css; charset=utf-8"},   {".json", "application/json"},
+      {".glb", "model/gltf-binary"},         {".png", "image/png"},
+      {".txt", "text/plain; charset=utf-8"}, {".ply", "application/octet-stream"}};
+  for (const auto& [ext, type] : types) {
+    const size_t n = std::strlen(ext);
+    if (path.size() >= n && path.compare(path.size() - n, n, ext) == 0) return type;
+  }
+  return "application/octet-stream";
+}
+
+// Percent-decodes a URL path; false on a malformed escape or a NUL byte.
+bool url_decode(const std::string& in, std::string* out) {
+  out->clear();
+  for (size_t i = 0; i < in.size(); ++i) {
+    if (in[i] != '%') {
+      out->push_back(in[i]);
+      continue;
+    }
+    if (i + 2 >= in.size() || !std::isxdigit(static_cast<unsigned char>(in[i + 1])) ||
+        !std::isxdigit(static_cast<unsigned char>(in[i + 2])))
+      return false;
+    const char c = static_cast<char>(std::stoi(in.substr(i + 1, 2), nullptr, 16));
+    if (c == '\0') return false;
+    out->push_back(c);
+    i += 2;
+  }
+  return true;
+}
+
+// The file under `root` a request path names, or "" when it is not allowed (no "..", no "\",
+// no hidden names, must start with "/").
+std::string resolve(const std::string& root, const std::string& target) {
+  std::string path = target.substr(0, target.find_first_of("?#"));
+  std::string decoded;
+  if (path.empty() || path[0] != '/' || !url_decode(path, &decoded)) return "";
+  if (decoded.find('\\') != std::string::npos) return "";
+  std::stringstream ss(decoded);
+  std::string seg, rel;
+  while (std::getline(ss, seg, '/')) {
+    if (seg.empty()) continue;
+    if (seg == "." || seg == ".." || seg[0] == '.') return "";
+    rel += "/" + seg;
+  }
+  if (rel.empty()) rel = "/index.html";
+  return root + rel;
+}
+
+void send_all(int fd, const std::string& data) {
+  size_t sent = 0;
+  while (sent < data.size()) {
+    const ssize_t n = ::send(fd, data.data() + sent, data.size() - sent, MSG_NOSIGNAL);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) return;  // the client went away
+    sent += static_cast<size_t>(n);
+  }
+}
+
+void respond(int fd, int code, const std::string& reason, const std::string& type, const std::string& body,
+             bool head_only = false) {
+  std::string h = "HTTP/1.1 " + std::to_string(code) + " " + reason + "\r\nContent-Type: " + type +
+                  "\r\nContent-Length: " + std::to_string(body.size()) +
+                  "\r\nCache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\nConnection: close\r\n";
+  if (code == 405) h += "Allow: GET\r\n";
+  send_all(fd, h + "\r\n" + (head_only ? std::string() : body));
+}
+
+void handle(int fd, const std::string& root) {
+  std::string req;
+  char buf[4096];
+  while (req.find("\r\n\r\n") == std::string::npos && req.size() < 16384) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 5000) <= 0) return;  // a client that sends nothing is dropped
+    const ssize_t n = ::recv(fd, buf, sizeof buf, 0);
+    if (n <= 0) return;
+    req.append(buf, static_cast<size_t>(n));
+  }
+  const std::string line = req.substr(0, req.find("\r\n"));
+  std::istringstream ls(line);
+  std::string method, target, version;
+  ls >> method >> target >> version;
+  if (version.rfind("HTTP/1.", 0) != 0) return respond(fd, 400, "Bad Request", "text/plain", "bad request\n");
+  if (method != "GET") return respond(fd, 405, "Method Not Allowed", "text/plain", "only GET\n");
+  const std::string file = resolve(root, target);
+  std::error_code ec;
+  if (file.empty()) return respond(fd, 403, "Forbidden", "text/plain", "forbidden\n");
+  if (!fs::is_regular_file(file, ec)) return respond(fd, 404, "Not Found", "text/plain", "not found\n");
+  std::ifstream in(file, std::ios::binary);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  respond(fd, 200, "OK", content_type(file), ss.str());
+}
+
+// Serves `root` on 127.0.0.1:port until interrupt_flag() is set. Port 0 takes a free port.
+void serve(const std::string& root, int port, const Console& con) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  if (fd < 0) throw IoError(std::string("view: socket(): ") + std::strerror(errno));
+  const int one = 1;
+  ::setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &one, sizeof one);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr) != 0 || ::listen(fd, 16) != 0) {
+    const std::string why = std::strerror(errno);
+    ::close(fd);
+    throw IoError("view: cannot listen on 127.0.0.1:" + std::to_string(port) + ": " + why +
+                  " (another program on that port? choose one with --port N, 0 for any free port)");
+  }
+  socklen_t len = sizeof addr;
+  ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
+  std::cout << "serving http://127.0.0.1:" << ntohs(addr.sin_port) << "/ (Ctrl-C to stop)" << std::endl;
+  con.progress("[view] serving " + root);
+  while (!interrupt_flag().load()) {
+    pollfd p{fd, POLLIN, 0};
+    if (::poll(&p, 1, 250) <= 0) continue;
+    const int c = ::accept(fd, nullptr, nullptr);
+    if (c < 0) continue;
+    // One connection at a time: a client that stops reading is dropped after 10 s instead of
+    // blocking the server.
+    timeval tv{10, 0};
+    ::setsockopt(c, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
+    handle(c, root);
+    ::close(c);
+  }
+  ::close(fd);
+}
+
+}  // namespace
+
+int cmd_view(int argc, char** argv, const Console& con) {
+  const Args a = parse_args(argc, argv, {"session", "port", "out"}, {});
+  if (a.positional.size() != 1) throw UsageError("view takes one RIG_DIR (a folder written by fit)");
+  const int port = a.get_int("port", kDefaultPort);
+  if (port < 0 || port > 65535) throw UsageError("--port: " + std::to_string(port) + " (expected 0..65535)");
+  if (a.has("out") && a.has("port")) throw UsageError("view: --out DIR writes the folder and serves nothing; drop --port");
+  const auto t0 = std::chrono::steady_clock::now();
+  const std::string session = a.get("session");
+  if (a.has("out")) {
+    io::StagedDirectory staged(a.get("out"));
+    const size_t n = write_viewer_folder(staged.path(), a.positional[0], session, con);
+    staged.commit();
+    char line[64];
+    std::snprintf(line, sizeof line, "%.2f s", std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    con.progress("[view] wrote " + a.get("out") + " (" + std::to_string(n) + " capture presets) in " + line +
+                 "; open index.html through any static HTTP server (browsers block fetch() from file://)");
+    return kOk;
+  }
+  char tmpl[] = "/tmp/superpose-view-XXXXXX";
+  if (!::mkdtemp(tmpl)) throw IoError(std::string("view: cannot create a folder in /tmp: ") + std::strerror(errno));
+  const std::string dir = tmpl;
+  struct Cleanup {
+    std::string d;
+    ~Cleanup() {
+      std::error_code ec;
+      fs::remove_all(d, ec);
+    }
+  } cleanup{dir};
+  write_viewer_folder(dir, a.positional[0], session, con);
+  serve(dir, port, con);
+  con.progress("[view] stopped");
+  return kOk;
+}
+
+}  // namespace superpose::app

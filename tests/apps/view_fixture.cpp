@@ -1,0 +1,85 @@
+// Test fixture of tests/apps/test_viewer.mjs: writes the ict-demo ground-truth rig as a rig folder
+// (io::write_rig_files) plus, for one capture, an "aligned scan" (the ground-truth rig evaluated
+// at that capture, as a point PLY) and a residual file (per-vertex distance in mm of that
+// evaluation from the neutral), and expected.json: weight sets with superpose's own corrective
+// activations (ActivationPlan::activations) and evaluated vertices (evaluate) to compare the page with.
+//
+//   view_fixture OUT_DIR
+#include "io/export_test_util.hpp"
+
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/json_util.hpp"
+#include "superpose/io/mesh_io.hpp"
+#include "superpose/io/rig_io.hpp"
+#include "superpose/io/session_io.hpp"
+
+#include <cstdio>
+#include <exception>
+#include <random>
+#include <stdexcept>
+
+using nlohmann::json;
+using namespace superpose;
+
+int main(int argc, char** argv) {
+  if (argc != 2) {
+    std::fprintf(stderr, "usage: view_fixture OUT_DIR\n");
+    return 2;
+  }
+  try {
+    const std::string out = argv[1];
+    const Rig& rig = test::demo_gt_rig();
+    io::write_rig_files(out + "/rig", rig);
+    const ActivationPlan plan = rig.plan();
+
+    // The overlay capture: the first one with two members (a corrective is active).
+    const Session session = io::read_session(std::string(SUPERPOSE_DATASETS) + "/ict-demo/session.json");
+    std::string capture;
+    Activations capture_w;
+    for (const auto& sc : session.scans) {
+      if (sc.activations.size() >= 2) {
+        capture = sc.name;
+        capture_w = sc.activations;
+        break;
+      }
+    }
+    if (capture.empty()) throw std::runtime_error("session.json: no capture with two activations");
+    const RowMatrix3d x = evaluate(rig, capture_w);
+    Mesh scan;
+    scan.V = x;  // points only: the page shows a point overlay
+    io::make_directories(out + "/rig/aligned");
+    io::write_ply(out + "/rig/aligned/" + capture + ".ply", scan);
+    json dist = json::array();
+    for (Eigen::Index i = 0; i < x.rows(); ++i) dist.push_back((x.row(i) - rig.neutral.V.row(i)).norm());
+    io::make_directories(out + "/rig/residuals");
+    io::write_json(out + "/rig/residuals/" + capture + ".json", json{{"distances_mm", dist}});
+
+    // Weight sets: fractional random weights (every corrective has a non-trivial activation).
+    std::mt19937 gen(7);
+    std::uniform_real_distribution<double> u(0.05, 0.95);
+    json cases = json::array();
+    const int probe[] = {0, 1000, 4000, static_cast<int>(rig.neutral.V.rows()) - 1};
+    for (int k = 0; k < 4; ++k) {
+      Eigen::VectorXd w(static_cast<Eigen::Index>(rig.shapes.size()));
+      json wj = json::object();
+      for (size_t s = 0; s < rig.shapes.size(); ++s) {
+        w[static_cast<Eigen::Index>(s)] = u(gen);
+        wj[rig.shapes[s].name] = w[static_cast<Eigen::Index>(s)];
+      }
+      const Eigen::VectorXd a = plan.activations(w);
+      json aj = json::object();
+      for (size_t c = 0; c < rig.correctives.size(); ++c) aj[rig.correctives[c].name()] = a[static_cast<Eigen::Index>(c)];
+      const RowMatrix3d xe = evaluate(rig, plan, w);
+      json vj = json::object();
+      for (int i : probe) vj[std::to_string(i)] = {xe(i, 0), xe(i, 1), xe(i, 2)};
+      cases.push_back({{"weights", wj}, {"activations", aj}, {"vertices_mm", vj}});
+    }
+    io::write_json(out + "/expected.json",
+                   json{{"capture", capture}, {"units", rig.units}, {"rule", to_string(rig.rule)}, {"cases", cases}});
+    std::printf("%s\n", capture.c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "view_fixture: %s\n", e.what());
+    return 1;
+  }
+}
