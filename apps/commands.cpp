@@ -8,7 +8,11 @@
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/topology.hpp"
+#include "superpose/io/export_blender.hpp"
+#include "superpose/io/export_gltf.hpp"
+#include "superpose/io/export_maya.hpp"
 #include "superpose/io/rig_io.hpp"
+#include "validate_report.hpp"
 #include "superpose/solver/align.hpp"
 #include "superpose/solver/fit_neutral.hpp"
 #include "superpose/solver/fit_rig.hpp"
@@ -209,8 +213,21 @@ int cmd_align(int argc, char** argv, const Console& con) {
 
 // ---------------------------------------------------------------------------------------- fit
 int cmd_fit(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "threads"}, {"write-aligned", "no-pose-refinement"});
+  const Args a = parse_args(argc, argv, {"out", "threads", "export", "max-rms", "max-p95"},
+                            {"write-aligned", "no-pose-refinement", "no-report"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION");
+  std::vector<std::string> exports;
+  {
+    std::string list = a.get("export", "glb");
+    std::stringstream ss(list);
+    std::string item;
+    while (std::getline(ss, item, ','))
+      if (!item.empty()) {
+        if (item != "glb" && item != "maya" && item != "blender" && item != "none")
+          throw UsageError("--export: unknown format '" + item + "' (expected a comma list of glb, maya, blender, or none)");
+        if (item != "none") exports.push_back(item);
+      }
+  }
   if (!a.has("out")) throw UsageError("fit needs -o OUT");
   const int threads = a.get_int("threads", 0);
   const auto t0 = std::chrono::steady_clock::now();
@@ -242,7 +259,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     solver::CaptureData c;
     c.name = d.scans[i].name;
     c.activations = d.scans[i].activations;
-    c.scan = std::move(d.scans[i]);
+    c.scan = d.scans[i];
     c.pose = alignment[i].scan_to_neutral;
     caps.push_back(std::move(c));
   }
@@ -291,6 +308,32 @@ int cmd_fit(int argc, char** argv, const Console& con) {
       io::write_ply(out.path() + "/aligned/" + c.name + ".ply", m);
     }
   }
+  // 6. Validation and the report, on the fit's own poses.
+  std::vector<solver::ThresholdViolation> violations;
+  if (!a.flag("no-report")) {
+    std::vector<solver::AlignmentResult> poses = alignment;
+    for (size_t i = 0; i < poses.size(); ++i) poses[i].scan_to_neutral = caps[i].pose;
+    solver::ValidateOptions vo;
+    vo.threads = threads;
+    const solver::ValidationResult vr = solver::validate(fr.rig, d.scans, d.neutral, d.template_markers, vo, poses);
+    ReportSettings st;
+    st.session_path = d.session.file;
+    st.rig_path = out.final_path();
+    st.threads = threads;
+    st.thresholds.max_rms_mm = a.get_double("max-rms", 0.0);
+    st.thresholds.max_p95_mm = a.get_double("max-p95", 0.0);
+    for (const auto& sg : fr.suggestions) st.interference_suggestions.push_back(sg.text);
+    io::make_directories(out.path() + "/report");
+    violations = write_validation_report(out.path() + "/report", d, fr.rig, vr, st);
+    con.progress("[validate] report written at " + fmt("%.1f", elapsed()) + " s");
+  }
+  // 7. Exports for DCC tools.
+  if (!exports.empty()) io::make_directories(out.path() + "/export");
+  for (const auto& e : exports) {
+    if (e == "glb") io::write_gltf(out.path() + "/export/rig.glb", fr.rig);
+    if (e == "maya") io::write_maya_script(out.path() + "/export/rig_maya.py", fr.rig);
+    if (e == "blender") io::write_blender_script(out.path() + "/export/rig_blender.py", fr.rig);
+  }
   out.commit();
   // Summary.
   std::ostringstream o;
@@ -304,8 +347,9 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   }
   for (const auto& s : fr.suggestions) o << "suggestion: " << s.text << "\n";
   o << "rig written to " << out.final_path() << " in " << fmt("%.1f", elapsed()) << " s\n";
+  for (const auto& v : violations) o << "over threshold: " << v.capture << " (" << v.reason << ")\n";
   std::cout << o.str();
-  return kOk;
+  return violations.empty() ? kOk : kThreshold;
 }
 
 }  // namespace superpose::app

@@ -1,6 +1,9 @@
 #include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/geometry.hpp"
 #include "superpose/solver/align.hpp"
 #include "support/fixtures.hpp"
+
+#include <functional>
 
 #include <gtest/gtest.h>
 
@@ -25,4 +28,138 @@ TEST(Umeyama, CollinearAndTooFewPointsAreErrors) {
   std::vector<Eigen::Vector3d> a = {{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}, b = a;
   EXPECT_THROW(solver::umeyama(a, b, {1, 1, 1}, false, "scan 'x'"), InvalidInputError);
   EXPECT_THROW(solver::umeyama({{0, 0, 0}, {1, 0, 0}}, {{0, 0, 0}, {1, 0, 0}}, {1, 1}, false), InvalidInputError);
+}
+
+namespace {
+// A head-like scan with physical markers on the rigid cap.
+struct Fixture {
+  Scan neutral;
+  Scan moved;
+  RigidTransform truth;  // moved-scan frame -> neutral frame
+};
+MarkerSet cap_markers(const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& f) {
+  MarkerSet m;
+  const std::pair<const char*, Eigen::Vector2d> at[] = {{"mk_scalp_C", {0.15, 0.3}}, {"mk_temple_L", {1.1, 0.4}},
+                                                        {"mk_temple_R", {1.1, 2.8}}, {"mk_forehead_C", {0.9, 1.5}},
+                                                        {"mk_nose_bridge", {1.45, 1.6}}};
+  for (const auto& [name, tp] : at) m[name] = f(test::head_surface_point(tp.x(), tp.y()));
+  return m;
+}
+Fixture make_fixture(unsigned seed, double noise, bool expression, double hole_radius, double outliers, bool flip) {
+  Fixture fx;
+  fx.neutral.name = "neutral";
+  fx.neutral.mesh = test::make_head(60, 120, seed, 0.3);
+  if (noise > 0) test::add_noise(fx.neutral.mesh, noise, seed + 1);
+  fx.neutral.markers = cap_markers([](const Eigen::Vector3d& p) { return p; });
+  Mesh m = test::make_head(55, 110, seed + 2, 0.3);  // its own topology
+  const Eigen::Vector3d face_c = test::head_surface_point(1.5, 1.6);
+  if (expression)  // about 30 % of the surface moves by up to 4 mm
+    test::displace(m, [&](const Eigen::Vector3d& p) { return test::bump(p, face_c, 75.0, Eigen::Vector3d(0, 4.0, -2.0)); });
+  if (hole_radius > 0) test::cut_hole(m, test::head_surface_point(0.8, 0.9), hole_radius);
+  if (noise > 0) test::add_noise(m, noise, seed + 3);
+  std::mt19937 rng(seed);
+  fx.truth = test::random_rigid(rng, 8.0, 20.0);
+  const RigidTransform to_scan = fx.truth.inverse();
+  transform_mesh(m, to_scan);
+  if (outliers > 0) {  // replace a share of vertices by points off the surface
+    std::uniform_real_distribution<double> u(-15, 15);
+    std::uniform_real_distribution<double> pick(0, 1);
+    for (int i = 0; i < m.num_vertices(); ++i)
+      if (pick(rng) < outliers) m.V.row(i) += Eigen::RowVector3d(u(rng), u(rng), u(rng));
+  }
+  if (flip)
+    for (int f = 0; f < m.num_faces(); ++f) std::swap(m.F(f, 1), m.F(f, 2));
+  compute_normals(m);
+  fx.moved.name = "capture";
+  fx.moved.mesh = m;
+  fx.moved.markers = cap_markers([&](const Eigen::Vector3d& p) { return to_scan.apply(p); });
+  return fx;
+}
+double error_over_face(const Fixture& fx, const RigidTransform& est) {
+  return transform_difference(est, fx.truth, fx.truth.inverse().apply(fx.neutral.mesh.V)).mean;
+}
+}  // namespace
+
+TEST(Align, ExactRecoveryOnNoiseFreeData) {
+  // Same surface, same sampling: the markers alone are exact, ICP must not move away.
+  Fixture fx = make_fixture(5, 0.0, false, 0, 0, false);
+  fx.moved.mesh = fx.neutral.mesh;
+  transform_mesh(fx.moved.mesh, fx.truth.inverse());
+  const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+  const auto r = solver::align_scan(fx.moved, target);
+  EXPECT_LT(error_over_face(fx, r.scan_to_neutral), 1e-9);
+  EXPECT_LT(error_over_face(fx, r.marker_transform), 1e-9);
+}
+
+TEST(Align, RecoversMotionWithNoiseExpressionHolesOutliersAndFlippedNormals) {
+  struct Case {
+    const char* what;
+    double noise;
+    bool expression;
+    double hole;
+    double outliers;
+    bool flip;
+    double tolerance_mm;
+  };
+  const Case cases[] = {{"noise", 0.15, false, 0, 0, false, 0.03},
+                        {"expression on 30 % of the surface", 0.15, true, 0, 0, false, 0.06},
+                        {"a 25 mm hole", 0.15, true, 25, 0, false, 0.06},
+                        {"20 % outliers", 0.15, true, 0, 0.2, false, 0.08},
+                        {"flipped normals", 0.15, true, 0, 0, true, 0.06}};
+  for (const Case& c : cases) {
+    const Fixture fx = make_fixture(11, c.noise, c.expression, c.hole, c.outliers, c.flip);
+    const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+    const auto r = solver::align_scan(fx.moved, target);
+    EXPECT_LT(error_over_face(fx, r.scan_to_neutral), c.tolerance_mm) << c.what << " (seed 11)";
+    EXPECT_EQ(r.normals_flipped, c.flip) << c.what;
+    // A clean capture must not be flagged (with 20 % outliers a low-inlier flag is fair).
+    if (c.outliers == 0) {
+      EXPECT_TRUE(r.flags.empty()) << c.what << ": " << (r.flags.empty() ? "" : r.flags[0]);
+    }
+  }
+}
+
+TEST(Align, InvariantToVertexOrderAndCommutesWithRigidMotion) {
+  const Fixture fx = make_fixture(21, 0.15, true, 0, 0, false);
+  const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+  const auto r = solver::align_scan(fx.moved, target);
+  Scan permuted = fx.moved;
+  test::permute_vertices(permuted.mesh, 99);
+  const auto rp = solver::align_scan(permuted, target);
+  EXPECT_LT(transform_difference(rp.scan_to_neutral, r.scan_to_neutral, fx.moved.mesh.V).max, 1e-9);
+  // Move the scan by G: the answer must become T G^-1 (up to the noise-level effect of resampling).
+  std::mt19937 rng(4);
+  const RigidTransform G = test::random_rigid(rng, 10, 30);
+  Scan moved = fx.moved;
+  transform_mesh(moved.mesh, G);
+  for (auto& [n, p] : moved.markers) p = G.apply(p);
+  const auto rg = solver::align_scan(moved, target);
+  // Both are estimates of the same pose from differently sampled noisy points: each within the
+  // noise-tied tolerance of the truth, and so within it of each other.
+  const RigidTransform back = rg.scan_to_neutral * G;
+  EXPECT_LT(error_over_face(fx, back), 0.06);
+  EXPECT_LT(error_over_face(fx, r.scan_to_neutral), 0.06);
+  EXPECT_LT(transform_difference(back, r.scan_to_neutral, fx.moved.mesh.V).mean, 0.06);
+}
+
+TEST(Align, BadMarkersAreErrorsNamingTheScan) {
+  Fixture fx = make_fixture(3, 0.0, false, 0, 0, false);
+  const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+  Scan two = fx.moved;
+  two.markers.erase("mk_scalp_C");
+  two.markers.erase("mk_temple_L");
+  two.markers.erase("mk_temple_R");
+  try {
+    solver::align_scan(two, target);
+    FAIL() << "expected an error";
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("capture"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("at least three"), std::string::npos) << e.what();
+  }
+  Scan collinear = fx.moved;
+  collinear.markers = {{"mk_scalp_C", {0, 0, 0}}, {"mk_temple_L", {1, 0, 0}}, {"mk_temple_R", {2, 0, 0}}};
+  Scan ncol = fx.neutral;
+  ncol.markers = collinear.markers;
+  const solver::AlignmentTarget t2(fx.neutral.mesh, ncol.markers, 2);
+  EXPECT_THROW(solver::align_scan(collinear, t2), InvalidInputError);
 }

@@ -44,7 +44,7 @@ struct RigFitOptions {
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
   double corrective_smoothness_mm = 1.0;
   double corrective_magnitude_inside = 1e-4;   // prior where all members move
-  double corrective_magnitude_outside = 0.5;   // prior where they do not (keeps it at zero there)
+  double corrective_magnitude_outside = 50.0;  // prior where they do not (keeps it at zero there)
   double overlap_scale_mm = 0.5;         // a member "moves" at a vertex above this displacement
   double convergence_mm = 2e-3;          // stop when no vertex moves more than this
   int corrective_sweeps = 2;             // 1: staged only; more: block-coordinate refinement over all captures

@@ -1,0 +1,179 @@
+// The fitter on synthetic fixtures built in code: a known neutral deformation and known deltas on
+// resampled, noisy, holed surfaces are recovered within tolerances tied to the noise.
+#include "superpose/mesh/closest_point.hpp"
+#include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/topology.hpp"
+#include "superpose/solver/fit_neutral.hpp"
+#include "superpose/solver/fit_rig.hpp"
+#include "support/fixtures.hpp"
+
+#include <gtest/gtest.h>
+#include <set>
+
+using namespace superpose;
+
+namespace {
+constexpr double kNoise = 0.05;  // mm per axis on every synthetic scan
+
+// The actor: the generic head deformed by a smooth identity field.
+Eigen::Vector3d identity_field(const Eigen::Vector3d& p) {
+  return test::bump(p, test::head_surface_point(1.3, 1.6), 60.0, Eigen::Vector3d(0, 0, 3.0)) +
+         test::bump(p, test::head_surface_point(0.6, 4.0), 50.0, Eigen::Vector3d(-2.0, 0, 0));
+}
+const Eigen::Vector3d kCentreA = test::head_surface_point(1.2, 1.2);
+const Eigen::Vector3d kCentreB = test::head_surface_point(1.2, 1.6);  // about 34 mm from A: they overlap
+// Motions along the surface normal (roughly radial on this head), so the scans see them.
+Eigen::Vector3d delta_a(const Eigen::Vector3d& p) { return test::bump(p, kCentreA, 35.0, 2.5 * kCentreA.normalized()); }
+Eigen::Vector3d delta_b(const Eigen::Vector3d& p) { return test::bump(p, kCentreB, 35.0, 2.0 * kCentreB.normalized()); }
+Eigen::Vector3d corrective_ab(const Eigen::Vector3d& p) {
+  const Eigen::Vector3d c = 0.5 * (kCentreA + kCentreB);
+  return test::bump(p, c, 18.0, -1.2 * c.normalized());
+}
+
+// A scan of the actor in some expression: its own (finer) topology, noise, a hole.
+Mesh scan_of(const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& expression, unsigned seed, bool hole) {
+  Mesh m = test::make_head(64, 128, seed, 0.3);
+  test::displace(m, [&](const Eigen::Vector3d& p) { return identity_field(p); });
+  test::displace(m, [&](const Eigen::Vector3d& p) { return expression(p - identity_field(p)); });
+  if (hole) test::cut_hole(m, test::head_surface_point(0.9, 3.0), 14.0);
+  test::add_noise(m, kNoise, seed + 100);
+  return m;
+}
+
+// Symmetric-ish surface error: RMS distance of A's vertices to the true surface B.
+double surface_rms(const RowMatrix3d& A, const Mesh& truth) {
+  const MeshSurface s(truth.V, truth.F);
+  double s2 = 0;
+  for (Eigen::Index i = 0; i < A.rows(); ++i) s2 += s.closest(A.row(i).transpose()).squared_distance;
+  return std::sqrt(s2 / static_cast<double>(A.rows()));
+}
+
+struct World {
+  Mesh template_mesh = test::make_head(30, 60, 0, 0.0);
+  TemplateMarkers template_markers;
+  Scan neutral;
+  Mesh true_neutral;  // the actor in template topology
+};
+World make_world() {
+  World w;
+  // Landmarks: a spread of template vertices, positioned on the actor.
+  for (int v = 0; v < w.template_mesh.num_vertices(); v += 97) w.template_markers["lm_" + std::to_string(v)] = v;
+  w.true_neutral = w.template_mesh;
+  test::displace(w.true_neutral, [](const Eigen::Vector3d& p) { return identity_field(p); });
+  w.neutral.name = "neutral";
+  w.neutral.mesh = scan_of([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 1, true);
+  for (const auto& [n, v] : w.template_markers) w.neutral.markers[n] = w.true_neutral.V.row(v).transpose();
+  return w;
+}
+}  // namespace
+
+TEST(FitNeutral, RecoversTheActorAndStaysSmoothOverAHole) {
+  const World w = make_world();
+  const solver::NeutralFitResult r = solver::fit_neutral(w.template_mesh, w.template_markers, w.neutral);
+  const double err = surface_rms(r.neutral.V, w.true_neutral);
+  EXPECT_LT(err, 2.0 * kNoise) << "seed 1";
+  EXPECT_GT(r.coverage, 0.8);
+  // Over the hole the template is neither dragged to the rim nor left behind: vertices inside it
+  // stay within a small multiple of the noise of the true surface.
+  const Eigen::Vector3d hc = test::head_surface_point(0.9, 3.0) + identity_field(test::head_surface_point(0.9, 3.0));
+  double worst = 0;
+  const MeshSurface truth(w.true_neutral.V, w.true_neutral.F);
+  for (int v = 0; v < r.neutral.num_vertices(); ++v)
+    if ((r.neutral.V.row(v).transpose() - hc).norm() < 10.0)
+      worst = std::max(worst, std::sqrt(truth.closest(r.neutral.V.row(v).transpose()).squared_distance));
+  EXPECT_LT(worst, 0.3);
+}
+
+TEST(FitRig, RecoversMusclesAndTheirCorrectiveUnderEachRule) {
+  const World w = make_world();
+  for (Rule rule : {Rule::product, Rule::hierarchical, Rule::min}) {
+    Session s;
+    s.rule = rule;
+    s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}};
+    s.correctives = {{"AU01_L", "AU02_L"}};
+    std::vector<solver::CaptureData> caps(3);
+    caps[0] = {"AU01_L", {{"AU01_L", 1.0}}, {}, RigidTransform::identity(), true};
+    caps[0].scan.mesh = scan_of(delta_a, 2, false);
+    caps[1] = {"AU02_L", {{"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
+    caps[1].scan.mesh = scan_of(delta_b, 3, false);
+    caps[2] = {"AU01_L+AU02_L", {{"AU01_L", 1.0}, {"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
+    caps[2].scan.mesh = scan_of([](const Eigen::Vector3d& p) { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
+    for (auto& c : caps) {
+      c.scan.name = c.name;
+      c.scan.markers = w.neutral.markers;
+    }
+    // The neutral in template topology is exact at its vertices but its flat triangles miss the
+    // scans' curved surface by the chord sag (~0.1 mm here); the neutral refinement fits that, as
+    // in a real fit, so the deltas do not absorb it.
+    solver::RigFitOptions o;
+    o.refine_combination_poses = false;
+    const solver::RigFitResult r = solver::fit_rig(w.true_neutral, w.neutral, s, caps, o);
+    ASSERT_EQ(r.rig.correctives.size(), 1u);
+    // Every capture is reproduced by the rig within the noise.
+    for (size_t c = 0; c < caps.size(); ++c) {
+      Mesh truth = w.true_neutral;
+      const auto& a = caps[c].activations;
+      test::displace(truth, [&](const Eigen::Vector3d& p) {
+        const Eigen::Vector3d q = p - identity_field(p);
+        Eigen::Vector3d d = Eigen::Vector3d::Zero();
+        if (a.count("AU01_L")) d += delta_a(q);
+        if (a.count("AU02_L")) d += delta_b(q);
+        if (a.size() == 2) d += corrective_ab(q);
+        return d;
+      });
+      EXPECT_LT(surface_rms(evaluate(r.rig, a), truth), 3.0 * kNoise) << caps[c].name << " rule " << to_string(rule);
+    }
+    // The corrective lives where both members move and is ~0 elsewhere.
+    // (Away from the template's own open border: see the note in docs/fitting.md on border artefacts.)
+    const RowMatrix3d& C = r.rig.correctives[0].delta;
+    const std::vector<bool> rim = dilate(boundary_vertices(w.true_neutral.num_vertices(), w.true_neutral.F), w.true_neutral.F, 4);
+    double far = 0;
+    for (int v = 0; v < C.rows(); ++v) {
+      const Eigen::Vector3d p = w.true_neutral.V.row(v).transpose();
+      if (!rim[static_cast<size_t>(v)] && (p - kCentreA).norm() > 50 && (p - kCentreB).norm() > 50) far = std::max(far, C.row(v).norm());
+    }
+    EXPECT_LT(far, 0.05) << to_string(rule);
+    double peak = 0;
+    for (int v = 0; v < C.rows(); ++v) peak = std::max(peak, C.row(v).norm());
+    EXPECT_GT(peak, 0.7) << to_string(rule);  // the true peak is 1.2 mm
+  }
+}
+
+TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
+  const World w = make_world();
+  const Eigen::Vector3d cC = test::head_surface_point(0.5, 4.5);
+  auto delta_c = [&](const Eigen::Vector3d& p) { return test::bump(p, cC, 30.0, 1.5 * cC.normalized()); };
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
+  // Nothing declared: A+B interferes (corrective_ab), A+C does not overlap at all.
+  std::vector<solver::CaptureData> caps(5);
+  caps[0] = {"AU01_L", {{"AU01_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[0].scan.mesh = scan_of(delta_a, 2, false);
+  caps[1] = {"AU02_L", {{"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[1].scan.mesh = scan_of(delta_b, 3, false);
+  caps[2] = {"AU04_L", {{"AU04_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[2].scan.mesh = scan_of(delta_c, 5, false);
+  caps[3] = {"AU01_L+AU02_L", {{"AU01_L", 1.0}, {"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[3].scan.mesh = scan_of([](const Eigen::Vector3d& p) { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
+  caps[4] = {"AU02_L+AU04_L", {{"AU02_L", 1.0}, {"AU04_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[4].scan.mesh = scan_of([&](const Eigen::Vector3d& p) { return delta_b(p) + delta_c(p); }, 6, false);
+  for (auto& c : caps) {
+    c.scan.name = c.name;
+    c.scan.markers = w.neutral.markers;
+  }
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  o.refine_combination_poses = false;
+  const solver::RigFitResult r = solver::fit_rig(w.true_neutral, w.neutral, s, caps, o);
+  bool found_ab = false, found_bc = false;
+  for (const auto& sg : r.suggestions) {
+    const std::set<std::string> m(sg.members.begin(), sg.members.end());
+    if (m == std::set<std::string>{"AU01_L", "AU02_L"} && !sg.declared) found_ab = true;
+    if (m == std::set<std::string>{"AU02_L", "AU04_L"}) found_bc = true;
+  }
+  EXPECT_TRUE(found_ab);
+  EXPECT_FALSE(found_bc);
+  if (!found_ab || found_bc)
+    for (const auto& sg : r.suggestions) std::printf("suggestion: %s\n", sg.text.c_str());
+  for (const auto& c : r.captures) std::printf("capture %s pure %.3f corrected %.3f (noise %.3f)\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, r.noise_sigma_mm);
+}
