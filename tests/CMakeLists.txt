@@ -24,6 +24,8 @@ superpose_test(test_validate solver/test_validate.cpp)
 superpose_test(test_validate_cli apps/test_validate_cli.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 superpose_test(test_export io/test_export.cpp io/export_test_util.cpp)
+superpose_test(test_session_init io/test_session_init.cpp)
+superpose_test(test_batch apps/test_batch.cpp)
 
 # The rig viewer end to end (tests/apps/test_viewer.mjs): view_fixture writes the ict-demo
 # ground-truth rig, `superpose view --port 0` serves it, Playwright drives Debian's chromium.

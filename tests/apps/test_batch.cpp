@@ -1,0 +1,144 @@
+// superpose batch end to end: a tiny good actor (ict-demo's neutral and three scans), a session whose scan
+// is truncated (the child fit fails) and a folder of scans without a neutral (init fails in the batch);
+// the good one finishes, both broken ones are reported, and the rerun skips the finished one.
+#include "superpose/io/atomic_file.hpp"
+#include "superpose/io/json_util.hpp"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <sys/wait.h>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace {
+
+int run(const std::string& cmd) {
+  const int st = std::system(cmd.c_str());
+  return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+// summary.csv rows by actor: the fields in order (no quoted commas in these tests but the error field).
+std::map<std::string, std::vector<std::string>> read_summary(const fs::path& csv) {
+  std::map<std::string, std::vector<std::string>> rows;
+  std::istringstream in(superpose::io::read_file(csv.string()));
+  std::string line;
+  std::getline(in, line);
+  EXPECT_EQ(line, "actor,input,status,captures,worst_corrected_rms_mm,worst_capture,flags,seconds,exit_code,error");
+  while (std::getline(in, line)) {
+    std::vector<std::string> f;
+    std::string cur;
+    bool quoted = false;
+    for (char c : line) {
+      if (c == '"') quoted = !quoted;
+      else if (c == ',' && !quoted) { f.push_back(cur); cur.clear(); }
+      else cur += c;
+    }
+    f.push_back(cur);
+    rows[f[0]] = f;
+  }
+  return rows;
+}
+
+}  // namespace
+
+TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
+  const fs::path t = fs::temp_directory_path() / "superpose_test_batch";
+  fs::remove_all(t);
+  fs::create_directories(t);
+  const fs::path ds = fs::path(SUPERPOSE_DATASETS) / "ict-demo";
+
+  // good/session.json: ict-demo with three captures, paths into the dataset.
+  json s = superpose::io::read_json((ds / "session.json").string());
+  auto abs = [&](const std::string& p) { return (ds / p).string(); };
+  s["template"]["mesh"] = abs(s["template"]["mesh"]);
+  s["template"]["markers"] = abs(s["template"]["markers"]);
+  s["neutral"]["mesh"] = abs(s["neutral"]["mesh"]);
+  s["neutral"]["markers"] = abs(s["neutral"]["markers"]);
+  json scans = json::array();
+  for (auto sc : s["scans"]) {
+    const std::string n = sc["name"];
+    if (n != "AU01_L" && n != "AU01_R" && n != "AU01_L+AU01_R") continue;
+    sc["mesh"] = abs(sc["mesh"]);
+    sc["markers"] = abs(sc["markers"]);
+    scans.push_back(sc);
+  }
+  s["scans"] = scans;
+  s["shapes"] = json::array({{{"name", "AU01_L"}, {"label", "Inner Brow Raiser Left"}},
+                             {{"name", "AU01_R"}, {"label", "Inner Brow Raiser Right"}}});
+  s["correctives"] = json::array({json::array({"AU01_L", "AU01_R"})});
+  fs::create_directories(t / "good");
+  superpose::io::write_json((t / "good" / "session.json").string(), s);
+
+  // broken/session.json: the same with AU01_R's scan cut in half.
+  fs::create_directories(t / "broken");
+  const std::string ply = superpose::io::read_file((ds / "scans" / "AU01_R.ply").string());
+  superpose::io::write_text_atomic((t / "broken" / "AU01_R.ply").string(), ply.substr(0, ply.size() / 2));
+  json b = s;
+  for (auto& sc : b["scans"])
+    if (sc["name"] == "AU01_R") sc["mesh"] = (t / "broken" / "AU01_R.ply").string();
+  superpose::io::write_json((t / "broken" / "session.json").string(), b);
+
+  // noneutral/: a folder of scans without a neutral.
+  fs::create_directories(t / "noneutral");
+  fs::copy_file(ds / "scans" / "AU01_L.ply", t / "noneutral" / "AU01_L.ply");
+  fs::copy_file(ds / "scans" / "AU01_L.markers.json", t / "noneutral" / "AU01_L.markers.json");
+
+  const fs::path out = t / "out";
+  const std::string cmd = std::string(SUPERPOSE_BINARY) + " batch " + (t / "good" / "session.json").string() + " " +
+                          (t / "broken").string() + " " + (t / "noneutral").string() + " --template " + abs("template.obj") +
+                          " --template-markers " + abs("template.markers.json") + " -o " + out.string() + " --jobs 2 -q > " +
+                          (t / "batch1.txt").string() + " 2>&1";
+  ASSERT_EQ(run(cmd), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  auto rows = read_summary(out / "summary.csv");
+  ASSERT_EQ(rows.size(), 3u);
+  ASSERT_TRUE(rows.count("good") && rows.count("broken") && rows.count("noneutral"));
+  EXPECT_EQ(rows["good"][2], "ok") << superpose::io::read_file((out / "logs" / "good.log").string());
+  EXPECT_EQ(rows["good"][3], "3");
+  const double worst = std::stod(rows["good"][4]);
+  EXPECT_GT(worst, 0.0);
+  EXPECT_LT(worst, 1.0);  // mm; the three captures fit to about 0.1 mm
+  EXPECT_EQ(rows["broken"][2], "failed");
+  EXPECT_NE(rows["broken"][9].find("AU01_R.ply"), std::string::npos) << rows["broken"][9];
+  EXPECT_NE(rows["broken"][8], "0");
+  EXPECT_EQ(rows["noneutral"][2], "failed");
+  EXPECT_NE(rows["noneutral"][9].find("no neutral scan"), std::string::npos) << rows["noneutral"][9];
+  EXPECT_TRUE(fs::is_regular_file(out / "good" / "rig.json"));
+  EXPECT_TRUE(fs::is_regular_file(out / "good" / ".superpose-input-hash"));
+  EXPECT_FALSE(fs::exists(out / "broken" / "rig.json"));
+  const std::string html = superpose::io::read_file((out / "summary.html").string());
+  EXPECT_NE(html.find("<tr class=\"failed\"><td>broken"), std::string::npos);
+  EXPECT_NE(html.find("good/rig.json"), std::string::npos);
+  const auto rig_time = fs::last_write_time(out / "good" / "rig.json");
+
+  // Rerun: the good actor is skipped (rig untouched, quick), the broken ones fail again.
+  const auto t0 = std::chrono::steady_clock::now();
+  ASSERT_EQ(run(cmd), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  const double rerun_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  rows = read_summary(out / "summary.csv");
+  EXPECT_EQ(rows["good"][2], "skipped");
+  EXPECT_EQ(rows["good"][3], "3");
+  EXPECT_EQ(std::stod(rows["good"][4]), worst);
+  EXPECT_EQ(rows["broken"][2], "failed");
+  EXPECT_EQ(fs::last_write_time(out / "good" / "rig.json"), rig_time);
+  EXPECT_LT(rerun_s, 15.0);
+
+  // A changed input is refitted: one byte more in the session changes the recorded hash.
+  superpose::io::write_text_atomic((t / "good" / "session.json").string(),
+                                   superpose::io::read_file((t / "good" / "session.json").string()) + "\n");
+  ASSERT_EQ(run(cmd), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  rows = read_summary(out / "summary.csv");
+  EXPECT_EQ(rows["good"][2], "ok");
+  EXPECT_NE(fs::last_write_time(out / "good" / "rig.json"), rig_time);
+
+  // Bad command lines.
+  EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch " + (t / "good").string() + " > /dev/null 2>&1"), 2);  // no -o
+  EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch -o " + out.string() + " > /dev/null 2>&1"), 2);       // no actor
+  fs::remove_all(t);
+}
