@@ -62,22 +62,35 @@ const badPort = spawnSync(superpose, ['view', rigDir, '--port', '70000'], { enco
 check(badPort.status === 2, `--port 70000 exits 2 (${badPort.status})`);
 
 // 3. Serve it.
-const server = spawn(superpose, ['view', rigDir, '--session', session, '--port', '0'], { stdio: ['ignore', 'pipe', 'pipe'] });
-let serverErr = '';
-server.stderr.on('data', (d) => (serverErr += d));
-const port = await new Promise((resolve, reject) => {
-  let out = '';
-  const timer = setTimeout(() => reject(new Error(`no "serving" line in 30 s; stderr: ${serverErr}`)), 30000);
-  server.stdout.on('data', (d) => {
-    out += d;
-    const m = out.match(/serving http:\/\/127\.0\.0\.1:(\d+)\//);
-    if (m) {
-      clearTimeout(timer);
-      resolve(Number(m[1]));
-    }
+function startServer(dir, extra = []) {
+  const proc = spawn(superpose, ['view', dir, ...extra, '--port', '0', '-q'], { stdio: ['ignore', 'pipe', 'pipe'] });
+  let err = '';
+  proc.stderr.on('data', (d) => (err += d));
+  const port = new Promise((resolve, reject) => {
+    let out = '';
+    const timer = setTimeout(() => reject(new Error(`no "serving" line in 30 s; stderr: ${err}`)), 30000);
+    proc.stdout.on('data', (d) => {
+      out += d;
+      const m = out.match(/serving http:\/\/127\.0\.0\.1:(\d+)\//);
+      if (m) {
+        clearTimeout(timer);
+        resolve(Number(m[1]));
+      }
+    });
+    proc.on('exit', (code) => reject(new Error(`view exited ${code}: ${err}`)));
   });
-  server.on('exit', (code) => reject(new Error(`view exited ${code}: ${serverErr}`)));
-}).catch((e) => fatal(e.message));
+  return { proc, port };
+}
+function stopServer(proc) {
+  proc.kill('SIGINT');
+  return new Promise((r) => {
+    const t = setTimeout(() => r('timeout'), 5000);
+    proc.on('exit', (c) => { clearTimeout(t); r(c); });
+  });
+}
+const srv = startServer(rigDir, ['--session', session]);
+const server = srv.proc;
+const port = await srv.port.catch((e) => fatal(e.message));
 const base = `http://127.0.0.1:${port}/`;
 console.log(`server on ${base} after ${Date.now() - t0} ms`);
 
@@ -257,6 +270,37 @@ try {
   const png = readFileSync(pngFile);
   check(png.length > 10000 && png.readUInt32BE(0) === 0x89504e47, `screenshot button saved a PNG (${png.length} bytes)`);
   await page.locator('#reset-view').click();
+
+  // The other rules: the same weights through the page and through ActivationPlan.
+  for (const [rule, exp] of Object.entries(expected.rules)) {
+    const other = startServer(exp.rig);
+    const p2 = await other.port;
+    const page2 = await context.newPage();
+    await page2.goto(`http://127.0.0.1:${p2}/`);
+    await page2.waitForFunction(() => window.superposeViewer && (window.superposeViewer.ready || window.superposeViewer.error),
+      null, { timeout: 60000 });
+    const e2 = await page2.evaluate(() => window.superposeViewer.error);
+    check(!e2, `${rule} rig loads (${e2 || 'no error'})`);
+    let worst = 0, spread = 0;
+    for (const [i, c] of exp.cases.entries()) {
+      await page2.evaluate((wc) => window.superposeViewer.setWeights(wc), c.weights);
+      const a = await page2.evaluate(() => window.superposeViewer.activations());
+      for (const [name, v] of Object.entries(c.activations)) {
+        worst = Math.max(worst, Math.abs(a[name] - v));
+        spread = Math.max(spread, Math.abs(v - expected.cases[i].activations[name]));  // vs the product rule
+      }
+    }
+    check(worst < 1e-12, `${rule} rule: meters match ActivationPlan (worst ${worst.toExponential(2)}, ` +
+      `up to ${spread.toFixed(3)} from the product rule)`);
+    if (rule === 'min') check(spread > 0.01, 'min differs from product');
+    if (rule === 'hierarchical') {
+      const reads = await page2.evaluate(() =>
+        window.superposeViewer.correctives().filter((c) => c.driver.inputs.some((x) => x.corrective !== undefined)).length);
+      check(reads > 0, `hierarchical: ${reads} drivers read another corrective`);
+    }
+    await page2.close();
+    check((await stopServer(other.proc)) === 0, `${rule} server stops on SIGINT`);
+  }
   if (failures) console.log(logs.join('\n'));
 } catch (e) {
   check(false, `browser part: ${e.message}`);
@@ -265,11 +309,7 @@ try {
 }
 
 // 5. Ctrl-C stops the server with exit 0.
-server.kill('SIGINT');
-const code = await new Promise((r) => {
-  const t = setTimeout(() => r('timeout'), 5000);
-  server.on('exit', (c) => { clearTimeout(t); r(c); });
-});
+const code = await stopServer(server);
 check(code === 0, `SIGINT stops view with exit 0 (${code})`);
 writeFileSync(join(work, 'result.txt'), failures ? `${failures} failures\n` : 'pass\n');
 console.log(`${failures ? 'FAILED' : 'passed'}: ${failures} failures in ${((Date.now() - t0) / 1000).toFixed(1)} s`);

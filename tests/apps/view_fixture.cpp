@@ -74,8 +74,28 @@ int main(int argc, char** argv) {
       for (int i : probe) vj[std::to_string(i)] = {xe(i, 0), xe(i, 1), xe(i, 2)};
       cases.push_back({{"weights", wj}, {"activations", aj}, {"vertices_mm", vj}});
     }
-    io::write_json(out + "/expected.json",
-                   json{{"capture", capture}, {"units", rig.units}, {"rule", to_string(rig.rule)}, {"cases", cases}});
+    // The same rig under the other rules: hierarchical drivers read smaller correctives (the
+    // evaluation order matters), min drivers take the lowest member weight.
+    json rules = json::object();
+    for (Rule r : {Rule::hierarchical, Rule::min}) {
+      Rig other = rig;
+      other.rule = r;
+      const std::string dir = out + "/rig-" + to_string(r);
+      io::write_rig_files(dir, other);
+      const ActivationPlan p = other.plan();
+      json rc = json::array();
+      for (const auto& c : cases) {
+        Eigen::VectorXd w(static_cast<Eigen::Index>(rig.shapes.size()));
+        for (size_t s = 0; s < rig.shapes.size(); ++s) w[static_cast<Eigen::Index>(s)] = c["weights"][rig.shapes[s].name];
+        const Eigen::VectorXd a = p.activations(w);
+        json aj = json::object();
+        for (size_t k = 0; k < rig.correctives.size(); ++k) aj[rig.correctives[k].name()] = a[static_cast<Eigen::Index>(k)];
+        rc.push_back({{"weights", c["weights"]}, {"activations", aj}});
+      }
+      rules[to_string(r)] = {{"rig", dir}, {"cases", rc}};
+    }
+    io::write_json(out + "/expected.json", json{{"capture", capture}, {"units", rig.units}, {"rule", to_string(rig.rule)},
+                                                {"cases", cases}, {"rules", rules}});
     std::printf("%s\n", capture.c_str());
     return 0;
   } catch (const std::exception& e) {
