@@ -143,8 +143,9 @@ try {
   const err = await page.evaluate(() => window.superposeViewer.error);
   if (err) throw new Error(`page error: ${err}\n${logs.join('\n')}`);
   const firstRender = await page.evaluate(() => window.superposeViewer.firstRenderMs);
-  console.log(`first render: ${firstRender.toFixed(0)} ms after navigation start (ict-demo ground truth, 8060 vertices, ` +
-    `headless chromium, SwiftShader)`);
+  const tm = await page.evaluate(() => window.superposeViewer.timings);
+  console.log(`first render: ${firstRender.toFixed(0)} ms after navigation start (rig.glb fetched at ${tm.fetched.toFixed(0)} ms, ` +
+    `parsed at ${tm.parsed.toFixed(0)} ms; ict-demo ground truth, 8060 vertices, 36 morph targets, headless chromium, SwiftShader)`);
   check(external.length === 0, `no request leaves the server (${external.join(', ')})`);
   const V = (f, ...a) => page.evaluate(f, ...a);
   const shapes = await V(() => window.superposeViewer.shapes());

@@ -439,6 +439,7 @@ async function main() {
     fetchOptionalJson(rigUrl),
   ]);
   state.rigJson = rigJson;
+  api.timings = { fetched: performance.now() };
   const json = glbJson(buf);
   const ext = json.meshes?.[0]?.extras?.superpose;
   if (!ext) throw new Error(`${glbUrl}: meshes[0].extras.superpose missing (not a superpose export)`);
@@ -448,6 +449,7 @@ async function main() {
     if (o.isMesh && !state.mesh) state.mesh = o;
   });
   if (!state.mesh) throw new Error(`${glbUrl}: no mesh`);
+  api.timings.parsed = performance.now();
   state.mesh.material = material;
   scene.add(gltf.scene);
   buildSliders();
