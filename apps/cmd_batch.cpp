@@ -1,6 +1,7 @@
 // superpose batch: fit many actors, each in a child process of this binary, with a summary and reruns
 // that skip the actors whose inputs and options have not changed.
 #include "commands.hpp"
+#include "init_folder.hpp"
 
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/json_util.hpp"
@@ -34,8 +35,6 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace superpose::app {
-
-std::vector<std::string> init_report_lines(const io::InitReport& r);  // cmd_init.cpp
 
 namespace {
 
@@ -282,7 +281,11 @@ int cmd_batch(int argc, char** argv, const Console& con) {
     Session s;
     std::string base = fs::path(in).filename().string();
     if (base.empty()) base = fs::path(in).parent_path().filename().string();
-    if (base == "session.json") base = fs::absolute(in).parent_path().filename().string();
+    if (base == "session.json" || base == "scans") {
+      fs::path abs_in = fs::absolute(in).lexically_normal();
+      if (abs_in.filename().empty()) abs_in = abs_in.parent_path();
+      base = abs_in.parent_path().filename().string();
+    }
     std::string name = sanitize(base);
     for (int k = 2; used.count(name); ++k) name = sanitize(base) + "_" + std::to_string(k);
     used.insert(name);

@@ -25,7 +25,8 @@ superpose_test(test_validate_cli apps/test_validate_cli.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 superpose_test(test_export io/test_export.cpp io/export_test_util.cpp)
 superpose_test(test_session_init io/test_session_init.cpp)
-superpose_test(test_batch apps/test_batch.cpp)
+superpose_test(test_batch apps/test_batch.cpp ${PROJECT_SOURCE_DIR}/apps/init_folder.cpp ${PROJECT_SOURCE_DIR}/apps/cli.cpp)
+target_include_directories(test_batch PRIVATE ${PROJECT_SOURCE_DIR}/apps)
 
 # The rig viewer end to end (tests/apps/test_viewer.mjs): view_fixture writes the ict-demo
 # ground-truth rig, `superpose view --port 0` serves it, Playwright drives Debian's chromium.

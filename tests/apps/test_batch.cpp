@@ -1,7 +1,9 @@
 // superpose batch end to end: a tiny good actor (ict-demo's neutral and three scans), a session whose scan
 // is truncated (the child fit fails) and a folder of scans without a neutral (init fails in the batch);
 // the good one finishes, both broken ones are reported, and the rerun skips the finished one.
+#include "commands.hpp"
 #include "superpose/io/atomic_file.hpp"
+#include "superpose/io/session_io.hpp"
 #include "superpose/io/json_util.hpp"
 
 #include <gtest/gtest.h>
@@ -140,5 +142,37 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   // Bad command lines.
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch " + (t / "good").string() + " > /dev/null 2>&1"), 2);  // no -o
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch -o " + out.string() + " > /dev/null 2>&1"), 2);       // no actor
+  fs::remove_all(t);
+}
+
+// The hook for `fit FOLDER`: a session file is returned as is, a folder with session.json gives it, a folder of
+// scans gets a session built beside the output folder, and without --template that is a usage error.
+TEST(Batch, SessionFromFolderIfNeeded) {
+  using namespace superpose::app;
+  const fs::path t = fs::temp_directory_path() / "superpose_test_fit_folder";
+  fs::remove_all(t);
+  fs::create_directories(t / "scans");
+  const fs::path ds = fs::path(SUPERPOSE_DATASETS) / "ict-demo";
+  for (const char* f : {"neutral.ply", "neutral.markers.json", "AU01_L.ply", "AU01_L.markers.json"})
+    fs::copy_file(ds / "scans" / f, t / "scans" / f);
+  std::vector<std::string> notes;
+  Args a;
+  a.options["out"] = (t / "rig").string();
+  EXPECT_EQ(session_from_folder_if_needed((ds / "session.json").string(), a, notes), (ds / "session.json").string());
+  EXPECT_TRUE(notes.empty());
+  EXPECT_EQ(session_from_folder_if_needed(ds.string(), a, notes), (ds / "session.json").string());
+  EXPECT_EQ(notes.size(), 1u);
+  EXPECT_THROW(session_from_folder_if_needed((t / "scans").string(), a, notes), UsageError);
+  a.options["template"] = (ds / "template.obj").string();
+  a.options["template-markers"] = (ds / "template.markers.json").string();
+  notes.clear();
+  const std::string p = session_from_folder_if_needed((t / "scans").string(), a, notes);
+  EXPECT_EQ(fs::path(p), t / ".rig.init" / "session.json");
+  const superpose::Session s = superpose::io::read_session(p);
+  ASSERT_EQ(s.scans.size(), 1u);
+  EXPECT_EQ(s.scans[0].name, "AU01_L");
+  EXPECT_EQ(s.units, superpose::Units::mm);
+  ASSERT_FALSE(notes.empty());
+  EXPECT_NE(notes[0].find("no session.json"), std::string::npos) << notes[0];
   fs::remove_all(t);
 }
