@@ -116,6 +116,11 @@ size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, c
       }
       captures.push_back(c);
     }
+    size_t scans = 0, residuals = 0;
+    for (const auto& c : captures) scans += c.contains("scan"), residuals += c.contains("residual");
+    con.progress("[view] " + std::to_string(captures.size()) + " capture presets, " + std::to_string(scans) +
+                 " with an aligned scan (" + rig_dir + "/aligned/<capture>.ply, fit --write-aligned), " +
+                 std::to_string(residuals) + " with residuals (" + rig_dir + "/residuals/<capture>.json)");
   }
   io::write_json(dir + "/viewer.json", json{{"schema", "superpose.viewer/1"}, {"glb", "rig.glb"}, {"rig", "rig.json"},
                                             {"captures", captures}});
@@ -184,13 +189,12 @@ void send_all(int fd, const std::string& data) {
   }
 }
 
-void respond(int fd, int code, const std::string& reason, const std::string& type, const std::string& body,
-             bool head_only = false) {
+void respond(int fd, int code, const std::string& reason, const std::string& type, const std::string& body) {
   std::string h = "HTTP/1.1 " + std::to_string(code) + " " + reason + "\r\nContent-Type: " + type +
                   "\r\nContent-Length: " + std::to_string(body.size()) +
                   "\r\nCache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\nConnection: close\r\n";
   if (code == 405) h += "Allow: GET\r\n";
-  send_all(fd, h + "\r\n" + (head_only ? std::string() : body));
+  send_all(fd, h + "\r\n" + body);
 }
 
 void handle(int fd, const std::string& root) {
