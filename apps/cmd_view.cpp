@@ -7,10 +7,13 @@
 #include "commands.hpp"
 
 #include "superpose/io/atomic_file.hpp"
+#include "superpose/io/export_common.hpp"
 #include "superpose/io/export_gltf.hpp"
 #include "superpose/io/json_util.hpp"
+#include "superpose/io/mesh_io.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/io/session_io.hpp"
+#include "superpose/mesh/closest_point.hpp"
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/parallel.hpp"
 
@@ -21,8 +24,10 @@
 #include <sys/time.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cerrno>
+#include <cmath>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -113,6 +118,35 @@ size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, c
       if (fs::is_regular_file(residual)) {
         copy_file(residual, dir + "/captures/" + sc.name + ".residual.json");
         c["residual"] = "captures/" + sc.name + ".residual.json";
+      } else if (fs::is_regular_file(scan)) {
+        // Without a residual file: the distance of every rig vertex, evaluated at the capture's
+        // activations, to the aligned scan's surface (when it has faces); -1 where the closest
+        // point is on the scan's border (no real correspondence).
+        const Mesh m = io::read_mesh(scan);
+        if (m.F.rows() > 0) {
+          const MeshSurface surface(m.V, m.F);
+          const RowMatrix3d x = evaluate(rig, sc.activations);
+          const std::vector<SurfaceHit> hits = surface.closest_all(x);
+          const double to_mm = io::metres_per_unit(rig.units) * 1000.0;
+          json d = json::array();
+          std::vector<double> valid;
+          for (const auto& h : hits) {
+            const double v = h.valid() && !surface.on_border(h) ? std::sqrt(h.squared_distance) * to_mm : -1.0;
+            d.push_back(v);
+            if (v >= 0) valid.push_back(v);
+          }
+          double p95 = 0;
+          if (!valid.empty()) {
+            const size_t k = (valid.size() - 1) * 95 / 100;
+            std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(k), valid.end());
+            p95 = valid[k];
+          }
+          io::write_json(dir + "/captures/" + sc.name + ".residual.json",
+                         json{{"distances_mm", d}, {"max_mm", std::max(p95, 1e-6)},
+                              {"source", "superpose view: rig at the capture's activations to " + scan +
+                                             " (closest point; -1 on the scan's border); colour scale to the 95th percentile"}});
+          c["residual"] = "captures/" + sc.name + ".residual.json";
+        }
       }
       captures.push_back(c);
     }

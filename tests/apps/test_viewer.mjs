@@ -55,6 +55,16 @@ const manifest = JSON.parse(readFileSync(join(outDir, 'viewer.json'), 'utf8'));
 const cap = manifest.captures.find((c) => c.name === expected.capture);
 check(manifest.captures.length === 36, `viewer.json: 36 capture presets (${manifest.captures.length})`);
 check(cap && cap.scan && cap.residual && existsSync(join(outDir, cap.scan)), `capture ${expected.capture} has scan + residual`);
+const computed = manifest.captures.find((c) => c.name !== expected.capture && c.scan && c.residual);
+if (computed) {
+  const r = JSON.parse(readFileSync(join(outDir, computed.residual), 'utf8'));
+  const valid = r.distances_mm.filter((d) => d >= 0);
+  check(r.distances_mm.length === 8060 && valid.length > 7000 && Math.max(...valid) < 1e-6,
+    `view computed ${computed.name}'s residual from its aligned mesh (${valid.length} of ${r.distances_mm.length} vertices, ` +
+    `max ${Math.max(...valid).toExponential(1)} mm: the rig lies on that scan)`);
+} else {
+  check(false, 'a capture with an aligned mesh and a residual computed by view');
+}
 check(!readFileSync(join(outDir, 'viewer.js'), 'utf8').match(/https?:\/\/(cdn|unpkg|esm\.sh)/), 'viewer.js loads nothing from a CDN');
 const bad = spawnSync(superpose, ['view', join(work, 'no-such-rig'), '--out', join(work, 'x')], { encoding: 'utf8' });
 check(bad.status === 4 || bad.status === 3, `view of a missing rig folder exits 3/4 (${bad.status})`);

@@ -49,6 +49,17 @@ int main(int argc, char** argv) {
     scan.V = x;  // points only: the page shows a point overlay
     io::make_directories(out + "/rig/aligned");
     io::write_ply(out + "/rig/aligned/" + capture + ".ply", scan);
+    // A second capture whose aligned scan is a mesh (faces) and has no residual file: view computes
+    // the residual itself (the rig evaluated there lies on that scan: distances ~0).
+    for (const auto& sc : session.scans) {
+      if (sc.activations.size() == 1) {
+        Mesh s2 = rig.neutral;
+        s2.V = evaluate(rig, sc.activations);
+        io::write_ply(out + "/rig/aligned/" + sc.name + ".ply", s2);
+        std::printf("%s\n", sc.name.c_str());
+        break;
+      }
+    }
     json dist = json::array();
     for (Eigen::Index i = 0; i < x.rows(); ++i) dist.push_back((x.row(i) - rig.neutral.V.row(i)).norm());
     io::make_directories(out + "/rig/residuals");

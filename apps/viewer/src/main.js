@@ -360,7 +360,9 @@ function paintHeat() {
     const col = new THREE.Color();
     for (let i = 0; i < n; ++i) {
       const v = map ? map[i] : i;
-      heatColour(state.residual.d[v] / state.residual.max, col).toArray(colours, i * 3);
+      const dv = state.residual.d[v];
+      if (dv === null || dv < 0) col.setRGB(0.45, 0.45, 0.45).toArray(colours, i * 3);  // no correspondence
+      else heatColour(dv / state.residual.max, col).toArray(colours, i * 3);
     }
     g.setAttribute('color', new THREE.BufferAttribute(colours, 3));
     material.color.set(0xffffff);
