@@ -213,9 +213,10 @@ int cmd_align(int argc, char** argv, const Console& con) {
 
 // ---------------------------------------------------------------------------------------- fit
 int cmd_fit(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "threads", "export", "max-rms", "max-p95"},
+  const Args a = parse_args(argc, argv,
+                            {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule"},
                             {"write-aligned", "no-pose-refinement", "no-report"});
-  if (a.positional.size() != 1) throw UsageError("fit takes one SESSION");
+  if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
   {
     std::string list = a.get("export", "glb");
@@ -232,7 +233,10 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   const int threads = a.get_int("threads", 0);
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
-  io::SessionData d = load(a.positional[0], con, threads);
+  std::vector<std::string> notes;
+  const std::string session_path = session_from_folder_if_needed(a.positional[0], a, notes);
+  for (const auto& n : notes) con.progress(n);
+  io::SessionData d = load(session_path, con, threads);
   io::StagedDirectory out(a.get("out"));
 
   // 1. Alignment.
@@ -300,6 +304,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     aj["scans"][alignment[i].name] = e;
   }
   io::write_json(out.path() + "/alignment.json", aj);
+  io::write_session(out.path() + "/session.json", d.session);  // the session this rig was fitted from
   if (a.flag("write-aligned")) {
     io::make_directories(out.path() + "/aligned");
     for (const auto& c : caps) {

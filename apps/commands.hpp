@@ -21,8 +21,6 @@ int cmd_fit(int argc, char** argv, const Console& con);
 int cmd_validate(int argc, char** argv, const Console& con);
 // apps/cmd_export.cpp
 int cmd_export(int argc, char** argv, const Console& con);
-// apps/cmd_view.cpp: the rig viewer (apps/viewer), served on 127.0.0.1 or written with --out
-int cmd_view(int argc, char** argv, const Console& con);
 // apps/cmd_init.cpp: a session from a folder of scans named by FACS shape
 int cmd_init(int argc, char** argv, const Console& con);
 // For `fit FOLDER`: a folder with a session.json gives it; a folder of scans gets a session built by
@@ -30,5 +28,7 @@ int cmd_init(int argc, char** argv, const Console& con);
 std::string session_from_folder_if_needed(const std::string& arg, const Args& args, std::vector<std::string>& notes);
 // apps/cmd_batch.cpp: many actors, one child process each, summary.csv/html, unchanged ones skipped
 int cmd_batch(int argc, char** argv, const Console& con);
+// apps/cmd_view.cpp: the rig viewer (apps/viewer), served on 127.0.0.1 or written with --out
+int cmd_view(int argc, char** argv, const Console& con);
 
 }  // namespace superpose::app

@@ -33,14 +33,14 @@ commands:
                                --holdout refits without each combination capture (leave-one-out)
   export RIG_DIR --format F -o FILE   a fitted rig for DCC tools: obj (folder), glb, maya (.py),
                                blender (.py), blend (runs Blender), json (rig.json alone)
-  view RIG_DIR                 the rig in a browser: sliders, corrective meters, capture presets
-                               (--session SESSION); serves 127.0.0.1:PORT (--port N, default 8173)
-                               until Ctrl-C, or writes the page folder with --out DIR
   init SCAN_FOLDER --template T.obj --template-markers M.json [-o session.json]
                                a session from scans named by FACS shape (AU12_L.ply, AU01_L+AU01_R.ply,
                                neutral.ply) with markers beside them; prints what it assumed
   batch SESSIONS_OR_FOLDERS... -o OUT_ROOT [--jobs N]   fit each actor in its own process into
                                OUT_ROOT/<actor>, summary.csv/html; unchanged actors are skipped
+  view RIG_DIR                 the rig in a browser: sliders, corrective meters, capture presets
+                               (--session SESSION); serves 127.0.0.1:PORT (--port N, default 8173)
+                               until Ctrl-C, or writes the page folder with --out DIR
 
 common options:
   -o, --out PATH               output folder (written under a temporary name, swapped in at the end;
@@ -123,9 +123,9 @@ int main(int argc, char** argv) {
     if (cmd == "fit") return cmd_fit(n, sub, con);
     if (cmd == "validate") return cmd_validate(n, sub, con);
     if (cmd == "export") return cmd_export(n, sub, con);
-    if (cmd == "view") return cmd_view(n, sub, con);
     if (cmd == "init") return cmd_init(n, sub, con);
     if (cmd == "batch") return cmd_batch(n, sub, con);
+    if (cmd == "view") return cmd_view(n, sub, con);
     return report(kUsage, "usage", "unknown command '" + cmd + "' (see superpose --help)");
   } catch (const UsageError& e) {
     return report(kUsage, "usage", std::string(e.what()) + " (see superpose --help)");
