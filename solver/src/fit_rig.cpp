@@ -289,6 +289,27 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   }
   result.muscles.resize(static_cast<size_t>(ns));
   const Eigen::VectorXd muscle_mu = Eigen::VectorXd::Constant(1, o.muscle_magnitude);
+  // One muscle's problem over `caps`: from the neutral (single-action captures) or from the rest of
+  // each capture's model; `stiff` starts with the wide smoothing and correspondence distance.
+  auto muscle_problem = [&](int k, const std::vector<size_t>& caps, bool from_neutral, bool stiff) {
+    FieldProblem p;
+    p.name = rig.shapes[static_cast<size_t>(k)].name;
+    for (size_t c : caps) {
+      p.captures.push_back(c);
+      p.coefficients.push_back(ctx.weights[c](k));
+      p.bases.push_back(from_neutral ? neutral.V : ctx.model(c, k));
+    }
+    p.magnitude = muscle_mu;
+    p.final_smoothness = o.muscle_smoothness_mm;
+    p.initial_smoothness = stiff ? o.initial_smoothness_mm : o.muscle_smoothness_mm;
+    p.initial_max_distance = stiff ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;
+    return p;
+  };
+  auto solve_muscle = [&](int k, const FieldProblem& p, bool from_zero, int threads) {
+    RowMatrix3d D = from_zero ? RowMatrix3d(RowMatrix3d::Zero(nv, 3)) : rig.shapes[static_cast<size_t>(k)].delta;
+    result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, threads);
+    rig.shapes[static_cast<size_t>(k)].delta = D;
+  };
 
   // 1. Muscles with captures of their own: independent problems, in parallel.
   std::vector<int> independent, coupled;
@@ -300,20 +321,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::atomic<int> done{0};
   parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
     const int k = independent[static_cast<size_t>(j)];
-    FieldProblem p;
-    p.name = rig.shapes[static_cast<size_t>(k)].name;
-    for (size_t c : single[static_cast<size_t>(k)]) {
-      p.captures.push_back(c);
-      p.coefficients.push_back(ctx.weights[c](k));
-      p.bases.push_back(neutral.V);
-    }
-    p.magnitude = muscle_mu;
-    p.final_smoothness = o.muscle_smoothness_mm;
-    p.initial_smoothness = o.initial_smoothness_mm;
-    p.initial_max_distance = o.initial_max_distance_mm;
-    RowMatrix3d D = RowMatrix3d::Zero(nv, 3);
-    result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, 1);
-    rig.shapes[static_cast<size_t>(k)].delta = D;
+    const FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, true);
+    solve_muscle(k, p, true, 1);
     ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " + p.name +
             ": " + result.muscles[static_cast<size_t>(k)].stop + " after " + std::to_string(result.muscles[static_cast<size_t>(k)].iterations) +
             " iterations, " + fmt_mm(result.muscles[static_cast<size_t>(k)].data_rms_mm) + " mm RMS");
@@ -322,20 +331,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   // 2. Muscles seen only in combinations: coupled through those captures; block Gauss-Seidel.
   for (int sweep = 0; sweep < 3 && !coupled.empty(); ++sweep)
     for (int k : coupled) {
-      FieldProblem p;
-      p.name = rig.shapes[static_cast<size_t>(k)].name;
-      for (size_t c : containing[static_cast<size_t>(k)]) {
-        p.captures.push_back(c);
-        p.coefficients.push_back(ctx.weights[c](k));
-        p.bases.push_back(ctx.model(c, k));
-      }
-      p.magnitude = muscle_mu;
-      p.final_smoothness = o.muscle_smoothness_mm;
-      p.initial_smoothness = sweep == 0 ? o.initial_smoothness_mm : o.muscle_smoothness_mm;
-      p.initial_max_distance = sweep == 0 ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;
-      RowMatrix3d D = rig.shapes[static_cast<size_t>(k)].delta;
-      result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, o.threads);
-      rig.shapes[static_cast<size_t>(k)].delta = D;
+      const FieldProblem p = muscle_problem(k, containing[static_cast<size_t>(k)], false, sweep == 0);
+      solve_muscle(k, p, false, o.threads);
       if (sweep == 0) ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " +
                               p.name + " (from combinations only)");
     }
@@ -363,19 +360,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     ctx.say("[pose] single-action captures re-posed against their fitted shapes; muscles re-solved");
     parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
       const int k = independent[static_cast<size_t>(j)];
-      FieldProblem p;
-      p.name = rig.shapes[static_cast<size_t>(k)].name;
-      for (size_t c : single[static_cast<size_t>(k)]) {
-        p.captures.push_back(c);
-        p.coefficients.push_back(ctx.weights[c](k));
-        p.bases.push_back(neutral.V);
-      }
-      p.magnitude = muscle_mu;
-      p.final_smoothness = p.initial_smoothness = o.muscle_smoothness_mm;
-      p.initial_max_distance = o.final_max_distance_mm * 2;
-      RowMatrix3d D = rig.shapes[static_cast<size_t>(k)].delta;
-      result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, 1);
-      rig.shapes[static_cast<size_t>(k)].delta = D;
+      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, false), false, 1);
     });
   }
 
@@ -458,19 +443,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       // Muscles re-solved over every capture that contains them, correctives fixed.
       for (int k = 0; k < ns; ++k) {
         if (containing[static_cast<size_t>(k)].empty()) continue;
-        FieldProblem p;
-        p.name = rig.shapes[static_cast<size_t>(k)].name;
-        for (size_t c : containing[static_cast<size_t>(k)]) {
-          p.captures.push_back(c);
-          p.coefficients.push_back(ctx.weights[c](k));
-          p.bases.push_back(ctx.model(c, k));
-        }
-        p.magnitude = muscle_mu;
-        p.final_smoothness = p.initial_smoothness = o.muscle_smoothness_mm;
-        p.initial_max_distance = o.final_max_distance_mm * 2;
-        RowMatrix3d D = rig.shapes[static_cast<size_t>(k)].delta;
-        result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, o.threads);
-        rig.shapes[static_cast<size_t>(k)].delta = D;
+        solve_muscle(k, muscle_problem(k, containing[static_cast<size_t>(k)], false, false), false, o.threads);
       }
     }
   }
