@@ -99,16 +99,8 @@ int cmd_validate(int argc, char** argv, const Console& con) {
     vo.holdout = true;
     vo.refit = [&data, &rig, &con, &poses, threads](int index, const std::string& name) {
       con.progress("[holdout] refitting without " + name);
-      std::vector<solver::CaptureData> caps;
-      for (size_t i = 0; i < data.scans.size(); ++i) {
-        solver::CaptureData c;
-        c.name = data.scans[i].name;
-        c.activations = data.scans[i].activations;
-        c.scan = data.scans[i];
-        c.pose = poses[i].scan_to_neutral;
-        c.use = static_cast<int>(i) != index;
-        caps.push_back(std::move(c));
-      }
+      std::vector<solver::CaptureData> caps = solver::make_captures(data.scans, poses);
+      caps[static_cast<size_t>(index)].use = false;
       solver::RigFitOptions ro;
       ro.threads = threads;
       Session refit_session = data.session;

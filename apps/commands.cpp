@@ -257,16 +257,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                fmt("%.0f", 100 * nf.coverage) + " % coverage, at " + fmt("%.1f", elapsed()) + " s");
 
   // 3-4. Muscles and correctives.
-  std::vector<solver::CaptureData> caps;
-  caps.reserve(d.scans.size());
-  for (size_t i = 0; i < d.scans.size(); ++i) {
-    solver::CaptureData c;
-    c.name = d.scans[i].name;
-    c.activations = d.scans[i].activations;
-    c.scan = d.scans[i];
-    c.pose = alignment[i].scan_to_neutral;
-    caps.push_back(std::move(c));
-  }
+  std::vector<solver::CaptureData> caps = solver::make_captures(d.scans, alignment);
   solver::RigFitOptions ropt;
   ropt.threads = threads;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;

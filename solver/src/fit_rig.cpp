@@ -238,6 +238,21 @@ std::string fmt_mm(double x) {
 
 }  // namespace
 
+std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment) {
+  if (scans.size() != alignment.size()) throw InvalidInputError("make_captures: one alignment per scan expected");
+  std::vector<CaptureData> caps;
+  caps.reserve(scans.size());
+  for (size_t i = 0; i < scans.size(); ++i) {
+    CaptureData c;
+    c.name = scans[i].name;
+    c.activations = scans[i].activations;
+    c.scan = scans[i];
+    c.pose = alignment[i].scan_to_neutral;
+    caps.push_back(std::move(c));
+  }
+  return caps;
+}
+
 RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
                      const RigFitOptions& o, const FitProgress& progress) {
   RigFitResult result;

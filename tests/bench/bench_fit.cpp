@@ -132,15 +132,7 @@ int main(int argc, char** argv) {
     io::write_obj(out + "/neutral.obj", nf.neutral);
   }
   if (stage == "neutral") return 0;
-  std::vector<solver::CaptureData> caps;
-  for (size_t i = 0; i < d.scans.size(); ++i) {
-    solver::CaptureData c;
-    c.name = d.scans[i].name;
-    c.activations = d.scans[i].activations;
-    c.scan = d.scans[i];
-    c.pose = al[i].scan_to_neutral;
-    caps.push_back(std::move(c));
-  }
+  std::vector<solver::CaptureData> caps = solver::make_captures(d.scans, al);
   solver::RigFitOptions ro;
   ro.muscle_smoothness_mm = get("muscle_mm", ro.muscle_smoothness_mm);
   ro.corrective_smoothness_mm = get("corrective_mm", ro.corrective_smoothness_mm);

@@ -23,6 +23,9 @@ struct CaptureData {
   bool use = true;      // false: left out of the fit (e.g. --drop-bad)
 };
 
+// The fit's view of loaded scans: each with the pose of its alignment (same order).
+std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment);
+
 struct RigFitOptions {
   CorrespondenceOptions correspondences;
   // Neutral refinement from every capture: where a capture did not move, its scan is another view
