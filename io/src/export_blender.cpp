@@ -175,24 +175,9 @@ std::string blender_script(const Rig& rig, const BlenderExportOptions& opt) {
   s += "# " + std::to_string(rig.shapes.size()) + " muscle actions, " + std::to_string(rig.correctives.size()) +
        " correctives, rule " + to_string(rig.rule) + ", units " + rig.units + ".\n";
   s += "import json\n";
-  s += detail::py_preamble();
-  s += "META = json.loads(" + detail::py_str(meta.dump()) + ")\n";
-  s += "# neutral, relative to META['centre'] (on the object's location), rig units\nVERTS = ";
-  detail::py_vec3_rows(s, rig.neutral.V, centre.transpose());
-  s += "\nFACES = ";
-  detail::py_int_list(s, rig.neutral.F);
-  s += "\n# per face corner\nUVS = ";
-  detail::py_corner_uvs(s, rig.neutral);
-  s += "\n# per target (shapes, then correctives): (vertex indices, deltas)\nDELTAS = [\n";
-  for (const auto& sh : rig.shapes) {
-    detail::py_sparse_delta(s, sh.delta);
-    s += ",\n";
-  }
-  for (const auto& c : rig.correctives) {
-    detail::py_sparse_delta(s, c.delta);
-    s += ",\n";
-  }
-  s += "]\n";
+  std::vector<int> in_rig_order(rig.correctives.size());
+  for (size_t c = 0; c < in_rig_order.size(); ++c) in_rig_order[c] = static_cast<int>(c);
+  detail::py_rig_data(s, rig, meta, centre, in_rig_order, "on the object's location");
   s += kBody;
   return s;
 }

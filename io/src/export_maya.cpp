@@ -164,24 +164,7 @@ std::string maya_script(const Rig& rig, const MayaExportOptions& opt) {
   s += "# mayapy after maya.standalone.initialize(). " + std::to_string(rig.shapes.size()) + " muscle actions, " +
        std::to_string(rig.correctives.size()) + " correctives, rule " + to_string(rig.rule) + ", units " + rig.units + ".\n";
   s += "import json\nimport os\nimport shutil\nimport tempfile\n\nimport maya.cmds as cmds\n";
-  s += detail::py_preamble();
-  s += "META = json.loads(" + detail::py_str(meta.dump()) + ")\n";
-  s += "# neutral, relative to META['centre'] (on the transform's translate), rig units\nVERTS = ";
-  detail::py_vec3_rows(s, rig.neutral.V, centre.transpose());
-  s += "\nFACES = ";
-  detail::py_int_list(s, rig.neutral.F);
-  s += "\n# per face corner\nUVS = ";
-  detail::py_corner_uvs(s, rig.neutral);
-  s += "\n# per target (META shapes, then META correctives): (vertex indices, deltas)\nDELTAS = [\n";
-  for (const auto& sh : rig.shapes) {
-    detail::py_sparse_delta(s, sh.delta);
-    s += ",\n";
-  }
-  for (int c : order) {
-    detail::py_sparse_delta(s, rig.correctives[static_cast<size_t>(c)].delta);
-    s += ",\n";
-  }
-  s += "]\n";
+  detail::py_rig_data(s, rig, meta, centre, order, "on the transform's translate");
   s += kBody;
   return s;
 }

@@ -3,6 +3,7 @@
 // 10 MB script of Python list literals would take seconds just to compile.
 #pragma once
 #include "superpose/mesh/mesh.hpp"
+#include "superpose/mesh/rig.hpp"
 
 #include <cstdint>
 #include <cstring>
@@ -105,6 +106,32 @@ inline void py_corner_uvs(std::string& out, const Mesh& m) {
       v.push_back(m.UV(t, 1));
     }
   py_f64(out, v);
+}
+
+
+// The rig's data block of a DCC script: META (json), VERTS relative to `centre` (the offset lives
+// on the scene object; `centre_note` says where), FACES, per-corner UVS, and DELTAS: shapes, then
+// correctives in `corrective_order`.
+inline void py_rig_data(std::string& s, const Rig& rig, const nlohmann::json& meta, const Eigen::Vector3d& centre,
+                        const std::vector<int>& corrective_order, const std::string& centre_note) {
+  s += py_preamble();
+  s += "META = json.loads(" + py_str(meta.dump()) + ")\n";
+  s += "# neutral, relative to META['centre'] (" + centre_note + "), rig units\nVERTS = ";
+  py_vec3_rows(s, rig.neutral.V, centre.transpose());
+  s += "\nFACES = ";
+  py_int_list(s, rig.neutral.F);
+  s += "\n# per face corner\nUVS = ";
+  py_corner_uvs(s, rig.neutral);
+  s += "\n# per target (META shapes, then META correctives): (vertex indices, deltas)\nDELTAS = [\n";
+  for (const auto& sh : rig.shapes) {
+    py_sparse_delta(s, sh.delta);
+    s += ",\n";
+  }
+  for (int c : corrective_order) {
+    py_sparse_delta(s, rig.correctives[static_cast<size_t>(c)].delta);
+    s += ",\n";
+  }
+  s += "]\n";
 }
 
 }  // namespace superpose::io::detail
