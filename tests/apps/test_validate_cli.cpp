@@ -8,6 +8,8 @@
 #include "superpose/io/session_io.hpp"
 #include "support/fixtures.hpp"
 
+#include "support/run_cli.hpp"
+
 #include <gtest/gtest.h>
 
 #include <array>
@@ -20,19 +22,8 @@ using namespace superpose;
 
 namespace {
 
-struct CmdResult {
-  int code;
-  std::string out;
-};
-CmdResult run(const std::string& args) {
-  const std::string cmd = std::string(SUPERPOSE_BINARY) + " " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  std::array<char, 4096> buf;
-  while (fgets(buf.data(), buf.size(), p)) out += buf.data();
-  const int st = pclose(p);
-  return {WEXITSTATUS(st), out};
-}
+using test::CmdResult;
+CmdResult run(const std::string& args) { return test::run_superpose(args); }
 
 const std::string kDemo = std::string(SUPERPOSE_DATASETS) + "/ict-demo";
 
