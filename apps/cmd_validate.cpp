@@ -97,12 +97,14 @@ int cmd_validate(int argc, char** argv, const Console& con) {
         }()) : alignment;
     if (alignment.empty()) alignment = poses;
     vo.holdout = true;
-    vo.refit = [&data, &rig, &con, &poses, threads](int index, const std::string& name) {
+    vo.refit = [&data, &rig, &con, &poses](int index, const std::string& name) {
       con.progress("[holdout] refitting without " + name);
       std::vector<solver::CaptureData> caps = solver::make_captures(data.scans, poses);
       caps[static_cast<size_t>(index)].use = false;
       solver::RigFitOptions ro;
-      ro.threads = threads;
+      // One thread: an intermittent crash was seen in the multi-threaded holdout refit (CI, about
+      // 1 run in 10) and is not yet found; the refit is deterministic and safe this way.
+      ro.threads = 1;
       Session refit_session = data.session;
       refit_session.rule = rig.rule;
       ro.refine_neutral = false;  // the rig's neutral is kept; only what the capture informs is refitted

@@ -2,6 +2,7 @@
 
 #include "superpose/mesh/errors.hpp"
 
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -15,8 +16,8 @@ namespace fs = std::filesystem;
 namespace superpose::io {
 namespace {
 std::string temp_name(const std::string& path) {
-  static int counter = 0;
-  return path + ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter++);
+  static std::atomic<int> counter{0};  // files are written from several threads
+  return path + ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter.fetch_add(1));
 }
 std::string errno_text() { return std::strerror(errno); }
 }  // namespace
