@@ -7,6 +7,12 @@ add_library(superpose_solver
 )
 add_library(superpose::solver ALIAS superpose_solver)
 target_include_directories(superpose_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+# CHOLMOD (SuiteSparse, Debian libsuitesparse-dev, which Ceres depends on too): the supernodal
+# Cholesky of the field solves.
+find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
+find_library(CHOLMOD_LIBRARY cholmod REQUIRED)
+find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)
+target_include_directories(superpose_solver SYSTEM PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(superpose_solver
   PUBLIC superpose::mesh
-  PRIVATE superpose::warnings Ceres::ceres Threads::Threads)
+  PRIVATE superpose::warnings Ceres::ceres Threads::Threads ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})

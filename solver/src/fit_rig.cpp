@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -17,6 +18,10 @@
 
 namespace superpose::solver {
 namespace {
+
+double seconds_since(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
 
 struct Context {
   const Mesh neutral;
@@ -32,7 +37,18 @@ struct Context {
 
   Context(const Mesh& n, const RigFitOptions& opt, std::vector<CaptureData>& caps, Rig& r, const FitProgress& p,
           std::vector<std::unique_ptr<MeshSurface>> s)
-      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), surfaces(std::move(s)), rig(r), progress(p) {}
+      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), surfaces(std::move(s)), rig(r), progress(p) {
+    double sum = 0;
+    for (Eigen::Index f = 0; f < n.F.rows(); ++f)
+      for (int k = 0; k < 3; ++k) sum += (n.V.row(n.F(f, k)) - n.V.row(n.F(f, (k + 1) % 3))).norm();
+    mean_edge_mm = n.F.rows() ? sum / (3.0 * static_cast<double>(n.F.rows())) : 1.0;
+  }
+  double mean_edge_mm = 1.0;
+
+  // Rings of vertices that cover `mm` on this mesh (at least `min_rings`).
+  int rings_for(double mm, int min_rings) const {
+    return std::max(min_rings, static_cast<int>(std::ceil(mm / std::max(mean_edge_mm, 1e-9))));
+  }
 
   void say(const std::string& s) {
     if (!progress) return;
@@ -99,7 +115,18 @@ struct FieldProblem {
   double final_smoothness = 3.0;
   double initial_smoothness = 12.0;
   double initial_max_distance = 20.0;
+  // Where the field may be non-zero (sorted vertex ids; empty: everywhere) and whether it grows
+  // from where the field moves (muscles: local actions are solved on the part of the face they move).
+  std::vector<int> support;
+  bool adaptive_support = false;
 };
+
+std::vector<int> mask_to_ids(const std::vector<bool>& m) {
+  std::vector<int> ids;
+  for (size_t i = 0; i < m.size(); ++i)
+    if (m[i]) ids.push_back(static_cast<int>(i));
+  return ids;
+}
 
 // Non-rigid ICP for one field with the others fixed.
 FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
@@ -112,42 +139,81 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   std::vector<ScanToModel> s2m(p.captures.size());
   FieldSolver::Workspace workspace;
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
-  // Stiff phase: the smoothing length anneals while the correspondence distance stays wide
-  // (large motions must find their surface first); then the distance tightens.
-  int stiff = 0;
-  while (p.initial_smoothness * std::pow(0.7, stiff) > p.final_smoothness * 1.0001) ++stiff;
-  for (int it = 0; it < o.max_iterations; ++it) {
+  const int nv = ctx.neutral.num_vertices();
+  std::vector<int> support = p.support;
+  std::vector<bool> in_support;
+  if (!support.empty()) {
+    in_support.assign(static_cast<size_t>(nv), false);
+    for (int v : support) in_support[static_cast<size_t>(v)] = true;
+  }
+  // Stiff phase: the smoothing length anneals (one level per `iterations_per_level` iterations)
+  // while the correspondence distance stays wide (large motions must find their surface first);
+  // then the distance tightens.
+  const double anneal = std::clamp(o.smoothness_anneal, 0.1, 0.95);
+  const int per_level = std::max(1, o.iterations_per_level);
+  int stiff_levels = 0;
+  while (p.initial_smoothness * std::pow(anneal, stiff_levels) > p.final_smoothness * 1.0001) ++stiff_levels;
+  const int stiff = stiff_levels * per_level;
+  const int max_iterations = o.max_iterations + stiff - stiff_levels;
+  for (int it = 0; it < max_iterations; ++it) {
     check_interrupt();
-    const double smooth = std::max(p.final_smoothness, p.initial_smoothness * std::pow(0.7, it));
+    const int level = it / per_level;
+    const double smooth = std::max(p.final_smoothness, p.initial_smoothness * std::pow(anneal, level));
     CorrespondenceOptions co = o.correspondences;
+    if (smooth > p.final_smoothness * 1.0001) {
+      co.point_to_point = std::max(co.point_to_point, o.stiff_point_to_point);
+      co.min_robust_scale_mm = std::max(co.min_robust_scale_mm, o.stiff_robust_scale_mm);
+    }
     co.max_distance_mm = it <= stiff ? p.initial_max_distance
                                      : std::max(o.final_max_distance_mm, p.initial_max_distance * std::pow(0.5, it - stiff));
     std::vector<FieldData> data(p.captures.size());
     double wr2 = 0, wsum = 0;
     for (size_t j = 0; j < p.captures.size(); ++j) {
       const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
-      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], {}, co, threads);
+      auto t0 = std::chrono::steady_clock::now();
+      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], in_support, co, threads);
+      rep.seconds_closest += seconds_since(t0);
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
       data[j].correspondences = &corr[j];
       if (o.scan_to_model) {
         const auto& sp = ctx.points[p.captures[j]];
+        t0 = std::chrono::steady_clock::now();
         if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
         else model_surface[j]->update_positions(X);
         s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, {}, co, threads);
         data[j].scan_to_model = &s2m[j];
+        rep.seconds_scan_to_model += seconds_since(t0);
       }
       wr2 += corr[j].weighted_rms * corr[j].weighted_rms * corr[j].num_valid;
       wsum += corr[j].num_valid;
     }
-    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace);
+    const auto t_solve = std::chrono::steady_clock::now();
+    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace, support);
+    rep.seconds_solve += seconds_since(t_solve);
+    if (p.adaptive_support && o.local_support) {
+      // The support grows from where the field moves, with a margin of about twice the current
+      // smoothing length (the field decays over it); it never shrinks within one fit.
+      const double threshold = support.empty() ? o.support_threshold_mm : 2.0 * o.support_threshold_mm;
+      std::vector<bool> moving(static_cast<size_t>(nv), false);
+      for (int v = 0; v < nv; ++v) moving[static_cast<size_t>(v)] = Dn.row(v).norm() > threshold;
+      std::vector<bool> grown = dilate(moving, ctx.neutral.F, ctx.rings_for(2.0 * smooth, 2));
+      if (!in_support.empty())
+        for (int v = 0; v < nv; ++v) grown[static_cast<size_t>(v)] = grown[static_cast<size_t>(v)] || in_support[static_cast<size_t>(v)];
+      in_support = grown;
+      support = mask_to_ids(in_support);
+      if (static_cast<int>(support.size()) >= nv) {
+        support.clear();
+        in_support.clear();
+      }
+    }
     const double change = D.rows() ? (Dn - D).rowwise().norm().maxCoeff() : 0.0;
     D = Dn;
     rep.iterations = it + 1;
     rep.data_rms_mm = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
     rep.regulariser = ctx.solver.regulariser(D, smooth, p.magnitude);
     rep.cost_history.push_back(data_energy(ctx.solver, data, D) + rep.regulariser);
-    if (it + 1 >= o.min_iterations && smooth <= p.final_smoothness * 1.0001 && change < o.convergence_mm) {
+    if (it + 1 >= o.min_iterations && it >= stiff && smooth <= p.final_smoothness * 1.0001 && change < o.convergence_mm) {
       rep.stop = "converged";
       break;
     }
@@ -315,6 +381,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       p.bases.push_back(from_neutral ? neutral.V : ctx.model(c, k));
     }
     p.magnitude = muscle_mu;
+    p.adaptive_support = true;
     p.final_smoothness = o.muscle_smoothness_mm;
     p.initial_smoothness = stiff ? o.initial_smoothness_mm : o.muscle_smoothness_mm;
     p.initial_max_distance = stiff ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;
@@ -389,12 +456,17 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     ctx.say("[pose] combination captures re-posed against the sum of their muscle actions");
   }
   std::vector<Eigen::VectorXd> corr_mu(static_cast<size_t>(ncorr));
+  std::vector<std::vector<int>> corr_support(static_cast<size_t>(ncorr));
   std::vector<size_t> order_size(static_cast<size_t>(ncorr));
   for (int k = 0; k < ncorr; ++k) {
     const Eigen::VectorXd ov = overlap(rig, rig.correctives[static_cast<size_t>(k)], o.overlap_scale_mm);
     corr_mu[static_cast<size_t>(k)] =
         (o.corrective_magnitude_inside + o.corrective_magnitude_outside * (1.0 - ov.array()).square()).matrix();
     order_size[static_cast<size_t>(k)] = rig.correctives[static_cast<size_t>(k)].members.size();
+    std::vector<bool> where(static_cast<size_t>(nv), false);
+    for (int v = 0; v < nv; ++v) where[static_cast<size_t>(v)] = ov(v) > 0.05;
+    corr_support[static_cast<size_t>(k)] = mask_to_ids(dilate(where, neutral.F, ctx.rings_for(2.0 * o.corrective_smoothness_mm, 2)));
+    if (corr_support[static_cast<size_t>(k)].empty()) corr_support[static_cast<size_t>(k)] = {0};
   }
   std::set<size_t> sizes(order_size.begin(), order_size.end());
   const int sweeps = std::max(1, o.corrective_sweeps);
@@ -443,6 +515,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
           return;
         }
         p.magnitude = corr_mu[static_cast<size_t>(k)];
+        if (o.local_support) p.support = corr_support[static_cast<size_t>(k)];
         p.final_smoothness = p.initial_smoothness = o.corrective_smoothness_mm;
         p.initial_max_distance = o.final_max_distance_mm * 2;
         reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], 1);

@@ -4,6 +4,8 @@
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
 
+#include <Eigen/CholmodSupport>
+
 #include <algorithm>
 #include <cmath>
 
@@ -155,6 +157,14 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F) {
   pattern_.makeCompressed();
 }
 
+struct FieldSolver::Workspace::Factor {
+  Eigen::CholmodSupernodalLLT<SparseMatrix> llt;
+};
+FieldSolver::Workspace::Workspace() = default;
+FieldSolver::Workspace::~Workspace() = default;
+FieldSolver::Workspace::Workspace(Workspace&&) noexcept = default;
+FieldSolver::Workspace& FieldSolver::Workspace::operator=(Workspace&&) noexcept = default;
+
 RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm,
                                const Eigen::VectorXd& magnitude) const {
   Workspace w;
@@ -163,7 +173,21 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
 
 RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                                Workspace& ws) const {
+  return solve(data, smoothness_length_mm, magnitude, ws, {});
+}
+
+RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                               Workspace& ws, const std::vector<int>& support) const {
   const int nv = num_vertices();
+  const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
+  // Local index of each vertex in the unknowns (-1: held at zero).
+  std::vector<int> local(static_cast<size_t>(nv), -1);
+  if (restricted) {
+    for (size_t j = 0; j < support.size(); ++j) local[static_cast<size_t>(support[j])] = static_cast<int>(j);
+  } else {
+    for (int i = 0; i < nv; ++i) local[static_cast<size_t>(i)] = i;
+  }
+  const int nu = restricted ? static_cast<int>(support.size()) : nv;
   const double lambda = std::pow(smoothness_length_mm, 4);
   Eigen::VectorXd diag = Eigen::VectorXd::Zero(nv);
   Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(nv, 3);
@@ -191,36 +215,65 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
       }
   }
   for (int i = 0; i < nv; ++i) diag(i) += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i);
-  // Assemble into the fixed pattern: lambda K + diag.
-  SparseMatrix A = pattern_;
-  for (int k = 0; k < A.outerSize(); ++k) {
-    SparseMatrix::InnerIterator ki(K_, k);
-    for (SparseMatrix::InnerIterator it(A, k); it; ++it) {
-      double v = 0;
-      while (ki && ki.row() < it.row()) ++ki;
-      if (ki && ki.row() == it.row()) v = lambda * ki.value();
-      if (it.row() == it.col()) v += diag(it.row());
-      it.valueRef() = v;
+  // Assemble lambda K + diag (+ the scan-to-model couplings) over the unknowns.
+  SparseMatrix A;
+  if (!restricted) {
+    A = pattern_;
+    for (int k = 0; k < A.outerSize(); ++k) {
+      SparseMatrix::InnerIterator ki(K_, k);
+      for (SparseMatrix::InnerIterator it(A, k); it; ++it) {
+        double v = 0;
+        while (ki && ki.row() < it.row()) ++ki;
+        if (ki && ki.row() == it.row()) v = lambda * ki.value();
+        if (it.row() == it.col()) v += diag(it.row());
+        it.valueRef() = v;
+      }
     }
+  } else {
+    std::vector<Eigen::Triplet<double>> t;
+    t.reserve(static_cast<size_t>(nu) * 20);
+    for (int j = 0; j < nu; ++j) {
+      const int k = support[static_cast<size_t>(j)];
+      for (SparseMatrix::InnerIterator it(K_, k); it; ++it) {
+        const int r = local[static_cast<size_t>(it.row())];
+        if (r >= 0) t.emplace_back(r, j, lambda * it.value());
+      }
+      t.emplace_back(j, j, diag(k));
+    }
+    A.resize(nu, nu);
+    A.setFromTriplets(t.begin(), t.end());
   }
   for (const FieldData& d : data) {
     if (!d.scan_to_model) continue;
     const double a2 = d.coefficient * d.coefficient;
     for (const BaryConstraint& c : d.scan_to_model->constraints)
-      for (int j = 0; j < 3; ++j)
-        for (int k = 0; k < 3; ++k) A.coeffRef(c.v[j], c.v[k]) += a2 * c.weight * c.b[j] * c.b[k];
+      for (int j = 0; j < 3; ++j) {
+        const int r = local[static_cast<size_t>(c.v[j])];
+        if (r < 0) continue;
+        for (int k = 0; k < 3; ++k) {
+          const int q = local[static_cast<size_t>(c.v[k])];
+          if (q >= 0) A.coeffRef(r, q) += a2 * c.weight * c.b[j] * c.b[k];
+        }
+      }
   }
-  Eigen::SimplicialLLT<SparseMatrix>& llt = ws.llt;
-  if (!ws.analysed) {
+  if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();
+  auto& llt = ws.factor->llt;
+  const std::vector<int> key = restricted ? support : std::vector<int>{};
+  if (!ws.analysed || ws.support != key) {
     llt.analyzePattern(A);
     ws.analysed = true;
+    ws.support = key;
   }
   llt.factorize(A);
   if (llt.info() != Eigen::Success)
     throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
-  const Eigen::MatrixXd D = llt.solve(rhs);
-  RowMatrix3d out(nv, 3);
-  out = D;
+  Eigen::MatrixXd b(nu, 3);
+  for (int i = 0; i < nv; ++i)
+    if (local[static_cast<size_t>(i)] >= 0) b.row(local[static_cast<size_t>(i)]) = rhs.row(i);
+  const Eigen::MatrixXd x = llt.solve(b);
+  RowMatrix3d out = RowMatrix3d::Zero(nv, 3);
+  for (int i = 0; i < nv; ++i)
+    if (local[static_cast<size_t>(i)] >= 0) out.row(i) = x.row(local[static_cast<size_t>(i)]);
   return out;
 }
 

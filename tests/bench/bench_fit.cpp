@@ -137,6 +137,12 @@ int main(int argc, char** argv) {
   ro.muscle_smoothness_mm = get("muscle_mm", ro.muscle_smoothness_mm);
   ro.corrective_smoothness_mm = get("corrective_mm", ro.corrective_smoothness_mm);
   ro.initial_smoothness_mm = get("initial_mm", ro.initial_smoothness_mm);
+  ro.smoothness_anneal = get("anneal", ro.smoothness_anneal);
+  ro.iterations_per_level = static_cast<int>(get("per_level", ro.iterations_per_level));
+  ro.stiff_point_to_point = get("stiff_p2p", ro.stiff_point_to_point);
+  ro.stiff_robust_scale_mm = get("stiff_robust", ro.stiff_robust_scale_mm);
+  ro.correspondences.point_to_point = get("rig_p2p", ro.correspondences.point_to_point);
+  ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
   ro.refine_combination_poses = get("pose", 1) != 0;
   ro.refine_single_poses = get("single_pose", 0) != 0;
@@ -160,7 +166,9 @@ int main(int argc, char** argv) {
   }
   if (stage == "muscles") s2.correctives.clear();
   t.reset();
-  const auto fr = solver::fit_rig(nf.neutral, d.neutral, s2, caps, ro, [](const std::string& m) { std::fprintf(stderr, "%s\n", m.c_str()); });
+  const auto fr = solver::fit_rig(nf.neutral, d.neutral, s2, caps, ro, [&t](const std::string& m) {
+    std::fprintf(stderr, "%7.2f s %s\n", t.seconds(), m.c_str());
+  });
   const double t_rig = t.seconds();
   {
     const MeshSurface gs(gN.V, gN.F);
@@ -182,6 +190,19 @@ int main(int argc, char** argv) {
     std::printf("  shape %-8s delta err %.4f  it %d %s rms %.4f\n", sh.name.c_str(), e, rep.iterations, rep.stop.c_str(), rep.data_rms_mm);
   }
   std::printf("mean shape delta err %.4f\n", sum / static_cast<double>(fr.rig.shapes.size()));
+  {
+    double tc = 0, ts = 0, tl = 0;
+    int iters = 0;
+    for (const auto* reps : {&fr.muscles, &fr.correctives})
+      for (const auto& r : *reps) {
+        tc += r.seconds_closest;
+        ts += r.seconds_scan_to_model;
+        tl += r.seconds_solve;
+        iters += r.iterations;
+      }
+    std::printf("field fits: %d iterations; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f\n", iters, tc, ts,
+                tl);
+  }
   for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
     const auto& c = fr.rig.correctives[k];
     const Mesh g = io::read_obj(ds + "/gt/correctives/" + c.name() + ".obj");

@@ -177,3 +177,44 @@ TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
     for (const auto& sg : r.suggestions) std::printf("suggestion: %s\n", sg.text.c_str());
   for (const auto& c : r.captures) std::printf("capture %s pure %.3f corrected %.3f (noise %.3f)\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, r.noise_sigma_mm);
 }
+
+// A field restricted to a support is the full solve where the field lives, and exactly zero
+// outside; the workspace re-analyses when the support changes.
+TEST(FieldSolver, SupportRestrictedSolveMatchesTheFullSolveForALocalField) {
+  const Mesh grid = test::make_grid(60, 60, 2.0);
+  const solver::FieldSolver solver(grid.V, grid.F);
+  const int nv = grid.num_vertices();
+  const Eigen::Vector3d centre = grid.V.row(30 * 60 + 30).transpose();
+  solver::Correspondences c;
+  c.target = grid.V;
+  c.weight = Eigen::VectorXd::Ones(nv);
+  c.residual = Eigen::VectorXd::Zero(nv);
+  for (int v = 0; v < nv; ++v)
+    c.target.row(v) += test::bump(grid.V.row(v).transpose(), centre, 20.0, Eigen::Vector3d(0, 0, 2.0)).transpose();
+  std::vector<solver::FieldData> data(1);
+  data[0].base = &grid.V;
+  data[0].correspondences = &c;
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-4);
+  const RowMatrix3d full = solver.solve(data, 3.0, mu);
+  // Support: the bump's disc plus a margin of about twice the smoothing length.
+  std::vector<int> support;
+  for (int v = 0; v < nv; ++v)
+    if ((grid.V.row(v).transpose() - centre).norm() < 20.0 + 8.0) support.push_back(v);
+  ASSERT_LT(support.size(), static_cast<size_t>(nv) / 2);
+  solver::FieldSolver::Workspace ws;
+  const RowMatrix3d local = solver.solve(data, 3.0, mu, ws, support);
+  std::vector<bool> inside(static_cast<size_t>(nv), false);
+  for (int v : support) inside[static_cast<size_t>(v)] = true;
+  double worst_inside = 0, worst_outside = 0;
+  for (int v = 0; v < nv; ++v) {
+    if (inside[static_cast<size_t>(v)]) worst_inside = std::max(worst_inside, (local.row(v) - full.row(v)).norm());
+    else worst_outside = std::max(worst_outside, local.row(v).norm());
+  }
+  EXPECT_EQ(worst_outside, 0.0);
+  EXPECT_LT(worst_inside, 0.02);  // of a 2 mm bump: the margin holds what the full field keeps out there
+  EXPECT_GT(local.row(30 * 60 + 30).norm(), 1.9);
+  // A different support (the whole mesh) in the same workspace is the full solve again.
+  std::vector<int> all(static_cast<size_t>(nv));
+  for (int v = 0; v < nv; ++v) all[static_cast<size_t>(v)] = v;
+  EXPECT_LT((solver.solve(data, 3.0, mu, ws, all) - full).cwiseAbs().maxCoeff(), 1e-9);
+}

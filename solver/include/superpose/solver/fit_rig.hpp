@@ -43,12 +43,21 @@ struct RigFitOptions {
   double initial_max_distance_mm = 20.0; // correspondence distance anneals to the final value
   double final_max_distance_mm = 3.0;
   double initial_smoothness_mm = 6.0;    // smoothing length anneals to the final value
+  double smoothness_anneal = 0.7;        // factor per level of the stiff phase
+  int iterations_per_level = 1;          // ICP iterations at each smoothing level of the stiff phase
+  double stiff_point_to_point = 0.1;     // point-to-point blend while the field is still stiff
+  double stiff_robust_scale_mm = 0.0;    // least robust scale while stiff (large motions are not outliers)
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
   double corrective_smoothness_mm = 1.0;
   double corrective_magnitude_inside = 1e-4;   // prior where all members move
   double corrective_magnitude_outside = 50.0;  // prior where they do not (keeps it at zero there)
   double overlap_scale_mm = 0.5;         // a member "moves" at a vertex above this displacement
+  // Local support: a muscle's field is solved, after its first (smoothest) iteration, only where it
+  // moves by more than support_threshold_mm plus a margin of twice the smoothing length; a
+  // corrective only where its members overlap. Elsewhere the field is exactly zero.
+  bool local_support = true;
+  double support_threshold_mm = 0.05;
   double convergence_mm = 2e-3;          // stop when no vertex moves more than this
   int corrective_sweeps = 2;             // 1: staged only; more: block-coordinate refinement over all captures
   bool joint_refinement = false;         // re-solve muscles from all captures in the sweeps too
@@ -68,6 +77,11 @@ struct FieldReport {
   double data_rms_mm = 0.0;           // weighted point-to-plane RMS at the end (over its captures)
   double regulariser = 0.0;
   std::vector<double> cost_history;   // data + regulariser after each outer iteration
+  // Where the time went (seconds on the thread that fitted it): closest points model -> scan,
+  // scan -> model (incl. updating the model's tree), assembling and factorising the system.
+  double seconds_closest = 0.0;
+  double seconds_scan_to_model = 0.0;
+  double seconds_solve = 0.0;
 };
 
 struct CaptureResidual {

@@ -16,7 +16,6 @@
 #include "superpose/mesh/laplacian.hpp"
 #include "superpose/mesh/mesh.hpp"
 
-#include <Eigen/SparseCholesky>
 #include <memory>
 #include <vector>
 
@@ -102,12 +101,24 @@ class FieldSolver {
 
   // A factorisation whose ordering is computed once and reused by later solves of one field
   // (the matrix pattern never changes). Not shared between threads.
+  // The factorisation is CHOLMOD's supernodal Cholesky (SuiteSparse), hidden behind this handle.
   struct Workspace {
-    Eigen::SimplicialLLT<SparseMatrix> llt;
+    Workspace();
+    ~Workspace();
+    Workspace(Workspace&&) noexcept;
+    Workspace& operator=(Workspace&&) noexcept;
+    struct Factor;
+    std::unique_ptr<Factor> factor;
     bool analysed = false;
+    std::vector<int> support;  // the support the analysis was made for
   };
   RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                     Workspace& workspace) const;
+  // The same with the field restricted to `support` (sorted vertex indices): D is zero elsewhere,
+  // so a field that lives on part of the face costs a factorisation of that part only. The
+  // workspace re-analyses the pattern when the support changes. Empty support: the whole mesh.
+  RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                    Workspace& workspace, const std::vector<int>& support) const;
 
   // The regulariser's value for a field: lambda D^T K D + sum mu_i m_i |D_i|^2.
   double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
