@@ -314,6 +314,7 @@ std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std
     c.activations = scans[i].activations;
     c.scan = scans[i];
     c.pose = alignment[i].scan_to_neutral;
+    c.static_fraction = alignment[i].inlier_fraction;
     caps.push_back(std::move(c));
   }
   return caps;
@@ -426,6 +427,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       if (!captures[c].use) return;
       const bool is_combo = captures[c].activations.size() > 1;
       if ((is_combo && !combos) || (!is_combo && !singles)) return;
+      if (captures[c].static_fraction >= o.repose_max_static_fraction) return;
       Mesh model = neutral;
       model.V = ctx.model(c);
       compute_normals(model);

@@ -145,6 +145,7 @@ int main(int argc, char** argv) {
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
   ro.refine_combination_poses = get("pose", 1) != 0;
+  ro.repose_max_static_fraction = get("repose_static", ro.repose_max_static_fraction);
   ro.refine_single_poses = get("single_pose", 0) != 0;
   ro.joint_refinement = get("joint", 0) != 0;
   ro.scan_to_model = get("rs2m", 1) != 0;
@@ -235,6 +236,29 @@ int main(int argc, char** argv) {
     }
   }
   for (const auto& c : fr.captures) std::printf("  capture %-40s pure %.4f corrected %.4f pose %.4f\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, c.pose_change_mm);
+  // Pose error against gt/rigid over the face region (mean displacement), from the alignment and
+  // after the fit's pose refinement (combination captures are re-posed against their muscles).
+  if (!set.count("only")) {
+    std::vector<double> before, after;
+    for (size_t ci = 0; ci < caps.size(); ++ci) {
+      const RigidTransform gt = bench::read_gt_rigid(ds + "/gt/rigid/" + caps[ci].name + ".json");
+      const Mesh surf = io::read_obj(ds + "/gt/surfaces/" + caps[ci].name + ".obj");
+      RowMatrix3d P(static_cast<Eigen::Index>(region.size()), 3);
+      for (size_t k = 0; k < region.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = surf.V.row(region[k]);
+      const RowMatrix3d Q = gt.inverse().apply(P);
+      before.push_back(transform_difference(al[ci].scan_to_neutral, gt, Q).mean);
+      after.push_back(transform_difference(caps[ci].pose, gt, Q).mean);
+      if (std::abs(after.back() - before.back()) > 1e-9)
+        std::printf("  pose %-40s alignment %.4f -> fit %.4f mm\n", caps[ci].name.c_str(), before.back(), after.back());
+    }
+    auto summary = [](std::vector<double> v) {
+      std::sort(v.begin(), v.end());
+      return std::make_pair(v[v.size() / 2], v.back());
+    };
+    const auto b = summary(before), a = summary(after);
+    std::printf("pose error vs gt/rigid (mean over the face): alignment median %.4f worst %.4f; after the fit median %.4f worst %.4f mm\n",
+                b.first, b.second, a.first, a.second);
+  }
   std::printf("time: read %.2f, align %.2f, neutral %.2f, rig %.2f, total %.2f s; unavoidable %.2f s; ratio (align+neutral+rig)/unavoidable %.2f\n",
               t_read, t_align, t_neutral, t_rig, total.seconds(), t_unavoidable, (t_read + t_align + t_neutral + t_rig) / t_unavoidable);
   std::printf("peak memory %.0f MB\n", bench::peak_rss_mb());

@@ -2,12 +2,15 @@
 // resampled, noisy, holed surfaces are recovered within tolerances tied to the noise.
 #include "superpose/mesh/closest_point.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/laplacian.hpp"
 #include "superpose/mesh/topology.hpp"
 #include "superpose/solver/fit_neutral.hpp"
 #include "superpose/solver/fit_rig.hpp"
 #include "support/fixtures.hpp"
 
+#include <ceres/ceres.h>
 #include <gtest/gtest.h>
+#include <random>
 #include <set>
 
 using namespace superpose;
@@ -217,4 +220,126 @@ TEST(FieldSolver, SupportRestrictedSolveMatchesTheFullSolveForALocalField) {
   std::vector<int> all(static_cast<size_t>(nv));
   for (int v = 0; v < nv; ++v) all[static_cast<size_t>(v)] = v;
   EXPECT_LT((solver.solve(data, 3.0, mu, ws, all) - full).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+// The field solve assembles its normal equations by hand; Ceres, minimising the energy written
+// out term by term (autodiff, no hand-written derivatives), must find the same field and cost.
+namespace {
+struct FieldEnergy {
+  const Mesh* mesh;
+  const std::vector<solver::FieldData>* data;
+  Eigen::MatrixXd reg;  // sqrt(lambda) M^-1/2 L (dense: the mesh is tiny)
+  Eigen::VectorXd sqrt_mu_m;
+  int residuals = 0;
+  template <typename T>
+  bool operator()(T const* const* params, T* r) const {
+    const int nv = mesh->num_vertices();
+    const T* D = params[0];
+    auto x = [&](const solver::FieldData& d, int v, int k) { return T(d.base->coeff(v, k)) + T(d.coefficient) * D[3 * v + k]; };
+    int j = 0;
+    for (const auto& d : *data) {
+      for (int v = 0; v < nv; ++v) {
+        const double s = std::sqrt(std::max(0.0, d.correspondences->weight(v)) * (*mass)(v));
+        for (int k = 0; k < 3; ++k) r[j++] = T(s) * (x(d, v, k) - T(d.correspondences->target(v, k)));
+      }
+      for (const auto& c : d.scan_to_model->constraints)
+        for (int k = 0; k < 3; ++k) {
+          T xb = T(0);
+          for (int q = 0; q < 3; ++q) xb += T(c.b[q]) * x(d, c.v[q], k);
+          r[j++] = T(std::sqrt(c.weight)) * (xb - T(c.target(k)));
+        }
+      for (const auto& p : d.points)
+        for (int k = 0; k < 3; ++k) r[j++] = T(std::sqrt(p.weight)) * (x(d, p.vertex, k) - T(p.position(k)));
+    }
+    for (int i = 0; i < nv; ++i)
+      for (int k = 0; k < 3; ++k) {
+        T s = T(0);
+        for (int v = 0; v < nv; ++v)
+          if (reg(i, v) != 0.0) s += T(reg(i, v)) * D[3 * v + k];
+        r[j++] = s;
+      }
+    for (int v = 0; v < nv; ++v)
+      for (int k = 0; k < 3; ++k) r[j++] = T(sqrt_mu_m(v)) * D[3 * v + k];
+    return j == residuals;
+  }
+  const Eigen::VectorXd* mass = nullptr;
+};
+}  // namespace
+
+TEST(FieldSolver, NormalEquationsMinimiseTheStatedEnergyAsCeresDoes) {
+  Mesh grid = test::make_grid(7, 6, 3.0);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int v = 0; v < grid.num_vertices(); ++v) grid.V(v, 2) += 0.3 * g(rng);  // not flat
+  const int nv = grid.num_vertices();
+  const solver::FieldSolver fs(grid.V, grid.F);
+  // Two captures: base + a D should meet noisy targets; a few vertices rejected; scan-to-model
+  // constraints on random triangles; one landmark.
+  RowMatrix3d base0 = grid.V, base1 = grid.V;
+  for (int v = 0; v < nv; ++v) base1.row(v) += Eigen::RowVector3d(0.2 * g(rng), 0.2 * g(rng), 0.5);
+  std::vector<solver::Correspondences> corr(2);
+  std::vector<solver::ScanToModel> s2m(2);
+  for (int c = 0; c < 2; ++c) {
+    corr[c].target = grid.V + RowMatrix3d::Constant(nv, 3, 0.0);
+    corr[c].weight.resize(nv);
+    corr[c].residual = Eigen::VectorXd::Zero(nv);
+    for (int v = 0; v < nv; ++v) {
+      corr[c].target.row(v) += Eigen::RowVector3d(g(rng), g(rng), 1.0 + g(rng));
+      corr[c].weight(v) = u(rng) < 0.2 ? 0.0 : u(rng);
+    }
+    for (int k = 0; k < 15; ++k) {
+      solver::BaryConstraint b;
+      const int f = static_cast<int>(u(rng) * static_cast<double>(grid.F.rows())) % static_cast<int>(grid.F.rows());
+      double b0 = u(rng), b1 = u(rng) * (1 - b0);
+      const double bb[3] = {b0, b1, 1 - b0 - b1};
+      for (int q = 0; q < 3; ++q) {
+        b.v[q] = grid.F(f, q);
+        b.b[q] = bb[q];
+      }
+      b.target = Eigen::Vector3d(g(rng), g(rng), g(rng)) + grid.V.row(b.v[0]).transpose();
+      b.weight = 2.0 * u(rng);
+      s2m[c].constraints.push_back(b);
+    }
+  }
+  std::vector<solver::FieldData> data(2);
+  data[0] = {1.0, &base0, &corr[0], &s2m[0], {}};
+  data[1] = {0.6, &base1, &corr[1], &s2m[1], {{5, Eigen::Vector3d(1, 2, 3), 4.0}}};
+  Eigen::VectorXd mu(nv);
+  for (int v = 0; v < nv; ++v) mu(v) = 0.01 + u(rng);
+  const double l = 2.5;
+  const RowMatrix3d D = fs.solve(data, l, mu);
+
+  FieldEnergy e;
+  e.mesh = &grid;
+  e.data = &data;
+  e.mass = &fs.vertex_areas();
+  const Eigen::MatrixXd L = Eigen::MatrixXd(cotangent_laplacian(grid.V, grid.F));
+  e.reg = std::pow(l, 2) * fs.vertex_areas().cwiseInverse().cwiseSqrt().asDiagonal() * L;
+  e.sqrt_mu_m = (mu.array() * fs.vertex_areas().array()).sqrt().matrix();
+  e.residuals = 2 * (3 * nv + 3 * 15) + 3 + 3 * nv + 3 * nv;
+  auto* cost = new ceres::DynamicAutoDiffCostFunction<FieldEnergy, 8>(new FieldEnergy(e));
+  cost->AddParameterBlock(3 * nv);
+  cost->SetNumResiduals(e.residuals);
+  std::vector<double> x(static_cast<size_t>(3 * nv), 0.0);
+  ceres::Problem problem;
+  problem.AddResidualBlock(cost, nullptr, x.data());
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_QR;
+  so.function_tolerance = so.gradient_tolerance = so.parameter_tolerance = 1e-16;
+  so.max_num_iterations = 20;
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  ASSERT_TRUE(summary.IsSolutionUsable()) << summary.BriefReport();
+  double worst = 0;
+  for (int v = 0; v < nv; ++v)
+    for (int k = 0; k < 3; ++k) worst = std::max(worst, std::abs(x[static_cast<size_t>(3 * v + k)] - D(v, k)));
+  EXPECT_LT(worst, 1e-7) << "max |D_ceres - D_fieldsolver| over " << nv << " vertices";
+  // Ceres' cost is half the sum of squares: the stated energy of data_energy() + regulariser().
+  const double energy = solver::data_energy(fs, data, D) + fs.regulariser(D, l, mu);
+  EXPECT_NEAR(2.0 * summary.final_cost, energy, 1e-8 * energy);
+  // And the minimum is a minimum: any perturbation raises the energy.
+  RowMatrix3d P = D;
+  P(3, 1) += 1e-3;
+  EXPECT_GT(solver::data_energy(fs, data, P) + fs.regulariser(P, l, mu), energy);
 }

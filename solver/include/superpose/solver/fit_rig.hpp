@@ -21,6 +21,7 @@ struct CaptureData {
   Scan scan;
   RigidTransform pose;  // scan -> neutral frame (from the alignment; the fit may refine it)
   bool use = true;      // false: left out of the fit (e.g. --drop-bad)
+  double static_fraction = 1.0;  // share of the scan the alignment found static (its inlier fraction)
 };
 
 // The fit's view of loaded scans: each with the pose of its alignment (same order).
@@ -61,7 +62,11 @@ struct RigFitOptions {
   double convergence_mm = 2e-3;          // stop when no vertex moves more than this
   int corrective_sweeps = 2;             // 1: staged only; more: block-coordinate refinement over all captures
   bool joint_refinement = false;         // re-solve muscles from all captures in the sweeps too
-  bool refine_combination_poses = true;  // re-pose combination captures against the model
+  bool refine_combination_poses = true;  // re-pose combination captures against the model ...
+  // ... but only those whose alignment found less than this share of the scan static: where the
+  // static region is large, the alignment's pose is better than one fitted against the muscles'
+  // sum (measured on ict-dev: the re-pose made 14 of 16 well-aligned combinations worse).
+  double repose_max_static_fraction = 0.25;
   bool refine_single_poses = false;      // re-pose single-action captures against their fit
   AlignOptions pose;                     // ICP used for the pose refinement
   double suggestion_threshold_sigmas = 3.0;  // interference above this many noise sigmas is reported

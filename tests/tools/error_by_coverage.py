@@ -1,0 +1,146 @@
+#!/usr/bin/python3
+"""Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
+
+usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...]
+
+For every capture it splits the face region's vertices by what the scans saw of them (through the
+true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
+scan, or seen by no scan at all ("never": occluded from the scanner in every capture). For each
+class it prints the rig's point-to-surface error against gt/surfaces (score.py's distance, from the
+rig's vertices). For the neutral it also prints the floor of a smoothness prior: the ground truth
+kept where some scan sees it and filled by the bi-Laplacian of the displacement from the
+similarity-aligned template elsewhere; no fitter that fills unseen skin from a smoothness prior
+does better there.
+"""
+import argparse, importlib.util, json, os, sys
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+from scipy.spatial import cKDTree
+
+SHARED_TOOLS = os.environ.get("SUPERPOSE_SCORE_TOOLS", "/work/shared/tools")
+sys.path.insert(0, SHARED_TOOLS)
+from meshio import load_obj, load_obj_verts  # noqa: E402
+
+spec = importlib.util.spec_from_file_location("score", os.path.join(SHARED_TOOLS, "score.py"))
+score = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(score)
+
+
+def load_ply(path):
+    """Binary little-endian PLY with float xyz and uchar/int triangles (the dataset's format)."""
+    data = open(path, "rb").read()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode().splitlines()
+    nv = int(next(l for l in header if l.startswith("element vertex")).split()[2])
+    return np.frombuffer(data[end:end + 12 * nv], "<f4").reshape(nv, 3).astype(float)
+
+
+def similarity(A, B):
+    ma, mb = A.mean(0), B.mean(0)
+    a, b = A - ma, B - mb
+    U, S, Vt = np.linalg.svd(b.T @ a)
+    d = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ d @ Vt
+    s = (S * np.diag(d)).sum() / (a ** 2).sum()
+    return s * (A - ma) @ R.T + mb
+
+
+def cotangent_laplacian(V, F):
+    n = len(V)
+    I, J, W = [], [], []
+    for k in range(3):
+        i, j, l = F[:, k], F[:, (k + 1) % 3], F[:, (k + 2) % 3]
+        u, v = V[i] - V[l], V[j] - V[l]
+        c = (u * v).sum(1) / np.maximum(np.linalg.norm(np.cross(u, v), axis=1), 1e-12)
+        I += [i, j]; J += [j, i]; W += [0.5 * c, 0.5 * c]
+    Wm = sp.coo_matrix((np.concatenate(W), (np.concatenate(I), np.concatenate(J))), shape=(n, n)).tocsr()
+    return sp.diags(np.asarray(Wm.sum(1)).ravel()) - Wm
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("dataset"); ap.add_argument("rig"); ap.add_argument("--captures", default="")
+    a = ap.parse_args()
+    D, R = a.dataset, a.rig
+    ses = json.load(open(os.path.join(D, "session.json")))
+    T, F = load_obj(os.path.join(D, "template.obj"), tri=True)
+    n = len(T)
+    region = np.zeros(n, bool)
+    region[json.load(open(os.path.join(D, "gt", "face_region.json")))["face_region_vertices"]] = True
+    incident = np.zeros(n, np.int64)
+    for k in range(3):
+        incident[F[:, k]] = np.arange(len(F))
+    gN = load_obj_verts(os.path.join(D, "gt", "neutral.obj"))
+
+    # What each scan sees: gt vertices within 1.5 mm of the scan (the scans' spacing is about 1.4 mm).
+    captures = [s["name"] for s in ses["scans"]]
+    seen = {}
+    for name, mesh, truth in [("neutral", ses["neutral"]["mesh"], gN)] + [
+            (s["name"], s["mesh"], None) for s in ses["scans"]]:
+        P = load_ply(os.path.join(D, mesh))
+        if name != "neutral":
+            M = np.array(json.load(open(os.path.join(D, "gt", "rigid", name + ".json")))["scan_to_neutral_scan"])
+            P = P @ M[:3, :3].T + M[:3, 3]
+            truth = load_obj_verts(os.path.join(D, "gt", "surfaces", name + ".obj"))
+        seen[name] = cKDTree(P).query(truth)[0] < 1.5
+    never = ~np.any(np.array(list(seen.values())), axis=0)
+    print("face region: %d vertices; never seen by any scan: %.1f %%; holes of the neutral scan: %.1f %%" % (
+        region.sum(), 100 * (never & region).mean() / region.mean(), 100 * (~seen["neutral"] & region).mean() / region.mean()))
+
+    # The floor of a smoothness prior for the neutral.
+    TS = similarity(T, gN)
+    L = cotangent_laplacian(TS, F)
+    K = (L.T @ L).tocsr()
+    known = ~never
+    X = gN - TS
+    u = ~known
+    X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, known] @ X[known]))
+    floor = score.surface_error(TS + X, gN, F, (np.nonzero(region[F].all(1))[0], incident[region]), np.nonzero(region)[0])
+    d = score.point_to_surface(TS + X, incident, gN, F)
+    print("neutral floor (gt where seen, bi-Laplacian fill where never seen): score surface RMS %.3f mm, %.3f mm over never-seen"
+          % (floor["rms"], np.sqrt((d[region & never] ** 2).mean())))
+
+    rN = load_obj_verts(os.path.join(R, "neutral.obj"))
+    rS = {s["name"]: load_obj_verts(os.path.join(R, "shapes", s["name"] + ".obj")) - rN for s in ses["shapes"]
+          if os.path.exists(os.path.join(R, "shapes", s["name"] + ".obj"))}
+    rC = {}
+    cdir = os.path.join(R, "correctives")
+    if os.path.isdir(cdir):
+        for f in sorted(os.listdir(cdir)):
+            if f.endswith(".obj"):
+                rC[frozenset(f[:-4].split("+"))] = load_obj_verts(os.path.join(cdir, f)) - rN
+
+    def evaluate(w):
+        V = rN.copy()
+        for k, x in w.items():
+            if k in rS:
+                V += x * rS[k]
+        for k, C in rC.items():
+            if all(m in w and w[m] > 0 for m in k):
+                V += np.prod([w[m] for m in k]) * C
+        return V
+
+    def rms(x):
+        return float(np.sqrt((x ** 2).mean())) if len(x) else 0.0
+
+    d = score.point_to_surface(rN, incident, gN, F)
+    print("%-40s %7s %7s %7s %7s   (share of the face: hole / never)" % ("", "all", "seen", "hole", "never"))
+    sN = seen["neutral"]
+    print("%-40s %7.3f %7.3f %7.3f %7.3f" % ("neutral", rms(d[region]), rms(d[region & sN]), rms(d[region & ~sN & ~never]),
+                                            rms(d[region & never])))
+    want = set(filter(None, a.captures.split(",")))
+    for s in ses["scans"]:
+        if want and s["name"] not in want:
+            continue
+        g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
+        d = score.point_to_surface(evaluate(s["activations"]), incident, g, F)
+        c = seen[s["name"]]
+        hole = region & ~c & ~never
+        print("%-40s %7.3f %7.3f %7.3f %7.3f   %.2f / %.2f" % (s["name"], rms(d[region]), rms(d[region & c]), rms(d[hole]),
+                                                         rms(d[region & never]), hole.sum() / region.sum(),
+                                                         (region & never).sum() / region.sum()))
+
+
+if __name__ == "__main__":
+    main()
