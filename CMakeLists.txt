@@ -9,7 +9,9 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
 endif()
 
-option(SUPERPOSE_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
+# OFF; ON or address: AddressSanitizer and UndefinedBehaviorSanitizer; thread: ThreadSanitizer.
+set(SUPERPOSE_SANITIZE OFF CACHE STRING "Sanitizers: OFF, ON/address (ASan+UBSan) or thread (TSan)")
+set_property(CACHE SUPERPOSE_SANITIZE PROPERTY STRINGS OFF ON address thread)
 option(SUPERPOSE_BUILD_TESTS "Build the test suite" ON)
 option(SUPERPOSE_FUZZ "Build libFuzzer targets (needs clang)" OFF)
 
@@ -20,7 +22,10 @@ target_compile_options(superpose_warnings INTERFACE -Wall -Wextra -Wpedantic -Ws
 add_library(superpose::warnings ALIAS superpose_warnings)
 
 add_library(superpose_options INTERFACE)
-if(SUPERPOSE_SANITIZE)
+if(SUPERPOSE_SANITIZE STREQUAL "thread")
+  target_compile_options(superpose_options INTERFACE -fsanitize=thread -fno-omit-frame-pointer)
+  target_link_options(superpose_options INTERFACE -fsanitize=thread)
+elseif(SUPERPOSE_SANITIZE STREQUAL "address" OR SUPERPOSE_SANITIZE)
   target_compile_options(superpose_options INTERFACE -fsanitize=address,undefined -fno-omit-frame-pointer
                          -fno-sanitize-recover=undefined)
   target_link_options(superpose_options INTERFACE -fsanitize=address,undefined)

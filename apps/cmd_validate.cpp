@@ -89,22 +89,20 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   }
   // Leave-one-out: refit the muscles and correctives without the capture, on the rig's own neutral.
   if (a.flag("holdout")) {
-    const std::vector<solver::AlignmentResult> poses =
-        alignment.empty() ? solver::align_scans(data.scans, data.neutral, [&] {
-          solver::AlignOptions ao;
-          ao.threads = threads;
-          return ao;
-        }()) : alignment;
-    if (alignment.empty()) alignment = poses;
+    if (alignment.empty()) {
+      solver::AlignOptions ao;
+      ao.threads = threads;
+      alignment = solver::align_scans(data.scans, data.neutral, ao);
+    }
     vo.holdout = true;
-    vo.refit = [&data, &rig, &con, &poses](int index, const std::string& name) {
+    // validate() calls the refit after this block: it may only refer to what outlives the call
+    // (the poses once lived in a local of this block, read after its scope ended).
+    vo.refit = [&data, &rig, &con, &alignment, threads](int index, const std::string& name) {
       con.progress("[holdout] refitting without " + name);
-      std::vector<solver::CaptureData> caps = solver::make_captures(data.scans, poses);
+      std::vector<solver::CaptureData> caps = solver::make_captures(data.scans, alignment);
       caps[static_cast<size_t>(index)].use = false;
       solver::RigFitOptions ro;
-      // One thread: an intermittent crash was seen in the multi-threaded holdout refit (CI, about
-      // 1 run in 10) and is not yet found; the refit is deterministic and safe this way.
-      ro.threads = 1;
+      ro.threads = threads;
       Session refit_session = data.session;
       refit_session.rule = rig.rule;
       ro.refine_neutral = false;  // the rig's neutral is kept; only what the capture informs is refitted
