@@ -8,7 +8,9 @@
 #include "superpose/io/session_init.hpp"
 #include "superpose/io/session_io.hpp"
 #include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/parallel.hpp"
+#include "superpose/solver/results_version.hpp"
 
 #include <algorithm>
 #include <cerrno>
@@ -66,6 +68,7 @@ struct Actor {
   std::string session;     // session.json to fit
   std::string name;        // folder under OUT_ROOT
   std::string hash;
+  std::vector<std::pair<std::string, std::string>> records;  // what the hash is of (fit_inputs)
   std::string status = "pending";  // ok, skipped, failed
   std::string error;
   int exit_code = 0;
@@ -87,7 +90,8 @@ std::string read_hash(const fs::path& dir) {
   std::error_code ec;
   if (!fs::is_regular_file(dir / kHashFile, ec)) return "";
   std::string t = io::read_file((dir / kHashFile).string());
-  while (!t.empty() && (t.back() == '\n' || t.back() == '\r' || t.back() == ' ')) t.pop_back();
+  t = t.substr(0, t.find('\n'));  // the hash; the records follow
+  while (!t.empty() && (t.back() == '\r' || t.back() == ' ')) t.pop_back();
   return t;
 }
 
@@ -211,23 +215,112 @@ void write_summaries(const fs::path& root, const std::vector<Actor>& actors) {
   io::write_text_atomic((root / "summary.html").string(), h.str());
 }
 
-// Hash of what a fit depends on: the session's bytes, every file it names, the options, the binary.
-std::string input_hash(const Session& s, const std::vector<std::string>& fit_options, const std::string& binary) {
+// What a fit's result depends on, as (key, value) records in a fixed order: the results version,
+// the options that change a fit, the session's content (its fields, not its bytes or paths) and a
+// digest of every file it names (with the extension, which picks the reader). Paths, the session's
+// formatting and the binary are left out: moving an actor's folder, re-indenting its session or
+// rebuilding superpose does not refit, editing an activation or a scan does.
+using Record = std::pair<std::string, std::string>;
+
+std::string one_line(std::string s) {
+  for (char& c : s)
+    if (c == '\n' || c == '\r' || c == '\t') c = ' ';
+  return s;
+}
+
+std::string file_digest(const std::string& path) {
   Fnv f;
-  f.add(SUPERPOSE_VERSION);
-  f.add(io::read_file(binary));
-  for (const auto& o : fit_options) f.add(o);
-  if (!s.file.empty()) f.add(io::read_file(s.file));
-  std::vector<std::string> files = {s.template_mesh_path, s.template_markers_path, s.neutral.mesh_path, s.neutral.markers_path};
-  for (const auto& r : s.scans) {
-    files.push_back(r.mesh_path);
-    files.push_back(r.markers_path);
+  f.add(io::read_file(path));
+  std::string ext = fs::path(path).extension().string();
+  for (char& c : ext) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return (ext.empty() ? std::string("(none)") : ext) + " " + f.hex();
+}
+
+std::vector<Record> fit_inputs(const Session& s, const std::vector<Record>& options) {
+  std::vector<Record> r;
+  r.emplace_back("results_version", solver::kFitResultsVersion);
+  for (const auto& o : options) r.emplace_back("option " + o.first, o.second);
+  r.emplace_back("session name", one_line(s.name));
+  r.emplace_back("session units", to_string(s.units));
+  r.emplace_back("session rule", to_string(s.rule));
+  std::string shapes;
+  for (const auto& d : s.shapes) shapes += (shapes.empty() ? "" : "; ") + one_line(d.name) + " = " + one_line(d.label);
+  r.emplace_back("session shapes", shapes);
+  std::string corr;
+  for (const auto& c : s.correctives) corr += (corr.empty() ? "" : "; ") + one_line(corrective_name(c));
+  r.emplace_back("session correctives", corr);
+  r.emplace_back("template mesh", file_digest(s.template_mesh_path));
+  r.emplace_back("template markers", file_digest(s.template_markers_path));
+  r.emplace_back("neutral mesh", file_digest(s.neutral.mesh_path));
+  r.emplace_back("neutral markers", file_digest(s.neutral.markers_path));
+  std::string order;
+  for (const auto& sc : s.scans) order += (order.empty() ? "" : " ") + one_line(sc.name);
+  r.emplace_back("session scans", order);
+  for (const auto& sc : s.scans) {
+    const std::string k = "scan " + one_line(sc.name);
+    std::ostringstream act;
+    act.precision(17);
+    for (const auto& [name, w] : sc.activations) act << (act.tellp() > 0 ? " " : "") << one_line(name) << "=" << w;
+    r.emplace_back(k + " activations", act.str());
+    r.emplace_back(k + " mesh", file_digest(sc.mesh_path));
+    r.emplace_back(k + " markers", file_digest(sc.markers_path));
   }
-  for (const auto& p : files) {
-    f.add(p);
-    f.add(io::read_file(p));
+  return r;
+}
+
+std::string records_hash(const std::vector<Record>& records) {
+  Fnv f;
+  for (const auto& [k, v] : records) {
+    f.add(k);
+    f.add(v);
   }
   return f.hex();
+}
+
+// The hash file: the hash on the first line, then one "key<TAB>value" line per record (for the
+// message saying what changed on a rerun).
+std::string hash_file_text(const std::string& hash, const std::vector<Record>& records) {
+  std::string t = hash + "\n# what this rig was fitted from (superpose batch refits when a line changes)\n";
+  for (const auto& [k, v] : records) t += k + "\t" + v + "\n";
+  return t;
+}
+
+std::map<std::string, std::string> read_records(const fs::path& dir) {
+  std::map<std::string, std::string> m;
+  std::error_code ec;
+  if (!fs::is_regular_file(dir / kHashFile, ec)) return m;
+  std::istringstream in(io::read_file((dir / kHashFile).string()));
+  std::string line;
+  std::getline(in, line);
+  while (std::getline(in, line)) {
+    const size_t tab = line.find('\t');
+    if (line.empty() || line[0] == '#' || tab == std::string::npos) continue;
+    m[line.substr(0, tab)] = line.substr(tab + 1);
+  }
+  return m;
+}
+
+// Why a rig is refitted: the records that differ from those stored beside it.
+std::string what_changed(const fs::path& dir, const std::vector<Record>& now) {
+  std::error_code ec;
+  if (!fs::is_regular_file(dir / kHashFile, ec)) return "";
+  const auto before = read_records(dir);
+  if (before.empty()) return "inputs changed (no record of the previous ones)";
+  std::vector<std::string> changed;
+  std::set<std::string> seen;
+  for (const auto& [k, v] : now) {
+    seen.insert(k);
+    auto it = before.find(k);
+    if (it == before.end()) changed.push_back(k + " (new)");
+    else if (it->second != v) changed.push_back(k);
+  }
+  for (const auto& [k, v] : before)
+    if (!seen.count(k)) changed.push_back(k + " (gone)");
+  if (changed.empty()) return "";
+  std::string s = "changed since the last fit: ";
+  for (size_t i = 0; i < changed.size() && i < 4; ++i) s += (i ? ", " : "") + changed[i];
+  if (changed.size() > 4) s += " and " + std::to_string(changed.size() - 4) + " more";
+  return s;
 }
 
 pid_t spawn(const std::string& binary, const std::vector<std::string>& args, const std::string& log) {
@@ -267,9 +360,12 @@ int cmd_batch(int argc, char** argv, const Console& con) {
   std::error_code ec;
   const std::string binary = fs::read_symlink("/proc/self/exe", ec).string();
   if (ec) throw IoError("/proc/self/exe: cannot find this program to run the fits (" + ec.message() + ")");
-  // Options that change a fit's result (threads do not: fits are deterministic).
+  // Options that change a fit's result, with their effective values (defaults included), and the
+  // arguments that pass them on. Threads do not change a result: fits are deterministic.
+  const bool pose_refinement = !a.flag("no-pose-refinement");
+  const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"}};
   std::vector<std::string> fit_options;
-  if (a.flag("no-pose-refinement")) fit_options.push_back("--no-pose-refinement");
+  if (!pose_refinement) fit_options.push_back("--no-pose-refinement");
 
   // Resolve each input to a session and a unique actor name; failures here are that actor's failure.
   std::vector<Actor> actors;
@@ -312,7 +408,8 @@ int cmd_batch(int argc, char** argv, const Console& con) {
       }
       s = io::read_session(path);
       act.session = fs::absolute(path).string();
-      act.hash = input_hash(s, fit_options, binary);
+      act.records = fit_inputs(s, options);
+      act.hash = records_hash(act.records);
     } catch (const UsageError&) {
       throw;
     } catch (const Error& e) {
@@ -334,6 +431,13 @@ int cmd_batch(int argc, char** argv, const Console& con) {
       act.flags.push_back("unchanged since the last run");
       con.progress("[" + act.name + "] unchanged, skipped");
       continue;
+    }
+    std::string why = a.flag("force") ? "" : what_changed(dir, act.records);
+    if (!a.flag("force") && why.empty() && read_hash(dir) == act.hash)
+      why = "inputs unchanged, but " + dir.string() + " holds no complete rig";
+    if (!why.empty()) {
+      act.flags.push_back("refitted: " + why);
+      con.progress("[" + act.name + "] " + why);
     }
     todo.push_back(i);
   }
@@ -368,7 +472,7 @@ int cmd_batch(int argc, char** argv, const Console& con) {
     const fs::path dir = root / act.name;
     if (act.exit_code == 0 && read_rig_summary(dir, act)) {
       act.status = "ok";
-      io::write_text_atomic((dir / kHashFile).string(), act.hash + "\n");
+      io::write_text_atomic((dir / kHashFile).string(), hash_file_text(act.hash, act.records));
     } else {
       act.status = "failed";
       act.error = error_from_log(log);

@@ -1,6 +1,7 @@
 // superpose batch end to end: a tiny good actor (ict-demo's neutral and three scans), a session whose scan
 // is truncated (the child fit fails) and a folder of scans without a neutral (init fails in the batch);
-// the good one finishes, both broken ones are reported, and the rerun skips the finished one.
+// the good one finishes, both broken ones are reported, and the rerun skips the finished one; the same
+// content under other paths or another layout is still skipped, a changed marker file or option refits.
 #include "commands.hpp"
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/session_io.hpp"
@@ -93,10 +94,13 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   fs::copy_file(ds / "scans" / "AU01_L.markers.json", t / "noneutral" / "AU01_L.markers.json");
 
   const fs::path out = t / "out";
-  const std::string cmd = std::string(SUPERPOSE_BINARY) + " batch " + (t / "good" / "session.json").string() + " " +
-                          (t / "broken").string() + " " + (t / "noneutral").string() + " --template " + abs("template.obj") +
-                          " --template-markers " + abs("template.markers.json") + " -o " + out.string() + " --jobs 2 -q > " +
-                          (t / "batch1.txt").string() + " 2>&1";
+  auto batch = [&](const std::string& extra) {
+    return std::string(SUPERPOSE_BINARY) + " batch " + (t / "good" / "session.json").string() + " " + (t / "broken").string() +
+           " " + (t / "noneutral").string() + " --template " + abs("template.obj") + " --template-markers " +
+           abs("template.markers.json") + " -o " + out.string() + " --jobs 2 -q" + extra + " > " + (t / "batch1.txt").string() +
+           " 2>&1";
+  };
+  const std::string cmd = batch("");
   ASSERT_EQ(run(cmd), 6) << superpose::io::read_file((t / "batch1.txt").string());
   auto rows = read_summary(out / "summary.csv");
   ASSERT_EQ(rows.size(), 3u);
@@ -112,12 +116,19 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   EXPECT_EQ(rows["noneutral"][2], "failed");
   EXPECT_NE(rows["noneutral"][9].find("no neutral scan"), std::string::npos) << rows["noneutral"][9];
   EXPECT_TRUE(fs::is_regular_file(out / "good" / "rig.json"));
-  EXPECT_TRUE(fs::is_regular_file(out / "good" / ".superpose-input-hash"));
+  ASSERT_TRUE(fs::is_regular_file(out / "good" / ".superpose-input-hash"));
+  {
+    // The record beside the rig: the hash, then what it is of (results version, options, files).
+    const std::string rec = superpose::io::read_file((out / "good" / ".superpose-input-hash").string());
+    EXPECT_NE(rec.find("\nresults_version\t"), std::string::npos) << rec;
+    EXPECT_NE(rec.find("\noption pose_refinement\ton\n"), std::string::npos) << rec;
+    EXPECT_NE(rec.find("\nscan AU01_L markers\t.json "), std::string::npos) << rec;
+  }
   EXPECT_FALSE(fs::exists(out / "broken" / "rig.json"));
   const std::string html = superpose::io::read_file((out / "summary.html").string());
   EXPECT_NE(html.find("<tr class=\"failed\"><td>broken"), std::string::npos);
   EXPECT_NE(html.find("good/rig.json"), std::string::npos);
-  const auto rig_time = fs::last_write_time(out / "good" / "rig.json");
+  auto rig_time = fs::last_write_time(out / "good" / "rig.json");
 
   // Rerun: the good actor is skipped (rig untouched, quick), the broken ones fail again.
   const auto t0 = std::chrono::steady_clock::now();
@@ -131,13 +142,39 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   EXPECT_EQ(fs::last_write_time(out / "good" / "rig.json"), rig_time);
   EXPECT_LT(rerun_s, 15.0);
 
-  // A changed input is refitted: one byte more in the session changes the recorded hash.
-  superpose::io::write_text_atomic((t / "good" / "session.json").string(),
-                                   superpose::io::read_file((t / "good" / "session.json").string()) + "\n");
+  // Same content elsewhere: the session rewritten with another layout and AU01_L's markers read from a
+  // copy in another folder. Neither the session's bytes nor paths are hashed: still skipped.
+  const fs::path moved = t / "moved" / "AU01_L.markers.json";
+  fs::create_directories(moved.parent_path());
+  fs::copy_file(ds / "scans" / "AU01_L.markers.json", moved);
+  for (auto& sc : s["scans"])
+    if (sc["name"] == "AU01_L") sc["markers"] = moved.string();
+  superpose::io::write_text_atomic((t / "good" / "session.json").string(), s.dump(7) + "\n\n");
+  ASSERT_EQ(run(cmd), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  rows = read_summary(out / "summary.csv");
+  EXPECT_EQ(rows["good"][2], "skipped") << rows["good"][6];
+  EXPECT_EQ(fs::last_write_time(out / "good" / "rig.json"), rig_time);
+
+  // A changed input is refitted, and the summary says which: one marker of AU01_L moved by 0.01 mm.
+  json mk = superpose::io::read_json(moved.string());
+  mk["markers"].begin().value()[0] = mk["markers"].begin().value()[0].get<double>() + 0.01;
+  superpose::io::write_json(moved.string(), mk);
   ASSERT_EQ(run(cmd), 6) << superpose::io::read_file((t / "batch1.txt").string());
   rows = read_summary(out / "summary.csv");
   EXPECT_EQ(rows["good"][2], "ok");
+  EXPECT_NE(rows["good"][6].find("refitted: changed since the last fit: scan AU01_L markers"), std::string::npos) << rows["good"][6];
   EXPECT_NE(fs::last_write_time(out / "good" / "rig.json"), rig_time);
+  rig_time = fs::last_write_time(out / "good" / "rig.json");
+
+  // A changed option is refitted (its default is part of the record), then skipped when given again.
+  ASSERT_EQ(run(batch(" --no-pose-refinement")), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  rows = read_summary(out / "summary.csv");
+  EXPECT_EQ(rows["good"][2], "ok");
+  EXPECT_NE(rows["good"][6].find("option pose_refinement"), std::string::npos) << rows["good"][6];
+  EXPECT_NE(fs::last_write_time(out / "good" / "rig.json"), rig_time);
+  ASSERT_EQ(run(batch(" --no-pose-refinement")), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  rows = read_summary(out / "summary.csv");
+  EXPECT_EQ(rows["good"][2], "skipped");
 
   // Bad command lines.
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch " + (t / "good").string() + " > /dev/null 2>&1"), 2);  // no -o

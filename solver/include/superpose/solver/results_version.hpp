@@ -1,0 +1,14 @@
+// The version of what a fit produces from given inputs and options.
+//
+// `superpose batch` records it with every rig (OUT_ROOT/<actor>/.superpose-input-hash) and refits
+// every actor when it changes; rebuilding the binary without changing it does not refit anything.
+// Bump it (the date of the change, and a counter for that day) with any change that alters fitted
+// vertices beyond rounding, the files or fields a rig folder holds, or the default of an option
+// that changes a fit. Changes that leave results as they were (speed, messages, refactoring) keep it.
+#pragma once
+
+namespace superpose::solver {
+
+inline constexpr const char* kFitResultsVersion = "2026-12-14.1";
+
+}  // namespace superpose::solver
