@@ -248,7 +248,13 @@ Session init_session(const std::string& scan_folder, const std::string& template
   Session s;
   s.folder = opt.session_folder.empty() ? folder_clean.string()
                                         : fs::absolute(opt.session_folder).lexically_normal().string();
-  s.name = opt.name.empty() ? folder_clean.filename().string() : opt.name;
+  // Named after the folder, or after its parent for a folder called "scans" (as batch names its actor).
+  s.name = opt.name;
+  if (s.name.empty()) {
+    s.name = folder_clean.filename().string();
+    if (lower(s.name) == "scans" && !folder_clean.parent_path().filename().empty())
+      s.name = folder_clean.parent_path().filename().string();
+  }
   s.rule = opt.rule;
   s.template_mesh_path = fs::absolute(template_mesh).lexically_normal().string();
   s.template_markers_path = fs::absolute(template_markers).lexically_normal().string();

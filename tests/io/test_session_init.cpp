@@ -183,6 +183,7 @@ TEST(SessionInit, MixedFolder) {
   io::InitReport rep;
   const Session s = io::init_session(f.string(), (t.path / "t.obj").string(), (t.path / "t.markers.json").string(), {}, &rep);
   EXPECT_EQ(s.units, Units::m);
+  EXPECT_EQ(s.name, t.path.filename().string());  // a folder called scans: named after its parent
   ASSERT_EQ(s.scans.size(), 3u);
   EXPECT_EQ(s.scans[0].name, "AU12_L");
   EXPECT_EQ(s.scans[1].name, "AU12_R");

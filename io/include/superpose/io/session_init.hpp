@@ -24,7 +24,7 @@
 namespace superpose::io {
 
 struct InitOptions {
-  std::string name;                      // session name; default: the scan folder's name
+  std::string name;                      // session name; default: the scan folder's name (its parent's for "scans")
   std::string session_folder;            // folder the session's paths are relative to; default: the scan folder
   std::string converted_markers_folder;  // where non-JSON markers are converted; default: <session_folder>/markers
   Rule rule = Rule::product;             // activation rule written to the session
