@@ -20,6 +20,7 @@ superpose_test(test_mesh mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_c
 superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io.cpp)
 superpose_test(test_solver solver/test_align.cpp solver/test_fit.cpp)
 target_link_libraries(test_solver PRIVATE Ceres::ceres)  # the field solve checked against Ceres
+superpose_test(test_fit_determinism solver/test_fit_determinism.cpp)  # one thread and two give the same rig
 superpose_test(test_report io/test_render.cpp io/test_report.cpp)
 superpose_test(test_validate solver/test_validate.cpp)
 superpose_test(test_validate_cli apps/test_validate_cli.cpp)

@@ -100,7 +100,7 @@ TEST(FitRig, RecoversMusclesAndTheirCorrectiveUnderEachRule) {
     caps[1] = {"AU02_L", {{"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
     caps[1].scan.mesh = scan_of(delta_b, 3, false);
     caps[2] = {"AU01_L+AU02_L", {{"AU01_L", 1.0}, {"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
-    caps[2].scan.mesh = scan_of([](const Eigen::Vector3d& p) { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
+    caps[2].scan.mesh = scan_of([](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
     for (auto& c : caps) {
       c.scan.name = c.name;
       c.scan.markers = w.neutral.markers;
@@ -157,9 +157,9 @@ TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
   caps[2] = {"AU04_L", {{"AU04_L", 1.0}}, {}, RigidTransform::identity(), true};
   caps[2].scan.mesh = scan_of(delta_c, 5, false);
   caps[3] = {"AU01_L+AU02_L", {{"AU01_L", 1.0}, {"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[3].scan.mesh = scan_of([](const Eigen::Vector3d& p) { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
+  caps[3].scan.mesh = scan_of([](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
   caps[4] = {"AU02_L+AU04_L", {{"AU02_L", 1.0}, {"AU04_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[4].scan.mesh = scan_of([&](const Eigen::Vector3d& p) { return delta_b(p) + delta_c(p); }, 6, false);
+  caps[4].scan.mesh = scan_of([&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_b(p) + delta_c(p); }, 6, false);
   for (auto& c : caps) {
     c.scan.name = c.name;
     c.scan.markers = w.neutral.markers;
