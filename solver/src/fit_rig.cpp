@@ -3,6 +3,7 @@
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/kdtree.hpp"
 #include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/topology.hpp"
 
@@ -60,6 +61,7 @@ struct Context {
   struct ScanPoints {
     RowMatrix3d P, N;
     Eigen::VectorXd area;
+    std::vector<int> nearest_vertex;  // the neutral's vertex nearest to each point (local supports)
   };
   std::vector<ScanPoints> points;
   void build_points(size_t c) {
@@ -81,8 +83,11 @@ struct Context {
       sp.N.row(static_cast<Eigen::Index>(j)) = m.N.row(keep[j]);
       sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride;
     }
+    std::vector<double> d2;
+    neutral_tree.nearest_all(sp.P, sp.nearest_vertex, d2, 1);
     points[c] = std::move(sp);
   }
+  const KdTree neutral_tree{neutral.V};
   void build_surface(size_t c) {
     surfaces[c] = aligned_surface(captures[c]);
     if (o.scan_to_model) build_points(c);
@@ -181,7 +186,14 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
         t0 = std::chrono::steady_clock::now();
         if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
         else model_surface[j]->update_positions(X);
-        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, {}, co, threads);
+        // With a local support only the scan points near it can pull (the rest would pull
+        // vertices whose field is held at zero).
+        std::vector<bool> usable;
+        if (!in_support.empty()) {
+          usable.resize(sp.nearest_vertex.size());
+          for (size_t q = 0; q < usable.size(); ++q) usable[q] = in_support[static_cast<size_t>(sp.nearest_vertex[q])];
+        }
+        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads);
         data[j].scan_to_model = &s2m[j];
         rep.seconds_scan_to_model += seconds_since(t0);
       }
@@ -604,15 +616,28 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       tmp.members = ordered;
       tmp.member_indices = cand;
       const Eigen::VectorXd ov = overlap(rig, tmp, o.overlap_scale_mm);
-      double s2 = 0, sa = 0;
-      for (int i = 0; i < nv; ++i)
-        if (ov(i) >= 1.0 && final_corr[c].weight(i) > 0) {
-          s2 += m(i) * final_corr[c].residual(i) * final_corr[c].residual(i);
+      // The residual over the overlap, against the capture's misfit where only some of the
+      // members move: interference is what the overlap adds to the fit's general error.
+      double s2 = 0, sa = 0, b2 = 0, ba = 0;
+      for (int i = 0; i < nv; ++i) {
+        if (final_corr[c].weight(i) <= 0) continue;
+        const double r2 = m(i) * final_corr[c].residual(i) * final_corr[c].residual(i);
+        if (ov(i) >= 1.0) {
+          s2 += r2;
           sa += m(i);
+          continue;
         }
+        bool any = false;
+        for (int k : cand) any = any || rig.shapes[static_cast<size_t>(k)].delta.row(i).norm() > o.overlap_scale_mm;
+        if (any) {
+          b2 += r2;
+          ba += m(i);
+        }
+      }
       if (sa <= 0) continue;
       const double rms = std::sqrt(s2 / sa);
-      if (rms <= threshold) continue;
+      const double baseline = ba > 0 ? std::sqrt(b2 / ba) : 0.0;
+      if (rms <= threshold || rms <= o.suggestion_excess_ratio * baseline) continue;
       auto& slot = best[names];
       if (rms > slot.rms_mm) {
         slot.members = ordered;

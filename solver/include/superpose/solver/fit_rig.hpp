@@ -69,7 +69,9 @@ struct RigFitOptions {
   double repose_max_static_fraction = 0.25;
   bool refine_single_poses = false;      // re-pose single-action captures against their fit
   AlignOptions pose;                     // ICP used for the pose refinement
-  double suggestion_threshold_sigmas = 3.0;  // interference above this many noise sigmas is reported
+  double suggestion_threshold_sigmas = 3.0;  // interference above this many noise sigmas is reported ...
+  double suggestion_excess_ratio = 1.5;      // ... and above this multiple of the capture's misfit where
+                                             // only some of the members move (else it is the fit's error)
   int threads = 0;
 };
 

@@ -5,10 +5,12 @@
 // Bump it (the date of the change, and a counter for that day) with any change that alters fitted
 // vertices beyond rounding, the files or fields a rig folder holds, or the default of an option
 // that changes a fit. Changes that leave results as they were (speed, messages, refactoring) keep it.
+// 2026-12-14.2: combination captures re-posed only where their static region was small; local
+// supports for the scan-to-model pull; interference suggestions against the capture's own misfit.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.1";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.2";
 
 }  // namespace superpose::solver
