@@ -3,6 +3,8 @@
 // usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|muscles|all] [--set key=value ...]
 //   keys: neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, pose(0/1), single_pose(0/1), joint(0/1)
 #include "bench_util.hpp"
+
+#include <array>
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/io/session_io.hpp"
@@ -253,11 +255,14 @@ int main(int argc, char** argv) {
     }
     auto summary = [](std::vector<double> v) {
       std::sort(v.begin(), v.end());
-      return std::make_pair(v[v.size() / 2], v.back());
+      const double x = 0.9 * static_cast<double>(v.size() - 1);
+      const size_t i = static_cast<size_t>(x);
+      const double p90 = i + 1 < v.size() ? v[i] + (x - static_cast<double>(i)) * (v[i + 1] - v[i]) : v.back();
+      return std::array<double, 3>{v[v.size() / 2], p90, v.back()};
     };
     const auto b = summary(before), a = summary(after);
-    std::printf("pose error vs gt/rigid (mean over the face): alignment median %.4f worst %.4f; after the fit median %.4f worst %.4f mm\n",
-                b.first, b.second, a.first, a.second);
+    std::printf("pose error vs gt/rigid (mean over the face): alignment median %.4f p90 %.4f worst %.4f; "
+                "after the fit median %.4f p90 %.4f worst %.4f mm\n", b[0], b[1], b[2], a[0], a[1], a[2]);
   }
   std::printf("time: read %.2f, align %.2f, neutral %.2f, rig %.2f, total %.2f s; unavoidable %.2f s; ratio (align+neutral+rig)/unavoidable %.2f\n",
               t_read, t_align, t_neutral, t_rig, total.seconds(), t_unavoidable, (t_read + t_align + t_neutral + t_rig) / t_unavoidable);
