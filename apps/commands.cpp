@@ -7,6 +7,7 @@
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/topology.hpp"
 #include "superpose/io/export_blender.hpp"
 #include "superpose/io/export_gltf.hpp"
@@ -57,6 +58,7 @@ io::SessionData load(const std::string& session_path, const Console& con, int th
   int n = 0;
   const int total = static_cast<int>(s.scans.size()) + 2;
   lo.progress = [&](const std::string& f) { con.progress("[read " + std::to_string(++n) + "/" + std::to_string(total) + "] " + f); };
+  lo.warn = [&](const std::string& w) { con.warn(w); };
   return io::load_session(s, lo);
 }
 
@@ -73,6 +75,44 @@ double marker_scale_ratio(const MarkerSet& scan, const MarkerSet& neutral) {
   if (ratios.empty()) return 1.0;
   std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
   return ratios[ratios.size() / 2];
+}
+
+// A capture whose marker distances are more than 10^0.5 (about 3.2) times the neutral's or less than 1/3.2 of
+// them is in other units (cm or m in a mm session): fitting it would give a quietly wrong shape. Every such
+// capture is listed in one InvalidInputError naming its markers file.
+void refuse_scans_in_other_units(const io::SessionData& d) {
+  std::vector<std::string> lines;
+  for (size_t i = 0; i < d.scans.size(); ++i) {
+    const double ratio = marker_scale_ratio(d.scans[i].markers, d.neutral.markers);
+    if (std::abs(std::log10(ratio)) <= 0.5) continue;
+    const ScanRef& ref = i < d.session.scans.size() ? d.session.scans[i] : ScanRef{};
+    lines.push_back((ref.markers_path.empty() ? std::string() : ref.markers_path + ": ") + "capture " + d.scans[i].name +
+                    ": its marker distances are " + fmt("%.3g", ratio) +
+                    " times the neutral's: a scan in other units than the session (" + to_string(d.session.units) +
+                    ")? Convert the scan and its markers to " + to_string(d.session.units) + ".");
+  }
+  if (lines.empty()) return;
+  std::string msg = std::to_string(lines.size()) + (lines.size() == 1 ? " capture" : " captures") + " in other units:";
+  for (const auto& l : lines) msg += "\n  " + l;
+  throw InvalidInputError(msg);
+}
+
+// A capture whose surface ICP could not bring onto the neutral's (fewer than a dozen correspondences: a scan
+// that does not overlap the neutral, or markers that belong to another scan) would give its shapes no data and
+// a rig that looks complete; it is refused, naming the mesh file.
+void refuse_scans_off_the_neutral(const io::SessionData& d, const std::vector<solver::AlignmentResult>& alignment) {
+  std::vector<std::string> lines;
+  for (size_t i = 0; i < alignment.size(); ++i) {
+    if (alignment[i].stop != solver::IcpStop::too_few_correspondences) continue;
+    const std::string mesh = i < d.session.scans.size() ? d.session.scans[i].mesh_path : std::string();
+    lines.push_back((mesh.empty() ? std::string() : mesh + ": ") + "capture " + alignment[i].name +
+                    ": the scan does not overlap the neutral once aligned by its markers (ICP found too few "
+                    "correspondences); do the scan and its markers belong together?");
+  }
+  if (lines.empty()) return;
+  std::string msg = std::to_string(lines.size()) + (lines.size() == 1 ? " capture" : " captures") + " off the neutral:";
+  for (const auto& l : lines) msg += "\n  " + l;
+  throw InvalidInputError(msg);
 }
 
 json alignment_json(const solver::AlignmentResult& r) {
@@ -206,6 +246,7 @@ int cmd_align(int argc, char** argv, const Console& con) {
     j["scans"][r.name] = alignment_json(r);
   }
   io::write_json(out.path() + "/alignment.json", j);
+  check_interrupt();  // a Ctrl-C while the outputs were written: the earlier output stays
   out.commit();
   con.progress("wrote " + out.final_path() + "/alignment.json and aligned/ (" + std::to_string(results.size()) + " scans)");
   return kOk;
@@ -237,6 +278,10 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   const std::string session_path = session_from_folder_if_needed(a.positional[0], a, notes);
   for (const auto& n : notes) con.progress(n);
   io::SessionData d = load(session_path, con, threads);
+  refuse_scans_in_other_units(d);
+  if (const TopologyReport tt = check_topology(d.template_mesh); !tt.manifold())
+    con.warn(d.session.template_mesh_path + ": the template is not a manifold surface (" + tt.summary() +
+             "); the fit goes on, but its smoothness terms are ill-defined there");
   io::StagedDirectory out(a.get("out"));
 
   // 1. Alignment.
@@ -247,6 +292,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   });
   for (const auto& r : alignment)
     for (const auto& f : r.flags) con.warn("alignment of " + r.name + ": " + f);
+  refuse_scans_off_the_neutral(d, alignment);
   con.progress("[align] done at " + fmt("%.1f", elapsed()) + " s");
 
   // 2. Neutral.
@@ -330,6 +376,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     if (e == "maya") io::write_maya_script(out.path() + "/export/rig_maya.py", fr.rig);
     if (e == "blender") io::write_blender_script(out.path() + "/export/rig_blender.py", fr.rig);
   }
+  check_interrupt();  // a Ctrl-C while the outputs were written: the earlier output stays
   out.commit();
   // Summary.
   std::ostringstream o;

@@ -25,6 +25,8 @@ superpose_test(test_report io/test_render.cpp io/test_report.cpp)
 superpose_test(test_validate solver/test_validate.cpp)
 superpose_test(test_validate_cli apps/test_validate_cli.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
+# The fault table of docs/robustness.md: fits and alignments of broken copies of the demo, full disk, Ctrl-C.
+superpose_test(test_faults apps/test_faults.cpp)
 superpose_test(test_export io/test_export.cpp io/export_test_util.cpp)
 superpose_test(test_session_init io/test_session_init.cpp)
 superpose_test(test_batch apps/test_batch.cpp ${PROJECT_SOURCE_DIR}/apps/init_folder.cpp ${PROJECT_SOURCE_DIR}/apps/cli.cpp)

@@ -83,6 +83,7 @@ struct Builder {
   std::vector<double> uv;                  // uv pairs
   std::vector<int> fuv;                    // per-corner uv indices (parallel to f) or empty
   bool uv_consistent = true;
+  size_t dropped = 0;                      // degenerate or repeated triangles removed by finish()
 
   void add_vertex(double x, double y, double z, const Where& where) {
     if (!std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z))
@@ -111,18 +112,84 @@ struct Builder {
   void add_polygon(const std::vector<int>& idx, const std::vector<int>* uvidx, const Where& where) {
     add_polygon(idx.data(), idx.size(), uvidx ? uvidx->data() : nullptr, where);
   }
+  // Removes triangles with a repeated vertex index (no surface: they read as a border edge) and repeats of an
+  // earlier triangle on the same three vertices (in any order), keeping the first; both skew what is a border
+  // and how the surface is sampled. Says what it removed through opt.warnings.
+  void drop_degenerate_faces(bool with_uv, size_t nv, const ReadMeshOptions& opt) {
+    const size_t nf = f.size() / 3;
+    std::vector<char> drop(nf, 0);
+    std::vector<std::array<int, 3>> key(nf);
+    size_t repeated = 0, duplicate = 0;
+    // Bucket the triangles by their smallest vertex (a counting sort, linear), then compare within a bucket.
+    std::vector<int> start(nv + 1, 0);
+    for (size_t i = 0; i < nf; ++i) {
+      std::array<int, 3> k = {f[3 * i], f[3 * i + 1], f[3 * i + 2]};
+      if (k[0] == k[1] || k[1] == k[2] || k[0] == k[2]) {
+        drop[i] = 1;
+        ++repeated;
+        continue;
+      }
+      std::sort(k.begin(), k.end());
+      key[i] = k;
+      ++start[static_cast<size_t>(k[0]) + 1];
+    }
+    for (size_t j = 0; j < nv; ++j) start[j + 1] += start[j];
+    std::vector<int> fill(start.begin(), start.end() - 1);
+    std::vector<int> order(static_cast<size_t>(start[nv]));
+    for (size_t i = 0; i < nf; ++i)
+      if (!drop[i]) order[static_cast<size_t>(fill[static_cast<size_t>(key[i][0])]++)] = static_cast<int>(i);
+    auto by_key = [&](int a, int b) {
+      const auto& ka = key[static_cast<size_t>(a)];
+      const auto& kb = key[static_cast<size_t>(b)];
+      return ka != kb ? ka < kb : a < b;
+    };
+    for (size_t j = 0; j < nv; ++j) {
+      const auto b = order.begin() + start[j], e = order.begin() + start[j + 1];
+      if (e - b < 2) continue;
+      std::sort(b, e, by_key);  // equal keys together, the first copy in the file first: it stays
+      for (auto it = b + 1; it != e; ++it)
+        if (key[static_cast<size_t>(*it)] == key[static_cast<size_t>(*(it - 1))]) {
+          drop[static_cast<size_t>(*it)] = 1;
+          ++duplicate;
+        }
+    }
+    if (repeated + duplicate == 0) return;
+    dropped = repeated + duplicate;
+    size_t out = 0;
+    for (size_t i = 0; i < nf; ++i) {
+      if (drop[i]) continue;
+      for (int c = 0; c < 3; ++c) {
+        f[3 * out + static_cast<size_t>(c)] = f[3 * i + static_cast<size_t>(c)];
+        if (with_uv) fuv[3 * out + static_cast<size_t>(c)] = fuv[3 * i + static_cast<size_t>(c)];
+      }
+      ++out;
+    }
+    f.resize(3 * out);
+    if (with_uv) fuv.resize(3 * out);
+    if (opt.warnings) {
+      std::string w = name + ": dropped";
+      if (repeated) w += " " + std::to_string(repeated) + (repeated == 1 ? " face" : " faces") + " with a repeated vertex";
+      if (repeated && duplicate) w += " and";
+      if (duplicate)
+        w += " " + std::to_string(duplicate) + (duplicate == 1 ? " face that repeats" : " faces that repeat") + " an earlier face";
+      w += " (of " + std::to_string(nf) + " triangles)";
+      opt.warnings->push_back(w);
+    }
+  }
   Mesh finish(const ReadMeshOptions& opt) {
     const int nv = static_cast<int>(v.size() / 3);
     Mesh m;
     m.V = Eigen::Map<const RowMatrix3d>(v.data(), nv, 3);
     std::vector<double>().swap(v);
-    const int nf = static_cast<int>(f.size() / 3);
     for (size_t i = 0; i < f.size(); ++i)
       if (f[i] < 0 || f[i] >= nv)
         fail(name, "face " + std::to_string(i / 3) + " uses vertex index " + std::to_string(f[i]) + ", out of range (the file has " +
                        std::to_string(nv) + " vertices)");
+    const bool with_uv = !uv.empty() && uv_consistent && fuv.size() == f.size();
+    if (opt.drop_degenerate_faces) drop_degenerate_faces(with_uv, static_cast<size_t>(nv), opt);
+    const int nf = static_cast<int>(f.size() / 3);
     m.F = Eigen::Map<const RowMatrix3i>(f.data(), nf, 3);
-    if (!uv.empty() && uv_consistent && fuv.size() == f.size() && nf > 0) {
+    if (with_uv && nf > 0) {
       const int nt = static_cast<int>(uv.size() / 2);
       for (size_t i = 0; i < fuv.size(); ++i)
         if (fuv[i] < 0 || fuv[i] >= nt) fail(name, "face " + std::to_string(i / 3) + " uses a texture index out of range");
@@ -130,7 +197,9 @@ struct Builder {
       m.FUV = Eigen::Map<const RowMatrix3i>(fuv.data(), nf, 3);
     }
     if (nv == 0 && !opt.allow_empty) fail(name, "no vertices (empty mesh)");
-    if (nf == 0 && !opt.allow_empty) fail(name, "no faces (expected a triangle mesh, not a point cloud)");
+    if (nf == 0 && !opt.allow_empty)
+      fail(name, dropped ? "no faces left once the " + std::to_string(dropped) + " with a repeated vertex or repeating another were dropped"
+                         : std::string("no faces (expected a triangle mesh, not a point cloud)"));
     if (opt.compute_normals) compute_normals(m);
     return m;
   }

@@ -306,7 +306,18 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
   auto note = [&](const std::string& f) {
     if (opt.progress) opt.progress(f);
   };
-  d.template_mesh = read_mesh(s.template_mesh_path);
+  std::mutex progress_mutex;
+  auto read_mesh_warning = [&](const std::string& path) {
+    std::vector<std::string> warnings;
+    ReadMeshOptions ro;
+    ro.warnings = &warnings;
+    Mesh m = read_mesh(path, ro);
+    std::lock_guard<std::mutex> lock(progress_mutex);
+    if (opt.warn)
+      for (const auto& w : warnings) opt.warn(w);
+    return m;
+  };
+  d.template_mesh = read_mesh_warning(s.template_mesh_path);
   note(s.template_mesh_path);
   d.template_markers = read_template_markers(s.template_markers_path, d.template_mesh.num_vertices());
   if (d.template_markers.size() < 3)
@@ -315,14 +326,13 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
   // Neutral and scans in parallel; each slot written by one task.
   const int n = static_cast<int>(s.scans.size()) + 1;
   d.scans.resize(s.scans.size());
-  std::mutex progress_mutex;
   parallel_for(n, opt.threads, [&](int i) {
     check_interrupt();
     const ScanRef& r = i == 0 ? s.neutral : s.scans[static_cast<size_t>(i - 1)];
     Scan scan;
     scan.name = r.name;
     scan.activations = r.activations;
-    scan.mesh = read_mesh(r.mesh_path);
+    scan.mesh = read_mesh_warning(r.mesh_path);
     scan.markers = read_markers(r.markers_path);
     if (i == 0) d.neutral = std::move(scan);
     else d.scans[static_cast<size_t>(i - 1)] = std::move(scan);

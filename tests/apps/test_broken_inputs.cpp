@@ -4,6 +4,7 @@
 #include "superpose/io/json_util.hpp"
 #include "superpose/io/mesh_io.hpp"
 #include "support/fixtures.hpp"
+#include "support/small_session.hpp"
 
 #include <gtest/gtest.h>
 
@@ -26,6 +27,9 @@
 namespace fs = std::filesystem;
 using nlohmann::json;
 using namespace superpose;
+using test::make_small_session;
+using test::slurp;
+using test::spit;
 
 namespace {
 
@@ -34,18 +38,6 @@ struct Result {
   int signal = 0;     // the signal that ended it (a crash)
   std::string out, err;
 };
-
-std::string slurp(const std::string& path) {
-  std::ifstream f(path, std::ios::binary);
-  std::ostringstream s;
-  s << f.rdbuf();
-  return s.str();
-}
-
-void spit(const std::string& path, const std::string& bytes) {
-  std::ofstream f(path, std::ios::binary | std::ios::trunc);
-  f.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-}
 
 // Runs `superpose ARGS` with stdout read through popen and stderr captured in a file.
 Result run(const std::string& args, const std::string& err_file) {
@@ -66,32 +58,6 @@ Result run(const std::string& args, const std::string& err_file) {
     if (r.code > 128 && r.code != 130) r.signal = r.code - 128;
   }
   return r;
-}
-
-const std::string kDemo = std::string(SUPERPOSE_DATASETS) + "/ict-demo";
-const std::vector<std::string> kKeep = {"AU01_L", "AU01_R", "AU01_L+AU01_R"};
-
-// A valid session of the template, the neutral and three captures, in a fresh folder.
-std::string make_small_session() {
-  const std::string d = test::temp_dir("broken");
-  fs::create_directories(d + "/scans");
-  fs::copy_file(kDemo + "/template.obj", d + "/template.obj");
-  fs::copy_file(kDemo + "/template.markers.json", d + "/template.markers.json");
-  for (const std::string& n : std::vector<std::string>{"neutral", kKeep[0], kKeep[1], kKeep[2]}) {
-    fs::copy_file(kDemo + "/scans/" + n + ".ply", d + "/scans/" + n + ".ply");
-    fs::copy_file(kDemo + "/scans/" + n + ".markers.json", d + "/scans/" + n + ".markers.json");
-  }
-  json j = io::read_json(kDemo + "/session.json");
-  json shapes = json::array(), scans = json::array();
-  for (const auto& s : j["shapes"])
-    if (s["name"] == "AU01_L" || s["name"] == "AU01_R") shapes.push_back(s);
-  for (const auto& s : j["scans"])
-    if (std::find(kKeep.begin(), kKeep.end(), s["name"].get<std::string>()) != kKeep.end()) scans.push_back(s);
-  j["shapes"] = shapes;
-  j["scans"] = scans;
-  j["correctives"] = json::parse(R"([["AU01_L", "AU01_R"]])");
-  spit(d + "/session.json", j.dump(1));
-  return d;
 }
 
 // Byte offset of the first vertex and of the first face in a binary PLY with float xyz and "uchar int" faces.
@@ -301,6 +267,14 @@ TEST(BrokenInputs, EveryCaseFailsWithItsCodeAndMessage) {
          spit(d + "/template.obj", out);
        },
        false, 4, {"%D/template.obj: no faces"}},
+      {"truncated template OBJ (cut inside the last face)",
+       [](const std::string& d, json&) {
+         const std::string s = slurp(d + "/template.obj");
+         const size_t f = s.rfind("\nf ") + 3;                        // the last face's first index
+         const size_t cut = s.find(' ', s.find(' ', f) + 1);           // after its second index
+         spit(d + "/template.obj", s.substr(0, cut));
+       },
+       false, 4, {"%D/template.obj: line ", "a face with 2 vertices"}},
       {"template face index out of range",
        [](const std::string& d, json&) {
          std::string s = slurp(d + "/template.obj");
@@ -339,22 +313,7 @@ TEST(BrokenInputs, JsonErrorsCarryTheCodeAndKind) {
 TEST(BrokenInputs, NonManifoldTemplateIsReported) {
   const std::string d = make_small_session();
   // A fin: one more face on an edge that two faces of the template already share.
-  const Mesh t = io::read_obj(d + "/template.obj");
-  std::map<std::pair<int, int>, int> uses;
-  for (Eigen::Index f = 0; f < t.F.rows(); ++f)
-    for (int k = 0; k < 3; ++k) ++uses[std::minmax(t.F(f, k), t.F(f, (k + 1) % 3))];
-  std::pair<int, int> edge{-1, -1};
-  for (const auto& [e, n] : uses)
-    if (n == 2) {
-      edge = e;
-      break;
-    }
-  ASSERT_GE(edge.first, 0);
-  const Eigen::Vector3d tip = 0.5 * (t.vertex(edge.first) + t.vertex(edge.second)) + Eigen::Vector3d(0, 0, 5);
-  std::string s = slurp(d + "/template.obj");
-  s += "v " + io::format_double(tip.x()) + " " + io::format_double(tip.y()) + " " + io::format_double(tip.z()) + "\n";
-  s += "f " + std::to_string(edge.first + 1) + " " + std::to_string(edge.second + 1) + " " + std::to_string(t.num_vertices() + 1) + "\n";
-  spit(d + "/template.obj", s);
+  ASSERT_TRUE(test::add_fin_to_template(d + "/template.obj"));
   const Result r = run("info " + session_path(d), d + "/err.txt");
   EXPECT_EQ(r.signal, 0);
   ASSERT_EQ(r.code, 0) << r.err;

@@ -131,7 +131,9 @@ TEST(MeshIo, ObjFaceFormsNegativeIndicesFansAndUvs) {
       "f 1/1 2/2 3/3 4/4\n"              // quad -> (0,1,2) (0,2,3)
       "f -4/-5/1 -1/-1/1 -3/-3/1\n"      // negative: v 2,5,3 -> (1,4,2); vt 1,5,3
       "f 1/1/1 2/2/1 5/5/1 3/3/1 4/4/1   # pentagon with a trailing comment\n";
-  const Mesh m = io::read_mesh(write(d + "/a.obj", obj));
+  io::ReadMeshOptions keep;  // the pentagon's last triangle repeats the quad's second: kept here
+  keep.drop_degenerate_faces = false;
+  const Mesh m = io::read_mesh(write(d + "/a.obj", obj), keep);
   ASSERT_EQ(m.num_vertices(), 5);
   EXPECT_EQ(m.V(4, 0), 2.0);
   EXPECT_EQ(m.V(4, 1), 0.5);
@@ -150,13 +152,13 @@ TEST(MeshIo, ObjFaceFormsNegativeIndicesFansAndUvs) {
   EXPECT_NEAR(m.N(0, 2), 1.0, 1e-12);  // recomputed, the plane z = 0 seen from +z
 
   // A face without texture indices: the UVs cannot be kept for the whole mesh.
-  const Mesh n = io::read_mesh(write(d + "/b.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 1//1 3 2\n"));
+  const Mesh n = io::read_mesh(write(d + "/b.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\nf 1//1 3 2\n"), keep);
   EXPECT_EQ(n.num_faces(), 2);
   EXPECT_FALSE(n.has_uvs());
 
   // UVs survive a write and read.
   io::write_obj(d + "/c.obj", m);
-  const Mesh r = io::read_mesh(d + "/c.obj");
+  const Mesh r = io::read_mesh(d + "/c.obj", keep);
   ASSERT_TRUE(r.has_uvs());
   EXPECT_EQ(r.UV, m.UV);
   EXPECT_EQ(r.FUV, m.FUV);
@@ -405,6 +407,42 @@ TEST(MeshIoErrors, ParseFromMemoryNamesTheGivenName) {
   o.allow_empty = true;
   EXPECT_EQ(io::parse_obj("", "empty.obj", o).num_vertices(), 0);
   EXPECT_EQ(io::parse_obj("v 0 0 0\n", "points.obj", o).num_faces(), 0);
+}
+
+TEST(MeshIo, DegenerateAndRepeatedFacesAreDroppedAndReported) {
+  // A quad, a face on a repeated vertex, the first face again (reversed) and once more as it was, and a polygon
+  // whose fan gives one good and one collapsed triangle; texture indices follow the faces that stay.
+  const std::string obj = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\n"
+                          "f 1/1 2/2 3/3\nf 1/1 3/3 4/4\nf 2/2 2/2 4/4\nf 3/3 2/2 1/1\nf 1/1 2/2 3/3\nf 1/1 4/4 4/4 2/2\n";
+  std::vector<std::string> warnings;
+  io::ReadMeshOptions o;
+  o.warnings = &warnings;
+  const Mesh m = io::parse_obj(obj, "quad.obj", o);
+  ASSERT_EQ(m.num_faces(), 3);
+  EXPECT_EQ(m.F.row(0), Eigen::RowVector3i(0, 1, 2));
+  EXPECT_EQ(m.F.row(1), Eigen::RowVector3i(0, 2, 3));
+  EXPECT_EQ(m.F.row(2), Eigen::RowVector3i(0, 3, 1));  // the good half of the fanned polygon
+  ASSERT_TRUE(m.has_uvs());
+  EXPECT_EQ(m.FUV, m.F);
+  ASSERT_EQ(warnings.size(), 1u);
+  EXPECT_EQ(warnings[0], "quad.obj: dropped 2 faces with a repeated vertex and 2 faces that repeat an earlier face (of 7 triangles)");
+  // Kept when asked; nothing said of a clean mesh.
+  io::ReadMeshOptions keep;
+  keep.drop_degenerate_faces = false;
+  EXPECT_EQ(io::parse_obj(obj, "quad.obj", keep).num_faces(), 7);
+  warnings.clear();
+  EXPECT_EQ(io::parse_obj("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "t.obj", o).num_faces(), 1);
+  EXPECT_TRUE(warnings.empty());
+  // Binary PLY the same; a mesh of nothing but degenerate faces is an error that says why.
+  const std::string ply = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                          "element face 2\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 0 1\n3 2 2 2\n";
+  try {
+    io::parse_ply(ply, "flat.ply");
+    FAIL() << "no error";
+  } catch (const IoError& e) {
+    EXPECT_NE(std::string(e.what()).find("flat.ply: no faces left once the 2 with a repeated vertex or repeating another were dropped"),
+              std::string::npos) << e.what();
+  }
 }
 
 TEST(MeshIoErrors, MutatedFilesFailCleanlyOrReadValidMeshes) {

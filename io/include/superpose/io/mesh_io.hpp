@@ -3,15 +3,21 @@
 #include "superpose/mesh/mesh.hpp"
 
 #include <string>
+#include <vector>
 
 namespace superpose::io {
 
 struct ReadMeshOptions {
   bool allow_empty = false;        // a mesh with no faces is an error unless allowed
   bool compute_normals = true;     // fill Mesh::N with area-weighted vertex normals
+  // Drop triangles with a repeated vertex index and repeats of an earlier triangle (the same three vertices in
+  // any order): they have no surface of their own and would read as borders or double the sampling there.
+  bool drop_degenerate_faces = true;
+  std::vector<std::string>* warnings = nullptr;  // when set, gets a line naming the file and what was dropped
 };
 
-// Reads by extension (.obj .ply .off .stl, case-insensitive). Polygons are fanned into triangles.
+// Reads by extension (.obj .ply .off .stl, case-insensitive). Polygons are fanned into triangles; degenerate and
+// repeated triangles are dropped (ReadMeshOptions::drop_degenerate_faces).
 // Throws IoError naming the file and what was wrong: missing or unreadable file, unknown format,
 // truncated data, a header whose counts the data does not hold, a NaN/Inf coordinate, a face
 // index out of range, no faces.

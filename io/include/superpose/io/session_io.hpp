@@ -33,6 +33,7 @@ struct SessionData {
 struct LoadOptions {
   int threads = 0;                                         // 0: all cores
   std::function<void(const std::string&)> progress;        // called once per file read
+  std::function<void(const std::string&)> warn;            // what a reader repaired (dropped degenerate faces), naming the file
 };
 
 // Reads the template, its markers, the neutral and every scan with their markers, in parallel.

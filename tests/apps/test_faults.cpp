@@ -1,0 +1,411 @@
+// The fault table of docs/robustness.md, the rows that need a fit, an alignment or the process itself: faces
+// that a scanner writes but a surface has no use for, empty scans, scans in other units, markers that are
+// missing, swapped, duplicated or off, a scan beside the face, another person, an output folder that cannot be
+// written, a full disk and Ctrl-C. Each case starts from the small copy of datasets/ict-demo
+// (tests/support/small_session.hpp) and runs the superpose binary; what must hold is the exit code, a message
+// naming the file or capture and the problem, and that an earlier rig in the output folder survives intact.
+#include "superpose/io/json_util.hpp"
+#include "superpose/io/markers_io.hpp"
+#include "superpose/io/mesh_io.hpp"
+#include "superpose/io/rig_io.hpp"
+#include "superpose/mesh/rigid.hpp"
+#include "support/fixtures.hpp"
+#include "support/small_session.hpp"
+
+#include <gtest/gtest.h>
+
+#include <chrono>
+#include <csignal>
+#include <cstdlib>
+#include <fcntl.h>
+#include <filesystem>
+#include <functional>
+#include <iterator>
+#include <map>
+#include <string>
+#include <sys/wait.h>
+#include <thread>
+#include <unistd.h>
+#include <vector>
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace superpose;
+using test::slurp;
+using test::spit;
+
+namespace {
+
+struct Proc {
+  int code = -1;  // exit code; 128 + signal when killed by one
+  std::string out, err;
+};
+
+// `superpose ARGS` through sh, stdout and stderr in files of `dir`; `prefix` runs in the shell first
+// (e.g. a ulimit).
+Proc run(const std::string& args, const std::string& dir, const std::string& prefix = "") {
+  const std::string out = dir + "/stdout.txt", err = dir + "/stderr.txt";
+  const std::string cmd = prefix + (prefix.empty() ? "" : "; ") + "exec " + SUPERPOSE_BINARY + " " + args + " >'" + out +
+                          "' 2>'" + err + "'";
+  const int st = std::system(cmd.c_str());
+  Proc r;
+  r.code = WIFSIGNALED(st) ? 128 + WTERMSIG(st) : WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+  r.out = slurp(out);
+  r.err = slurp(err);
+  return r;
+}
+
+bool has(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
+
+// Every file under `root` with its bytes, by relative path.
+std::map<std::string, std::string> tree(const std::string& root) {
+  std::map<std::string, std::string> t;
+  for (const auto& e : fs::recursive_directory_iterator(root))
+    if (e.is_regular_file()) t[fs::relative(e.path(), root).string()] = slurp(e.path().string());
+  return t;
+}
+
+// Leftovers of a staged output beside `out`: .NAME.partial-PID (and .old).
+std::vector<std::string> partials_beside(const std::string& out) {
+  std::vector<std::string> found;
+  const fs::path p(out);
+  const std::string prefix = "." + p.filename().string() + ".partial";
+  for (const auto& e : fs::directory_iterator(p.parent_path()))
+    if (e.path().filename().string().rfind(prefix, 0) == 0) found.push_back(e.path().string());
+  return found;
+}
+
+Mesh read_scan(const std::string& d, const std::string& name) { return io::read_ply(d + "/scans/" + name + ".ply"); }
+void write_scan(const std::string& d, const std::string& name, const Mesh& m) {
+  io::WriteMeshOptions o;
+  o.normals = false;
+  io::write_ply(d + "/scans/" + name + ".ply", m, o);
+}
+MarkerSet read_scan_markers(const std::string& d, const std::string& name) {
+  return io::read_markers(d + "/scans/" + name + ".markers.json");
+}
+void write_scan_markers(const std::string& d, const std::string& name, const MarkerSet& m) {
+  io::write_markers(d + "/scans/" + name + ".markers.json", m);
+}
+
+// The scan_to_neutral pose of a capture in an alignment.json.
+Eigen::Matrix4d pose_of(const std::string& alignment_json, const std::string& capture) {
+  const json j = io::read_json(alignment_json);
+  Eigen::Matrix4d M;
+  for (int r = 0; r < 4; ++r)
+    for (int c = 0; c < 4; ++c) M(r, c) = j["scans"][capture]["scan_to_neutral"][static_cast<size_t>(r)][static_cast<size_t>(c)];
+  return M;
+}
+
+// Largest distance between a mesh's vertices moved by two poses.
+double pose_difference_mm(const Mesh& m, const Eigen::Matrix4d& a, const Eigen::Matrix4d& b) {
+  double worst = 0;
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i) {
+    const Eigen::Vector4d p(m.V(i, 0), m.V(i, 1), m.V(i, 2), 1.0);
+    worst = std::max(worst, ((a - b) * p).head<3>().norm());
+  }
+  return worst;
+}
+
+// Largest vertex distance between the same target of two rigs.
+double target_difference_mm(const std::string& rig_a, const std::string& rig_b, const std::string& file) {
+  const Mesh a = io::read_obj(rig_a + "/" + file), b = io::read_obj(rig_b + "/" + file);
+  EXPECT_EQ(a.V.rows(), b.V.rows());
+  if (a.V.rows() != b.V.rows()) return 1e9;
+  return (a.V - b.V).rowwise().norm().maxCoeff();
+}
+
+const char* kFitArgs = " --export none --no-report --threads 2";
+
+// One clean fit and one clean alignment of the small session, shared by the cases that compare with them
+// or need an earlier rig in the output folder.
+class Faults : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    clean_ = new std::string(test::make_small_session("faults-clean"));
+    const Proc f = run("fit " + *clean_ + "/session.json --out " + *clean_ + "/rig" + kFitArgs, *clean_);
+    ASSERT_EQ(f.code, 0) << f.err;
+    const Proc a = run("align " + *clean_ + "/session.json --out " + *clean_ + "/align --threads 2", *clean_);
+    ASSERT_EQ(a.code, 0) << a.err;
+  }
+  static void TearDownTestSuite() {
+    fs::remove_all(*clean_);
+    delete clean_;
+    clean_ = nullptr;
+  }
+  static const std::string& clean() { return *clean_; }
+  static std::string clean_rig() { return *clean_ + "/rig"; }
+  // A folder holding a copy of the clean rig as `rig`, the output of the next run.
+  static std::string earlier_rig_in(const std::string& dir) {
+    fs::copy(clean_rig(), dir + "/rig", fs::copy_options::recursive);
+    return dir + "/rig";
+  }
+
+ private:
+  static std::string* clean_;
+};
+std::string* Faults::clean_ = nullptr;
+
+}  // namespace
+
+// ---------------------------------------------------------------------------------------------- meshes
+
+TEST_F(Faults, ZeroAreaAndDuplicateFacesInAScanFitAsTheCleanScan) {
+  const std::string d = test::make_small_session("faults-degenerate");
+  Mesh m = read_scan(d, "AU01_R");
+  const Eigen::Index nf = m.F.rows();
+  // Every 20th face gets a collapsed twin (two corners on one vertex) and a copy; a few sliver faces of three
+  // collinear points are added on new vertices.
+  std::vector<Eigen::RowVector3i> extra;
+  for (Eigen::Index f = 0; f < nf; f += 20) {
+    extra.emplace_back(m.F(f, 0), m.F(f, 0), m.F(f, 1));
+    extra.push_back(m.F.row(f));
+  }
+  const Eigen::Index nv = m.V.rows();
+  m.V.conservativeResize(nv + 3, 3);
+  const Eigen::RowVector3d a = m.V.row(0), b = m.V.row(1);
+  m.V.row(nv) = a;
+  m.V.row(nv + 1) = 0.5 * (a + b);
+  m.V.row(nv + 2) = b;
+  extra.emplace_back(static_cast<int>(nv), static_cast<int>(nv + 1), static_cast<int>(nv + 2));
+  m.F.conservativeResize(nf + static_cast<Eigen::Index>(extra.size()), 3);
+  for (size_t i = 0; i < extra.size(); ++i) m.F.row(nf + static_cast<Eigen::Index>(i)) = extra[i];
+  write_scan(d, "AU01_R", m);
+
+  const Proc r = run("fit " + d + "/session.json --out " + d + "/rig" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  // Read as they were, the collapsed and repeated faces moved the shapes by up to 2 mm and the neutral by 1 mm
+  // (their edges read as borders); the reader drops them and says so.
+  const std::string dropped = "warning: " + d + "/scans/AU01_R.ply: dropped " + std::to_string(extra.size() / 2) +
+                              " faces with a repeated vertex and " + std::to_string(extra.size() / 2) +
+                              " faces that repeat an earlier face (of " + std::to_string(m.F.rows()) + " triangles)";
+  EXPECT_TRUE(has(r.err, dropped)) << r.err;
+  const Rig rig = io::read_rig(d + "/rig");
+  EXPECT_TRUE(rig.neutral.V.allFinite());
+  for (const std::string f : {"shapes/AU01_R.obj", "shapes/AU01_L.obj", "correctives/AU01_L+AU01_R.obj", "neutral.obj"}) {
+    const double diff = target_difference_mm(clean_rig(), d + "/rig", f);
+    EXPECT_LT(diff, 0.05) << f << " moved by " << diff << " mm with degenerate and duplicate faces in the scan";
+  }
+  fs::remove_all(d);
+}
+
+TEST_F(Faults, DegenerateAndNonManifoldTemplateGivesAFiniteRigAndAWarning) {
+  const std::string d = test::make_small_session("faults-template");
+  // A fin (a third face on an edge two faces already share) and two faces of zero area on existing vertices.
+  ASSERT_TRUE(test::add_fin_to_template(d + "/template.obj"));
+  std::string obj = slurp(d + "/template.obj");
+  obj += "f 1 1 2\nf 5 6 5\n";
+  spit(d + "/template.obj", obj);
+  const Proc r = run("fit " + d + "/session.json --out " + d + "/rig" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: " + d + "/template.obj: the template is not a manifold surface (")) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: " + d + "/template.obj: dropped 2 faces with a repeated vertex (of ")) << r.err;
+  const Rig rig = io::read_rig(d + "/rig");
+  EXPECT_TRUE(rig.neutral.V.allFinite());
+  for (const auto& s : rig.shapes) EXPECT_TRUE(s.delta.allFinite()) << s.name;
+  for (const auto& c : rig.correctives) EXPECT_TRUE(c.delta.allFinite());
+  fs::remove_all(d);
+}
+
+TEST_F(Faults, EmptyScansWithAValidHeader) {
+  const std::string d = test::make_small_session("faults-empty");
+  spit(d + "/scans/AU01_L.ply",
+       "ply\nformat binary_little_endian 1.0\nelement vertex 0\nproperty float x\nproperty float y\nproperty float z\n"
+       "element face 0\nproperty list uchar int vertex_indices\nend_header\n");
+  Proc r = run("info " + d + "/session.json", d);
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_TRUE(has(r.err, d + "/scans/AU01_L.ply: no vertices (empty mesh)")) << r.err;
+  // A point cloud: vertices and no faces.
+  spit(d + "/scans/AU01_L.ply",
+       "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+       "element face 0\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n");
+  r = run("fit " + d + "/session.json --out " + d + "/rig" + kFitArgs, d);
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_TRUE(has(r.err, d + "/scans/AU01_L.ply: no faces (expected a triangle mesh, not a point cloud)")) << r.err;
+  EXPECT_FALSE(fs::exists(d + "/rig"));
+  EXPECT_TRUE(partials_beside(d + "/rig").empty());
+  fs::remove_all(d);
+}
+
+// ---------------------------------------------------------------------------------------------- units
+
+TEST_F(Faults, ScanInCentimetresOrMetresInAMillimetreSessionIsRefused) {
+  for (const auto& [units, factor] : std::vector<std::pair<std::string, double>>{{"cm", 0.1}, {"m", 0.001}}) {
+    SCOPED_TRACE(units);
+    const std::string d = test::make_small_session("faults-units");
+    Mesh m = read_scan(d, "AU01_L");
+    m.V *= factor;
+    write_scan(d, "AU01_L", m);
+    MarkerSet mk = read_scan_markers(d, "AU01_L");
+    for (auto& [name, p] : mk) p *= factor;
+    write_scan_markers(d, "AU01_L", mk);
+    // info lists it among what looks wrong.
+    const Proc i = run("info " + d + "/session.json", d);
+    EXPECT_EQ(i.code, 0) << i.err;
+    EXPECT_TRUE(has(i.out, "capture AU01_L: its markers are ")) << i.out;
+    EXPECT_TRUE(has(i.out, "times the neutral's size (a scan in other units?")) << i.out;
+    // fit refuses it before fitting anything, naming the capture and its markers file; an earlier rig stays.
+    const std::string out = earlier_rig_in(d);
+    const auto before = tree(out);
+    const Proc f = run("fit " + d + "/session.json --out " + out + kFitArgs, d);
+    EXPECT_EQ(f.code, 3) << f.err;
+    EXPECT_TRUE(has(f.err, d + "/scans/AU01_L.markers.json: capture AU01_L: its marker distances are ")) << f.err;
+    EXPECT_TRUE(has(f.err, "in other units than the session (mm)")) << f.err;
+    EXPECT_EQ(tree(out), before);
+    EXPECT_TRUE(partials_beside(out).empty());
+    fs::remove_all(d);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------- markers
+
+TEST_F(Faults, MarkersMissingSwappedDuplicatedOrOffDoNotMoveThePose) {
+  const Mesh scan = read_scan(clean(), "AU01_L");
+  const Eigen::Matrix4d clean_pose = pose_of(clean() + "/align/alignment.json", "AU01_L");
+  struct Case {
+    const char* name;
+    std::function<void(MarkerSet&)> breakit;
+  };
+  const std::vector<Case> cases = {
+      {"half the markers missing",
+       [](MarkerSet& m) {
+         int k = 0;
+         for (auto it = m.begin(); it != m.end();) it = (k++ % 2) ? m.erase(it) : std::next(it);
+       }},
+      {"two markers swapped",
+       [](MarkerSet& m) {
+         std::swap(m.at("mk_forehead_L"), m.at("mk_forehead_R"));
+       }},
+      {"one marker placed on another (duplicated position)",
+       [](MarkerSet& m) { m.at("mk_temple_L") = m.at("mk_forehead_C"); }},
+      {"one marker 50 mm off", [](MarkerSet& m) { m.at("mk_nose_bridge") += Eigen::Vector3d(50, 0, 0); }},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.name);
+    const std::string d = test::make_small_session("faults-markers");
+    MarkerSet m = read_scan_markers(d, "AU01_L");
+    ASSERT_GE(m.size(), 6u);
+    c.breakit(m);
+    write_scan_markers(d, "AU01_L", m);
+    const Proc r = run("align " + d + "/session.json --out " + d + "/align --threads 2", d);
+    ASSERT_EQ(r.code, 0) << r.err;
+    const double diff = pose_difference_mm(scan, clean_pose, pose_of(d + "/align/alignment.json", "AU01_L"));
+    EXPECT_LT(diff, 0.05) << c.name << ": the pose moved by " << diff << " mm\n" << r.err;
+    fs::remove_all(d);
+  }
+}
+
+// ---------------------------------------------------------------------------------------------- captures
+
+TEST_F(Faults, ScanThatDoesNotOverlapTheNeutralIsRefused) {
+  const std::string d = test::make_small_session("faults-overlap");
+  Mesh m = read_scan(d, "AU01_R");
+  m.V.col(0).array() += 400.0;  // the surface beside the face; the markers where they were
+  write_scan(d, "AU01_R", m);
+  const std::string out = earlier_rig_in(d);
+  const auto before = tree(out);
+  const Proc r = run("fit " + d + "/session.json --out " + out + kFitArgs, d);
+  EXPECT_EQ(r.code, 3) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: alignment of AU01_R: ICP found too few correspondences (does the scan overlap the neutral?)"))
+      << r.err;
+  EXPECT_TRUE(has(r.err, "superpose: error: 1 capture off the neutral:\n  " + d +
+                             "/scans/AU01_R.ply: capture AU01_R: the scan does not overlap the neutral")) << r.err;
+  EXPECT_EQ(tree(out), before);
+  EXPECT_TRUE(partials_beside(out).empty());
+  fs::remove_all(d);
+}
+
+TEST_F(Faults, ScanOfAnotherPersonIsFlaggedByTheAlignment) {
+  // Another face: the capture stretched 8 % across and squashed 6 % in depth about its markers' centre.
+  const std::string d = test::make_small_session("faults-person");
+  Mesh m = read_scan(d, "AU01_L");
+  MarkerSet mk = read_scan_markers(d, "AU01_L");
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& [n, p] : mk) c += p;
+  c /= static_cast<double>(mk.size());
+  const Eigen::Vector3d s(1.08, 1.0, 0.94);
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i)
+    m.V.row(i) = (c + s.cwiseProduct(m.V.row(i).transpose() - c)).transpose();
+  for (auto& [n, p] : mk) p = c + s.cwiseProduct(p - c);
+  write_scan(d, "AU01_L", m);
+  write_scan_markers(d, "AU01_L", mk);
+  const Proc r = run("align " + d + "/session.json --out " + d + "/align --threads 2", d);
+  EXPECT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: alignment of AU01_L: ")) << r.err;
+  EXPECT_FALSE(has(r.err, "warning: alignment of AU01_R: ")) << r.err;
+  fs::remove_all(d);
+}
+
+// ---------------------------------------------------------------------------------------------- outputs
+
+TEST_F(Faults, UnwritableOutputFolder) {
+  const std::string d = test::make_small_session("faults-unwritable");
+  spit(d + "/a-file", "x");
+  Proc r = run("fit " + d + "/session.json --out " + d + "/a-file/rig" + kFitArgs, d);
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_TRUE(has(r.err, d + "/a-file: cannot create folder")) << r.err;
+  // A file system nobody can create files in (root ignores permission bits, so a chmod would not do).
+  r = run("fit " + d + "/session.json --out /proc/superpose-fault-test" + kFitArgs, d);
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_TRUE(has(r.err, "/proc/superpose-fault-test: cannot create output folder beside it")) << r.err;
+  fs::remove_all(d);
+}
+
+TEST_F(Faults, FullDiskFailsWithoutTouchingTheEarlierRig) {
+  // RLIMIT_FSIZE of 64 KiB with SIGXFSZ ignored: a write past it fails with EFBIG as on a full disk; the
+  // first mesh of the rig is bigger than that.
+  const std::string d = test::make_small_session("faults-full");
+  const std::string out = earlier_rig_in(d);
+  const auto before = tree(out);
+  const Proc r = run("fit " + d + "/session.json --out " + out + kFitArgs, d, "trap '' XFSZ; ulimit -f 64");
+  EXPECT_EQ(r.code, 4) << r.err;
+  EXPECT_TRUE(has(r.err, "superpose: error: ")) << r.err;
+  EXPECT_TRUE(has(r.err, "write failed (File too large)")) << r.err;
+  EXPECT_TRUE(has(r.err, d + "/.rig.partial-")) << "the message names the file: " << r.err;
+  EXPECT_EQ(tree(out), before);
+  EXPECT_TRUE(partials_beside(out).empty());
+  fs::remove_all(d);
+}
+
+TEST_F(Faults, CtrlCMidFitExits130AndKeepsTheEarlierRig) {
+  // SIGINT at three points: while aligning, while fitting the neutral, while fitting the muscles.
+  for (const std::string after : {"[align 1/", "[align] done", "[neutral]"}) {
+    SCOPED_TRACE(after);
+    const std::string d = test::make_small_session("faults-sigint");
+    const std::string out = earlier_rig_in(d);
+    const auto before = tree(out);
+    const std::string log = d + "/log.txt";
+    const std::string session = d + "/session.json";
+    const pid_t pid = fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+      const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      ::dup2(fd, 1);
+      ::dup2(fd, 2);
+      ::execl(SUPERPOSE_BINARY, SUPERPOSE_BINARY, "fit", session.c_str(), "--out", out.c_str(), "--export", "none",
+              "--no-report", "--threads", "2", static_cast<char*>(nullptr));
+      ::_exit(127);
+    }
+    int st = 0;
+    bool exited = false;
+    const auto t0 = std::chrono::steady_clock::now();
+    while (!has(slurp(log), after)) {
+      if (::waitpid(pid, &st, WNOHANG) == pid) {
+        exited = true;
+        break;
+      }
+      ASSERT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(300));
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    ASSERT_FALSE(exited) << "the fit ended before '" << after << "':\n" << slurp(log);
+    ::kill(pid, SIGINT);
+    ASSERT_EQ(::waitpid(pid, &st, 0), pid);
+    ASSERT_TRUE(WIFEXITED(st)) << "killed by signal " << WTERMSIG(st);
+    const std::string text = slurp(log);
+    EXPECT_EQ(WEXITSTATUS(st), 130) << text;
+    EXPECT_TRUE(has(text, "superpose: error: interrupted; outputs of this run were not put in place")) << text;
+    EXPECT_EQ(tree(out), before) << "the earlier rig changed";
+    EXPECT_TRUE(partials_beside(out).empty());
+    fs::remove_all(d);
+  }
+}
