@@ -5,6 +5,7 @@
 // residual file) and either writes it to --out DIR or serves it on 127.0.0.1:PORT until Ctrl-C with
 // a small GET-only HTTP server (docs/viewer.md).
 #include "commands.hpp"
+#include "validate_report.hpp"
 
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/export_common.hpp"
@@ -16,6 +17,7 @@
 #include "superpose/mesh/closest_point.hpp"
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/parallel.hpp"
+#include "superpose/mesh/rigid.hpp"
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
@@ -25,7 +27,11 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cctype>
+#include <condition_variable>
+#include <mutex>
+#include <thread>
 #include <cerrno>
 #include <cmath>
 #include <chrono>
@@ -35,6 +41,8 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
+#include <optional>
 #include <sstream>
 
 using nlohmann::json;
@@ -79,6 +87,54 @@ void copy_file(const std::string& from, const std::string& to) {
   io::write_file_atomic(to, [&](std::ostream& out) { out << in.rdbuf(); });
 }
 
+// The pose of every capture (scan -> neutral frame) from RIG_DIR/alignment.json, which fit writes
+// (its refined fit_pose, else scan_to_neutral), by capture name. Empty, with a warning, when the
+// folder has none or it does not cover this session's captures.
+std::map<std::string, RigidTransform> rig_poses(const std::string& rig_dir, const Session& s, const Console& con) {
+  const std::string path = rig_dir + "/alignment.json";
+  std::map<std::string, RigidTransform> out;
+  if (!fs::is_regular_file(path)) {
+    con.progress("[view] " + path + " not found: the scan overlay needs it (or " + rig_dir + "/aligned/ from fit --write-aligned)");
+    return out;
+  }
+  std::vector<Scan> names(s.scans.size());
+  for (size_t i = 0; i < s.scans.size(); ++i) names[i].name = s.scans[i].name;
+  try {
+    for (const auto& r : read_alignment(path, names)) out[r.name] = r.scan_to_neutral;
+  } catch (const InvalidInputError& e) {
+    con.warn(std::string("[view] no scan overlay from the alignment: ") + e.what());
+    out.clear();
+  }
+  return out;
+}
+
+// The distance of every rig vertex, evaluated at the capture's activations, to the scan's surface
+// (in the rig's frame), written as the page's residual file; -1 where the closest point is on the
+// scan's border (no real correspondence); the colour scale ends at the 95th percentile.
+void write_residual(const std::string& path, const Rig& rig, const Activations& w, const Mesh& scan,
+                    const std::string& scan_name) {
+  const MeshSurface surface(scan.V, scan.F);
+  const RowMatrix3d x = evaluate(rig, w);
+  const std::vector<SurfaceHit> hits = surface.closest_all(x);
+  const double to_mm = io::metres_per_unit(rig.units) * 1000.0;
+  json d = json::array();
+  std::vector<double> valid;
+  for (const auto& h : hits) {
+    const double v = h.valid() && !surface.on_border(h) ? std::sqrt(h.squared_distance) * to_mm : -1.0;
+    d.push_back(v);
+    if (v >= 0) valid.push_back(v);
+  }
+  double p95 = 0;
+  if (!valid.empty()) {
+    const size_t k = (valid.size() - 1) * 95 / 100;
+    std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(k), valid.end());
+    p95 = valid[k];
+  }
+  io::write_json(path, json{{"distances_mm", d}, {"max_mm", std::max(p95, 1e-6)},
+                            {"source", "superpose view: rig at the capture's activations to " + scan_name +
+                                           " (closest point; -1 on the scan's border); colour scale to the 95th percentile"}});
+}
+
 // Writes the viewer folder into `dir`. Returns the number of capture presets.
 size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, const std::string& session_path,
                            const Console& con) {
@@ -98,63 +154,65 @@ size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, c
   json captures = json::array();
   if (!session_path.empty()) {
     const Session s = io::read_session(session_path);
-    for (const auto& sc : s.scans) {
-      json c{{"name", sc.name}, {"activations", json::object()}};
-      for (const auto& [name, w] : sc.activations) {
+    for (const auto& sc : s.scans)
+      for (const auto& [name, w] : sc.activations)
         if (rig.shape_index(name) < 0)
           throw InvalidInputError(session_path + ": capture '" + sc.name + "': activation '" + name +
                                   "' is not a muscle action of the rig in " + rig_dir);
-        c["activations"][name] = w;
-      }
-      // Optional per-capture files of the rig folder: the aligned scan (fit --write-aligned) and
-      // per-vertex residual distances ({"distances_mm": [...]} per rig vertex).
-      const std::string scan = rig_dir + "/aligned/" + sc.name + ".ply";
+    const std::map<std::string, RigidTransform> poses = rig_poses(rig_dir, s, con);
+    io::make_directories(dir + "/captures");
+    // One capture per task: its scan in the rig's frame and its residuals are independent files.
+    std::vector<json> entries(s.scans.size());
+    std::vector<std::string> sources(s.scans.size());
+    parallel_for(static_cast<int>(s.scans.size()), 0, [&](int i) {
+      check_interrupt();
+      const ScanRef& sc = s.scans[static_cast<size_t>(i)];
+      json c{{"name", sc.name}, {"activations", json::object()}};
+      for (const auto& [name, w] : sc.activations) c["activations"][name] = w;
+      // The scan in the rig's frame: RIG_DIR/aligned/<capture>.ply (fit --write-aligned) as it is,
+      // else the session's scan moved by the capture's pose from RIG_DIR/alignment.json.
+      const std::string aligned = rig_dir + "/aligned/" + sc.name + ".ply";
+      const std::string out_scan = dir + "/captures/" + sc.name + ".ply";
+      const auto pose = poses.find(sc.name);
       const std::string residual = rig_dir + "/residuals/" + sc.name + ".json";
-      if (fs::is_regular_file(scan) || fs::is_regular_file(residual)) io::make_directories(dir + "/captures");
-      if (fs::is_regular_file(scan)) {
-        copy_file(scan, dir + "/captures/" + sc.name + ".ply");
+      std::optional<Mesh> scan;
+      if (fs::is_regular_file(aligned)) {
+        copy_file(aligned, out_scan);
         c["scan"] = "captures/" + sc.name + ".ply";
+        if (!fs::is_regular_file(residual)) scan = io::read_mesh(aligned);  // read only for the residual
+        sources[static_cast<size_t>(i)] = "aligned";
+      } else if (pose != poses.end() && fs::is_regular_file(sc.mesh_path)) {
+        scan = io::read_mesh(sc.mesh_path);
+        transform_mesh(*scan, pose->second);
+        io::WriteMeshOptions wo;
+        wo.normals = false;  // the page computes its own
+        io::write_ply(out_scan, *scan, wo);
+        c["scan"] = "captures/" + sc.name + ".ply";
+        sources[static_cast<size_t>(i)] = "pose";
       }
+      // Per-vertex residual distances ({"distances_mm": [...]} per rig vertex): the rig folder's
+      // file, else computed from the scan when it has faces.
       if (fs::is_regular_file(residual)) {
         copy_file(residual, dir + "/captures/" + sc.name + ".residual.json");
         c["residual"] = "captures/" + sc.name + ".residual.json";
-      } else if (fs::is_regular_file(scan)) {
-        // Without a residual file: the distance of every rig vertex, evaluated at the capture's
-        // activations, to the aligned scan's surface (when it has faces); -1 where the closest
-        // point is on the scan's border (no real correspondence).
-        const Mesh m = io::read_mesh(scan);
-        if (m.F.rows() > 0) {
-          const MeshSurface surface(m.V, m.F);
-          const RowMatrix3d x = evaluate(rig, sc.activations);
-          const std::vector<SurfaceHit> hits = surface.closest_all(x);
-          const double to_mm = io::metres_per_unit(rig.units) * 1000.0;
-          json d = json::array();
-          std::vector<double> valid;
-          for (const auto& h : hits) {
-            const double v = h.valid() && !surface.on_border(h) ? std::sqrt(h.squared_distance) * to_mm : -1.0;
-            d.push_back(v);
-            if (v >= 0) valid.push_back(v);
-          }
-          double p95 = 0;
-          if (!valid.empty()) {
-            const size_t k = (valid.size() - 1) * 95 / 100;
-            std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(k), valid.end());
-            p95 = valid[k];
-          }
-          io::write_json(dir + "/captures/" + sc.name + ".residual.json",
-                         json{{"distances_mm", d}, {"max_mm", std::max(p95, 1e-6)},
-                              {"source", "superpose view: rig at the capture's activations to " + scan +
-                                             " (closest point; -1 on the scan's border); colour scale to the 95th percentile"}});
-          c["residual"] = "captures/" + sc.name + ".residual.json";
-        }
+      } else if (scan && scan->F.rows() > 0) {
+        write_residual(dir + "/captures/" + sc.name + ".residual.json", rig, sc.activations, *scan,
+                       sources[static_cast<size_t>(i)] == "aligned" ? aligned : sc.mesh_path + " (posed by " + rig_dir + "/alignment.json)");
+        c["residual"] = "captures/" + sc.name + ".residual.json";
       }
-      captures.push_back(c);
+      entries[static_cast<size_t>(i)] = std::move(c);
+    });
+    size_t from_aligned = 0, from_pose = 0, residuals = 0;
+    for (size_t i = 0; i < entries.size(); ++i) {
+      from_aligned += sources[i] == "aligned";
+      from_pose += sources[i] == "pose";
+      residuals += entries[i].contains("residual");
+      captures.push_back(std::move(entries[i]));
     }
-    size_t scans = 0, residuals = 0;
-    for (const auto& c : captures) scans += c.contains("scan"), residuals += c.contains("residual");
-    con.progress("[view] " + std::to_string(captures.size()) + " capture presets, " + std::to_string(scans) +
-                 " with an aligned scan (" + rig_dir + "/aligned/<capture>.ply, fit --write-aligned), " +
-                 std::to_string(residuals) + " with residuals (" + rig_dir + "/residuals/<capture>.json)");
+    con.progress("[view] " + std::to_string(captures.size()) + " capture presets, " + std::to_string(from_aligned + from_pose) +
+                 " with a scan in the rig's frame (" + std::to_string(from_aligned) + " from " + rig_dir + "/aligned/, " +
+                 std::to_string(from_pose) + " from the session's scans posed by " + rig_dir + "/alignment.json), " +
+                 std::to_string(residuals) + " with residuals");
   }
   io::write_json(dir + "/viewer.json", json{{"schema", "superpose.viewer/1"}, {"glb", "rig.glb"}, {"rig", "rig.json"},
                                             {"captures", captures}});
@@ -277,19 +335,35 @@ void serve(const std::string& root, int port, const Console& con) {
   ::getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len);
   std::cout << "serving http://127.0.0.1:" << ntohs(addr.sin_port) << "/ (Ctrl-C to stop)" << std::endl;
   con.progress("[view] serving " + root);
+  // One thread per connection: a browser opens several at once (and some it never sends on, which
+  // handle() drops after 5 s), so serving them one after the other held the page's script behind
+  // an idle socket or the 7 MB rig. A client that stops reading is dropped after 10 s.
+  std::atomic<int> active{0};
+  std::mutex mu;
+  std::condition_variable done;
   while (!interrupt_flag().load()) {
+    if (active.load() >= 32) {  // enough for a browser; later connections wait in the listen queue
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      continue;
+    }
     pollfd p{fd, POLLIN, 0};
     if (::poll(&p, 1, 250) <= 0) continue;
     const int c = ::accept(fd, nullptr, nullptr);
     if (c < 0) continue;
-    // One connection at a time: a client that stops reading is dropped after 10 s instead of
-    // blocking the server.
     timeval tv{10, 0};
     ::setsockopt(c, SOL_SOCKET, SO_SNDTIMEO, &tv, sizeof tv);
-    handle(c, root);
-    ::close(c);
+    ++active;
+    std::thread([c, &root, &active, &mu, &done] {
+      handle(c, root);
+      ::close(c);
+      std::lock_guard<std::mutex> lock(mu);
+      --active;
+      done.notify_all();
+    }).detach();
   }
   ::close(fd);
+  std::unique_lock<std::mutex> lock(mu);
+  done.wait(lock, [&] { return active.load() == 0; });  // each ends within the 5 s / 10 s timeouts
 }
 
 }  // namespace

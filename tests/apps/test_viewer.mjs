@@ -3,6 +3,10 @@
 //
 //   node tests/apps/test_viewer.mjs SUPERPOSE_BINARY VIEW_FIXTURE WORK_DIR
 //
+// The first-render time is measured on SUPERPOSE_VIEWER_TIMING_RIG (a rig folder, e.g. a fit of
+// ict-dev) when set, else on the fixture rig (the same size: 8060 vertices, 36 targets): three
+// loads, each the first page of a fresh browser, printed, not asserted.
+//
 // Exit 0 pass, 1 fail, 77 skipped (no /usr/bin/chromium; the reason is printed).
 import { spawn, spawnSync } from 'node:child_process';
 import { existsSync, mkdirSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
@@ -55,7 +59,7 @@ const manifest = JSON.parse(readFileSync(join(outDir, 'viewer.json'), 'utf8'));
 const cap = manifest.captures.find((c) => c.name === expected.capture);
 check(manifest.captures.length === 36, `viewer.json: 36 capture presets (${manifest.captures.length})`);
 check(cap && cap.scan && cap.residual && existsSync(join(outDir, cap.scan)), `capture ${expected.capture} has scan + residual`);
-const computed = manifest.captures.find((c) => c.name !== expected.capture && c.scan && c.residual);
+const computed = manifest.captures.find((c) => c.name === expected.mesh_capture && c.scan && c.residual);
 if (computed) {
   const r = JSON.parse(readFileSync(join(outDir, computed.residual), 'utf8'));
   const valid = r.distances_mm.filter((d) => d >= 0);
@@ -64,6 +68,21 @@ if (computed) {
     `max ${Math.max(...valid).toExponential(1)} mm: the rig lies on that scan)`);
 } else {
   check(false, 'a capture with an aligned mesh and a residual computed by view');
+}
+// A capture with neither aligned/ nor residuals/ in the rig folder: the session's scan posed by the
+// rig's alignment.json, and its residual computed from it (the ground-truth rig lies on the scan
+// within its noise; unposed, the scan is centimetres away).
+const posed = manifest.captures.find((c) => c.name === expected.posed_capture);
+check(posed && posed.scan && posed.residual, `capture ${expected.posed_capture}: scan posed by alignment.json + residual (no fit --write-aligned)`);
+if (posed && posed.scan && posed.residual) {
+  const ply = readFileSync(join(outDir, posed.scan));
+  const header = ply.subarray(0, ply.indexOf('end_header')).toString('latin1');
+  const nv = Number((header.match(/element vertex (\d+)/) || [])[1]);
+  check(nv === expected.posed_vertices, `posed scan has the session scan's ${expected.posed_vertices} vertices (${nv})`);
+  const r = JSON.parse(readFileSync(join(outDir, posed.residual), 'utf8'));
+  const valid = r.distances_mm.filter((d) => d >= 0).sort((a, b) => a - b);
+  const median = valid[Math.floor(valid.length / 2)];
+  check(valid.length > 4000 && median < 0.5, `rig to posed scan: median ${median.toFixed(3)} mm over ${valid.length} vertices`);
 }
 check(!readFileSync(join(outDir, 'viewer.js'), 'utf8').match(/https?:\/\/(cdn|unpkg|esm\.sh)/), 'viewer.js loads nothing from a CDN');
 const bad = spawnSync(superpose, ['view', join(work, 'no-such-rig'), '--out', join(work, 'x')], { encoding: 'utf8' });
@@ -130,15 +149,52 @@ check(status(await raw('GET /nothing.json HTTP/1.1\r\nHost: x\r\n\r\n')) === 404
 check(status(await raw('POST / HTTP/1.1\r\nHost: x\r\nContent-Length: 0\r\n\r\n')) === 405, 'POST is 405');
 check(status(await raw('garbage\r\n\r\n')) === 400, 'a malformed request line is 400');
 
-// 4. The page in chromium.
+// 4. The first render, each time the first page of a fresh browser (the GPU process keeps compiled
+// shaders for later pages).
+const browserArgs = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
+  '--disable-component-update', '--disable-sync', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'];
+{
+  const timingRig = process.env.SUPERPOSE_VIEWER_TIMING_RIG || rigDir;
+  const tsrv = startServer(timingRig);
+  const tport = await tsrv.port.catch((e) => fatal(e.message));
+  const runs = [];
+  for (let k = 0; k < 3; ++k) {
+    const ctx = await chromium.launchPersistentContext(join(work, `timing-profile-${k}`), {
+      executablePath: chromiumPath, viewport: { width: 1400, height: 900 }, args: browserArgs });
+    try {
+      const pg = await ctx.newPage();
+      await pg.goto(`http://127.0.0.1:${tport}/`);
+      await pg.waitForFunction(() => window.superposeViewer && (window.superposeViewer.ready || window.superposeViewer.error), null,
+        { timeout: 60000 });
+      const r = await pg.evaluate(() => ({ error: window.superposeViewer.error, t: window.superposeViewer.timings,
+        n: window.superposeViewer.vertexCount && window.superposeViewer.vertexCount(), targets: window.superposeViewer.targetCount && window.superposeViewer.targetCount() }));
+      if (r.error) throw new Error(r.error);
+      runs.push(r);
+      let prev = 0;
+      const parts = Object.entries(r.t).map(([name, ms]) => { const d = ms - prev; prev = ms; return `${name} +${d.toFixed(0)}`; });
+      console.log(`first render ${r.t.drawn.toFixed(0)} ms after navigation start (load ${k + 1}: ${parts.join(', ')})`);
+    } catch (e) {
+      check(false, `timing load ${k + 1}: ${e.message}`);
+    } finally {
+      await ctx.close();
+    }
+  }
+  if (runs.length) {
+    const ms = runs.map((r) => r.t.drawn).sort((a, b) => a - b);
+    console.log(`first render: median ${ms[Math.floor(ms.length / 2)].toFixed(0)} ms of ${ms.map((x) => x.toFixed(0)).join(', ')} ` +
+      `(${timingRig}: ${runs[0].n} vertices, ${runs[0].targets} morph targets; headless chromium, SwiftShader; goal < 2000 ms, not asserted)`);
+  }
+  check((await stopServer(tsrv.proc)) === 0, 'timing server stops on SIGINT');
+}
+
+// 5. The page in chromium.
 // A fresh profile (Playwright takes it as launchPersistentContext's userDataDir, which it passes
 // to chromium as --user-data-dir).
 const context = await chromium.launchPersistentContext(join(work, 'chromium-profile'), {
   executablePath: chromiumPath,
   viewport: { width: 1400, height: 900 },
   acceptDownloads: true,
-  args: ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
-    '--disable-component-update', '--disable-sync', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'],
+  args: browserArgs,
 });
 try {
   const page = await context.newPage();
@@ -152,10 +208,7 @@ try {
     { timeout: 60000 });
   const err = await page.evaluate(() => window.superposeViewer.error);
   if (err) throw new Error(`page error: ${err}\n${logs.join('\n')}`);
-  const firstRender = await page.evaluate(() => window.superposeViewer.firstRenderMs);
-  const tm = await page.evaluate(() => window.superposeViewer.timings);
-  console.log(`first render: ${firstRender.toFixed(0)} ms after navigation start (rig.glb fetched at ${tm.fetched.toFixed(0)} ms, ` +
-    `parsed at ${tm.parsed.toFixed(0)} ms; ict-demo ground truth, 8060 vertices, 36 morph targets, headless chromium, SwiftShader)`);
+  check((await page.evaluate(() => window.superposeViewer.programs())) === 1, 'one shader program for the first frame (none recompiled)');
   check(external.length === 0, `no request leaves the server (${external.join(', ')})`);
   const V = (f, ...a) => page.evaluate(f, ...a);
   const shapes = await V(() => window.superposeViewer.shapes());
@@ -265,6 +318,19 @@ try {
   const sOverlay = await shot('overlay');
   check(sOverlay.url !== sPreset.url, 'the overlay changed the picture');
   await page.locator('#overlay').uncheck();
+  // The session's scan posed by alignment.json, over the rig at that capture.
+  await page.selectOption('#preset', expected.posed_capture);
+  await page.waitForFunction(() => !document.getElementById('overlay').disabled, null, { timeout: 10000 });
+  await page.locator('#overlay').check();
+  await page.waitForFunction((n) => window.superposeViewer.overlayPoints() === n, expected.posed_vertices, { timeout: 10000 });
+  const near = await V(() => window.superposeViewer.overlayNearestMm(200));
+  check(near < 3, `posed scan overlay lies on the rig (median nearest scan vertex ${near.toFixed(2)} mm over 200 rig vertices: ` +
+    'the scan\'s vertex spacing; unposed it is about 100 mm away)');
+  const sPosed = await shot('posed-overlay');
+  check(sPosed.url !== sPreset.url, 'the posed overlay changed the picture');
+  await page.locator('#overlay').uncheck();
+  await page.selectOption('#preset', expected.capture);
+  await page.waitForFunction(() => !document.getElementById('heatmap').disabled, null, { timeout: 10000 });
   await page.locator('#heatmap').check();
   check(await V(() => window.superposeViewer.heatmapOn()), 'residual heatmap on');
   check(await page.locator('#colourbar').isVisible(), 'heatmap colour bar shown');
@@ -319,7 +385,7 @@ try {
   await context.close();
 }
 
-// 5. Ctrl-C stops the server with exit 0.
+// 6. Ctrl-C stops the server with exit 0.
 const code = await stopServer(server);
 check(code === 0, `SIGINT stops view with exit 0 (${code})`);
 writeFileSync(join(work, 'result.txt'), failures ? `${failures} failures\n` : 'pass\n');

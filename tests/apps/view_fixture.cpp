@@ -3,6 +3,8 @@
 // at that capture, as a point PLY) and a residual file (per-vertex distance in mm of that
 // evaluation from the neutral), and expected.json: weight sets with superpose's own corrective
 // activations (ActivationPlan::activations) and evaluated vertices (evaluate) to compare the page with.
+// rig/alignment.json holds every capture's true pose (ict-demo gt/rigid), as fit writes its poses:
+// `view --session` then shows the session's own scans, posed, for the captures without aligned/.
 //
 //   view_fixture OUT_DIR
 #include "io/export_test_util.hpp"
@@ -51,8 +53,10 @@ int main(int argc, char** argv) {
     io::write_ply(out + "/rig/aligned/" + capture + ".ply", scan);
     // A second capture whose aligned scan is a mesh (faces) and has no residual file: view computes
     // the residual itself (the rig evaluated there lies on that scan: distances ~0).
+    std::string mesh_capture;
     for (const auto& sc : session.scans) {
       if (sc.activations.size() == 1) {
+        mesh_capture = sc.name;
         Mesh s2 = rig.neutral;
         s2.V = evaluate(rig, sc.activations);
         io::write_ply(out + "/rig/aligned/" + sc.name + ".ply", s2);
@@ -60,6 +64,20 @@ int main(int argc, char** argv) {
         break;
       }
     }
+    // The poses, as fit writes them (alignment.json beside the rig), from the demo's ground truth.
+    json poses = json::object();
+    std::string posed;
+    size_t posed_vertices = 0;
+    for (const auto& sc : session.scans) {
+      const json g = io::read_json(std::string(SUPERPOSE_DATASETS) + "/ict-demo/gt/rigid/" + sc.name + ".json");
+      poses[sc.name] = {{"scan_to_neutral", g.at("scan_to_neutral_scan")}};
+      if (posed.empty() && sc.name != capture && sc.activations.size() >= 2) {
+        posed = sc.name;
+        posed_vertices = static_cast<size_t>(io::read_mesh(sc.mesh_path).num_vertices());
+      }
+    }
+    io::write_json(out + "/rig/alignment.json",
+                   json{{"convention", "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)"}, {"scans", poses}});
     json dist = json::array();
     for (Eigen::Index i = 0; i < x.rows(); ++i) dist.push_back((x.row(i) - rig.neutral.V.row(i)).norm());
     io::make_directories(out + "/rig/residuals");
@@ -105,7 +123,8 @@ int main(int argc, char** argv) {
       }
       rules[to_string(r)] = {{"rig", dir}, {"cases", rc}};
     }
-    io::write_json(out + "/expected.json", json{{"capture", capture}, {"units", rig.units}, {"rule", to_string(rig.rule)},
+    io::write_json(out + "/expected.json", json{{"capture", capture}, {"mesh_capture", mesh_capture}, {"posed_capture", posed}, {"posed_vertices", posed_vertices},
+                                                {"units", rig.units}, {"rule", to_string(rig.rule)},
                                                 {"cases", cases}, {"rules", rules}});
     std::printf("%s\n", capture.c_str());
     return 0;

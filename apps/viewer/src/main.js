@@ -15,8 +15,11 @@ const state = {
   captures: [], capture: null, overlay: null, overlayOn: false, heatOn: false, residual: null,
   firstRenderMs: null, rigJson: null, base: null,
 };
-const api = { ready: false, error: null };
+const api = { ready: false, error: null, timings: {} };
 window.superposeViewer = api;
+// Load timings (ms since navigation start, performance.now()), read by the test.
+const mark = (name) => { api.timings[name] = performance.now(); };
+mark('script');
 
 function status(text, isError = false) {
   const el = $('status');
@@ -39,8 +42,15 @@ async function fetchOptionalJson(url) {
 }
 
 // --- scene --------------------------------------------------------------------------------------
-const renderer = new THREE.WebGLRenderer({ canvas: $('view'), antialias: true, preserveDrawingBuffer: true });
-renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+// The canvas gets its size before the context exists: the drawing buffer is allocated once (a
+// resize reallocates it, slow in software WebGL). screenshot() renders right before reading the
+// canvas, so the drawing buffer need not be preserved between frames.
+$('view').width = $('view').clientWidth;
+$('view').height = $('view').clientHeight;
+// ?aa=0 turns multisampling off (a lighter frame in software WebGL).
+const renderer = new THREE.WebGLRenderer({ canvas: $('view'), antialias: params.get('aa') !== '0' });
+if (window.devicePixelRatio !== 1) renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+mark('context');
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x2a2d33);
 const camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
@@ -49,14 +59,18 @@ scene.add(new THREE.HemisphereLight(0xffffff, 0x404050, 1.6));
 const key = new THREE.DirectionalLight(0xffffff, 1.8);
 scene.add(key);
 scene.add(key.target);
-const material = new THREE.MeshStandardMaterial({ color: 0xd9b8a0, roughness: 0.7, metalness: 0, flatShading: false });
+// Phong, not MeshStandardMaterial: its shaders compile in about half the time in software WebGL
+// (SwiftShader), and a skin without textures looks the same.
+const material = new THREE.MeshPhongMaterial({ color: 0xd9b8a0, specular: 0x1a1a1a, shininess: 12, flatShading: false });
 let home = null;
 let pending = false;
 
+// Sizing the canvas reallocates its drawing buffer: only when the size changed.
 function resize() {
   const el = renderer.domElement;
   const w = el.clientWidth, h = el.clientHeight;
-  renderer.setSize(w, h, false);
+  const r = renderer.getPixelRatio();
+  if (el.width !== Math.floor(w * r) || el.height !== Math.floor(h * r)) renderer.setSize(w, h, false);
   camera.aspect = w / Math.max(h, 1);
   camera.updateProjectionMatrix();
   requestRender();
@@ -68,36 +82,156 @@ function requestRender() {
     pending = false;
     key.position.copy(camera.position);
     key.target.position.copy(controls.target);
+    const first = state.mesh && state.firstRenderMs === null;
+    if (first) mark('render_start');
     renderer.render(scene, camera);
-    if (state.mesh && state.firstRenderMs === null) {
-      state.firstRenderMs = performance.now();
+    if (first) {
+      mark('render_returned');
+      // Wait for the frame itself (render() only queues the GPU work): a one-pixel read-back.
+      const gl = renderer.getContext();
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));
+      mark('drawn');
+      renderer.domElement.style.visibility = '';
+      state.firstRenderMs = api.timings.drawn;
       api.firstRenderMs = state.firstRenderMs;
     }
   });
 }
 controls.addEventListener('change', requestRender);
 window.addEventListener('resize', resize);
+resize();  // the drawing buffer is allocated while the rig downloads
+mark('canvas');
+
+// --- morph targets ------------------------------------------------------------------------------
+// The morph targets are taken out of the geometry and applied by a few lines added to the
+// material's vertex shader: one RGBA float texture array (a layer per target: the position
+// deltas of every vertex, then the normal deltas) built with typed-array copies straight from the
+// loaded accessors, and a uniform array of influences. three's own morph path would build the
+// same texture with a per-vertex loop of generic attribute reads (the largest single cost of the
+// first frame in SwiftShader) and redo it for every geometry it sees.
+const morph = { count: 0, n: 0, hasNormals: false, positions: [], normals: [], influences: new Float32Array(1), texture: null, width: 1 };
+
+function vec3Array(attr) {
+  if (!attr.isInterleavedBufferAttribute && attr.itemSize === 3 && attr.array instanceof Float32Array && !attr.normalized)
+    return attr.array;
+  const out = new Float32Array(attr.count * 3);
+  for (let i = 0; i < attr.count; ++i) {
+    out[3 * i] = attr.getX(i);
+    out[3 * i + 1] = attr.getY(i);
+    out[3 * i + 2] = attr.getZ(i);
+  }
+  return out;
+}
+
+// The shader's shape (target and vertex count, normal deltas or not) from the .glb's JSON, before
+// the geometry is parsed: the program is compiled from it while the loader runs.
+function morphLayout(gltfJson) {
+  const prim = gltfJson.meshes?.[0]?.primitives?.[0] || {};
+  const targets = prim.targets || [];
+  morph.count = targets.length;
+  morph.n = gltfJson.accessors?.[prim.attributes?.POSITION]?.count ?? 0;
+  morph.hasNormals = targets.length > 0 && targets.every((t) => t.NORMAL !== undefined);
+  morph.influences = new Float32Array(Math.max(1, morph.count));
+}
+function compileEarly() {
+  const g = new THREE.BufferGeometry();
+  g.setAttribute('position', new THREE.Float32BufferAttribute(new Float32Array(9), 3));
+  g.setAttribute('normal', new THREE.Float32BufferAttribute(new Float32Array(9), 3));
+  const proxy = new THREE.Mesh(g, material);
+  scene.add(proxy);
+  renderer.compile(scene, camera);
+  scene.remove(proxy);
+  g.dispose();
+}
+
+function takeMorphTargets(geometry) {
+  const pos = geometry.morphAttributes.position || [];
+  const nrm = geometry.morphAttributes.normal || [];
+  const n = geometry.attributes.position.count;
+  const hasNormals = pos.length > 0 && nrm.length === pos.length;
+  if (pos.length !== morph.count || n !== morph.n || hasNormals !== morph.hasNormals) {
+    // Not what the JSON said (not a superpose export?): compile again for what the geometry holds.
+    Object.assign(morph, { count: pos.length, n, hasNormals, influences: new Float32Array(Math.max(1, pos.length)) });
+    material.needsUpdate = true;
+  }
+  morph.positions = pos.map(vec3Array);
+  morph.normals = hasNormals ? nrm.map(vec3Array) : [];
+  geometry.morphAttributes = {};
+  if (!morph.count) return;
+  const texels = n * (morph.normals.length ? 2 : 1);
+  const max = renderer.capabilities.maxTextureSize;
+  const width = Math.min(texels, max), height = Math.ceil(texels / width);
+  const layer = width * height * 4;
+  const data = new Float32Array(layer * morph.count);
+  for (let k = 0; k < morph.count; ++k) {
+    const o = layer * k, p = morph.positions[k], q = morph.normals[k];
+    for (let i = 0, j = o; i < n; ++i, j += 4) {
+      data[j] = p[3 * i];
+      data[j + 1] = p[3 * i + 1];
+      data[j + 2] = p[3 * i + 2];
+    }
+    if (q) {
+      for (let i = 0, j = o + 4 * n; i < n; ++i, j += 4) {
+        data[j] = q[3 * i];
+        data[j + 1] = q[3 * i + 1];
+        data[j + 2] = q[3 * i + 2];
+      }
+    }
+  }
+  const texture = new THREE.DataArrayTexture(data, width, height, morph.count);
+  texture.type = THREE.FloatType;
+  texture.needsUpdate = true;
+  morph.texture = texture;
+  morph.width = width;
+  morphUniforms.spMorphTex.value = texture;
+  morphUniforms.spMorphInfl.value = morph.influences;
+  morphUniforms.spMorphWidth.value = width;
+}
+
+const morphUniforms = { spMorphTex: { value: null }, spMorphInfl: { value: null }, spMorphWidth: { value: 1 } };
+material.onBeforeCompile = (shader) => {
+  if (!morph.count) return;
+  morphUniforms.spMorphInfl.value = morph.influences;
+  Object.assign(shader.uniforms, morphUniforms);
+  const normals = morph.hasNormals;
+  shader.vertexShader = shader.vertexShader
+    .replace('#include <common>', `#include <common>
+#define SP_MORPHS ${morph.count}
+#define SP_VERTICES ${morph.n}
+uniform highp sampler2DArray spMorphTex;
+uniform float spMorphInfl[SP_MORPHS];
+uniform int spMorphWidth;
+vec3 spMorph(const in int texel, const in int layer) {
+  int y = texel / spMorphWidth;
+  return texelFetch(spMorphTex, ivec3(texel - y * spMorphWidth, y, layer), 0).xyz;
+}`)
+    .replace('#include <beginnormal_vertex>', `#include <beginnormal_vertex>
+${normals ? 'for (int i = 0; i < SP_MORPHS; ++i) if (spMorphInfl[i] != 0.0) objectNormal += spMorphInfl[i] * spMorph(SP_VERTICES + gl_VertexID, i);' : ''}`)
+    .replace('#include <begin_vertex>', `#include <begin_vertex>
+for (int i = 0; i < SP_MORPHS; ++i) if (spMorphInfl[i] != 0.0) transformed += spMorphInfl[i] * spMorph(gl_VertexID, i);`);
+};
+material.customProgramCacheKey = () => `superpose-morph-${morph.count}-${morph.n}-${morph.hasNormals}`;
 
 // The rig keeps the scan's frame, so the view is found from the rig itself: the face looks along
 // its mean normal, and up runs from the mouth and chin actions' region to the brows'.
 function faceAxes() {
   const g = state.mesh.geometry;
-  const pos = g.attributes.position, nrm = g.attributes.normal;
+  const pos = vec3Array(g.attributes.position), nrm = g.attributes.normal ? vec3Array(g.attributes.normal) : null;
   const front = new THREE.Vector3();
-  if (nrm) for (let i = 0; i < nrm.count; ++i) front.add(new THREE.Vector3().fromBufferAttribute(nrm, i));
+  if (nrm) for (let i = 0; i < nrm.length; i += 3) front.x += nrm[i], front.y += nrm[i + 1], front.z += nrm[i + 2];
   if (front.lengthSq() === 0) front.set(0, 0, 1);
   front.normalize();
   const centroid = (regions) => {
-    const c = new THREE.Vector3(), p = new THREE.Vector3(), d = new THREE.Vector3();
+    const c = new THREE.Vector3();
     let total = 0;
     for (const s of state.superpose.shapes) {
       if (!regions.includes(s.region)) continue;
-      const m = g.morphAttributes.position?.[s.target];
+      const m = morph.positions[s.target];
       if (!m) continue;
-      for (let i = 0; i < m.count; ++i) {
-        const w = d.fromBufferAttribute(m, i).length();
+      for (let i = 0; i < m.length; i += 3) {
+        const w = Math.hypot(m[i], m[i + 1], m[i + 2]);
         if (w > 0) {
-          c.addScaledVector(p.fromBufferAttribute(pos, i), w);
+          c.x += w * pos[i], c.y += w * pos[i + 1], c.z += w * pos[i + 2];
           total += w;
         }
       }
@@ -139,7 +273,7 @@ function resetView() {
 // --- rig evaluation -----------------------------------------------------------------------------
 function applyWeights() {
   state.activations = correctiveActivations(state.superpose, state.weights);
-  const infl = state.mesh.morphTargetInfluences;
+  const infl = morph.influences;
   for (const s of state.superpose.shapes) infl[s.target] = state.weights[s.name] ?? 0;
   for (const c of state.superpose.correctives || []) infl[c.target] = state.activations[c.name];
   for (const s of state.shapes) {
@@ -166,29 +300,22 @@ function setWeight(name, value, fromUser = true) {
 
 // Evaluated position (metres, world frame) of glTF vertex i, as the vertex shader computes it.
 function vertexWorld(i) {
-  const g = state.mesh.geometry;
-  const p = new THREE.Vector3().fromBufferAttribute(g.attributes.position, i);
-  const morphs = g.morphAttributes.position || [];
-  const infl = state.mesh.morphTargetInfluences;
-  for (let k = 0; k < morphs.length; ++k) {
-    if (!infl[k]) continue;
-    p.addScaledVector(new THREE.Vector3().fromBufferAttribute(morphs[k], i), infl[k]);
+  const p = new THREE.Vector3().fromBufferAttribute(state.mesh.geometry.attributes.position, i);
+  for (let k = 0; k < morph.count; ++k) {
+    const w = morph.influences[k], d = morph.positions[k];
+    if (w) p.x += w * d[3 * i], p.y += w * d[3 * i + 1], p.z += w * d[3 * i + 2];
   }
   return state.mesh.localToWorld(p);
 }
 // Largest displacement (metres) of the evaluated mesh from the neutral.
 function maxDisplacement() {
-  const g = state.mesh.geometry;
-  const n = g.attributes.position.count;
-  const morphs = g.morphAttributes.position || [];
-  const infl = state.mesh.morphTargetInfluences;
-  let best = 0;
-  const d = new THREE.Vector3(), t = new THREE.Vector3();
-  for (let i = 0; i < n; ++i) {
-    d.set(0, 0, 0);
-    for (let k = 0; k < morphs.length; ++k) if (infl[k]) d.addScaledVector(t.fromBufferAttribute(morphs[k], i), infl[k]);
-    best = Math.max(best, d.length());
+  const d = new Float32Array(morph.n * 3);
+  for (let k = 0; k < morph.count; ++k) {
+    const w = morph.influences[k], m = morph.positions[k];
+    if (w) for (let j = 0; j < d.length; ++j) d[j] += w * m[j];
   }
+  let best = 0;
+  for (let j = 0; j < d.length; j += 3) best = Math.max(best, Math.hypot(d[j], d[j + 1], d[j + 2]));
   return best;
 }
 
@@ -431,29 +558,51 @@ window.addEventListener('keydown', (e) => {
 
 // --- load ---------------------------------------------------------------------------------------
 async function main() {
+  // The three files are asked for at once (index.html preloads them under their default names);
+  // a manifest naming other files is followed.
+  const glbOf = (m) => params.get('glb') || m.glb || 'rig.glb';
+  const rigOf = (m) => params.get('rig') || m.rig || 'rig.json';
+  const fetchGlb = (url) => fetchOk(url, 'the rig .glb').then((r) => r.arrayBuffer());
+  const early = { glb: glbOf({}), rig: rigOf({}) };
+  const earlyGlb = fetchGlb(early.glb), earlyRig = fetchOptionalJson(early.rig);
+  earlyGlb.catch(() => {});
   const manifest = (await fetchOptionalJson(params.get('manifest') || 'viewer.json')) || {};
-  const glbUrl = params.get('glb') || manifest.glb || 'rig.glb';
-  const rigUrl = params.get('rig') || manifest.rig || 'rig.json';
+  const glbUrl = glbOf(manifest), rigUrl = rigOf(manifest);
   state.captures = manifest.captures || [];
+  mark('manifest');
   status(`loading ${glbUrl}`);
   const [buf, rigJson] = await Promise.all([
-    fetchOk(glbUrl, 'the rig .glb').then((r) => r.arrayBuffer()),
-    fetchOptionalJson(rigUrl),
+    glbUrl === early.glb ? earlyGlb : fetchGlb(glbUrl),
+    rigUrl === early.rig ? earlyRig : fetchOptionalJson(rigUrl),
   ]);
   state.rigJson = rigJson;
-  api.timings = { fetched: performance.now() };
+  mark('fetched');
   const json = glbJson(buf);
   const ext = json.meshes?.[0]?.extras?.superpose;
   if (!ext) throw new Error(`${glbUrl}: meshes[0].extras.superpose missing (not a superpose export)`);
   state.superpose = ext;
+  // The shaders go to the GPU process now and compile there while the geometry is parsed and the
+  // morph texture built on this thread.
+  morphLayout(json);
+  compileEarly();
+  mark('compile_issued');
   const gltf = await new GLTFLoader().parseAsync(buf, '');
   gltf.scene.traverse((o) => {
     if (o.isMesh && !state.mesh) state.mesh = o;
   });
   if (!state.mesh) throw new Error(`${glbUrl}: no mesh`);
-  api.timings.parsed = performance.now();
+  mark('parsed');
+  takeMorphTargets(state.mesh.geometry);
+  state.mesh.morphTargetInfluences = undefined;
+  state.mesh.frustumCulled = false;  // the bounds are the neutral's; the targets move it
   state.mesh.material = material;
   scene.add(gltf.scene);
+  renderer.initTexture(morph.texture || new THREE.DataArrayTexture());
+  mark('morph');
+  // The first frame, then the panels.
+  frameMesh();
+  mark('framed');
+  await new Promise((r) => requestAnimationFrame(r));
   buildSliders();
   buildPresets();
   updateToggles();
@@ -466,7 +615,7 @@ async function main() {
   $('screenshot').addEventListener('click', screenshot);
   applyWeights();
   resize();
-  frameMesh();
+  mark('ui');
   const n = state.superpose.shapes.length, nc = (state.superpose.correctives || []).length;
   status(`${n} muscle actions, ${nc} correctives, ${state.captures.length} captures · ${state.superpose.vertex_count} vertices`);
   await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
@@ -501,6 +650,24 @@ Object.assign(api, {
     return vertexWorld(o).toArray();
   },
   maxDisplacement,
+  vertexCount: () => morph.n,
+  targetCount: () => morph.count,
+  programs: () => renderer.info.programs.length,
+  // Median over k rig vertices (evaluated, spread over the mesh) of the distance in mm to the
+  // nearest overlay vertex: how well the overlay sits on the rig.
+  overlayNearestMm: (k) => {
+    if (!state.overlay) return Infinity;
+    const p = state.overlay.geometry.attributes.position.array;
+    const d = [];
+    for (let s = 0; s < k; ++s) {
+      const x = vertexWorld(Math.floor((s * morph.n) / k));
+      let best = Infinity;
+      for (let j = 0; j < p.length; j += 3) best = Math.min(best, (p[j] - x.x) ** 2 + (p[j + 1] - x.y) ** 2 + (p[j + 2] - x.z) ** 2);
+      d.push(Math.sqrt(best) * 1000);
+    }
+    d.sort((a, b) => a - b);
+    return d[Math.floor(d.length / 2)];
+  },
   screenshot,
   renderNow: () => new Promise((r) => { requestRender(); requestAnimationFrame(() => requestAnimationFrame(r)); }),
 });
