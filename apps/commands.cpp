@@ -16,6 +16,7 @@
 #include "validate_report.hpp"
 #include "superpose/solver/align.hpp"
 #include "superpose/solver/fit_neutral.hpp"
+#include "superpose/solver/consistency.hpp"
 #include "superpose/solver/fit_rig.hpp"
 
 #include <chrono>
@@ -256,7 +257,7 @@ int cmd_align(int argc, char** argv, const Console& con) {
 int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule"},
-                            {"write-aligned", "no-pose-refinement", "no-report"});
+                            {"write-aligned", "no-pose-refinement", "no-report", "drop-bad"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
   {
@@ -307,9 +308,26 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   solver::RigFitOptions ropt;
   ropt.threads = threads;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
-  const solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
-                                                  [&](const std::string& s) { con.progress(s); });
+  solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
+                                            [&](const std::string& s) { con.progress(s); });
   con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
+  // Captures whose fitted motion disagrees with their name; --drop-bad refits without them.
+  std::vector<solver::ActivationFlag> flags = solver::check_activations(fr.rig, d.template_markers, caps);
+  for (const auto& f : flags) con.warn("capture " + f.capture + ": " + f.reason + (a.flag("drop-bad") ? " (dropped)" : " (--drop-bad leaves it out)"));
+  std::vector<std::string> dropped;
+  if (a.flag("drop-bad") && !flags.empty()) {
+    std::set<std::string> bad;
+    for (const auto& f : flags) bad.insert(f.capture);
+    caps = solver::make_captures(d.scans, alignment);
+    for (auto& c : caps)
+      if (bad.count(c.name)) {
+        c.use = false;
+        dropped.push_back(c.name);
+      }
+    con.progress("[fit] refitting without " + std::to_string(dropped.size()) + " dropped capture(s)");
+    fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt, [&](const std::string& s) { con.progress(s); });
+    con.progress("[fit] refitted at " + fmt("%.1f", elapsed()) + " s");
+  }
 
   // 5. Outputs.
   json extra;
@@ -324,6 +342,10 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                                                         {"declared", s.declared}, {"text", s.text}});
   extra["residuals"] = {{"noise_sigma_mm", fr.noise_sigma_mm}, {"neutral_rms_mm", nf.rms_mm}, {"captures", caps_json}};
   extra["interference"] = sugg;
+  json flags_json = json::array();
+  for (const auto& f : flags) flags_json.push_back({{"capture", f.capture}, {"shape", f.shape}, {"reason", f.reason}});
+  extra["activation_flags"] = flags_json;
+  extra["dropped_captures"] = dropped;
   extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
                                {"landmark_rms_mm", nf.landmark_rms_mm}}},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
@@ -389,6 +411,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     o << line;
   }
   for (const auto& s : fr.suggestions) o << "suggestion: " << s.text << "\n";
+  for (const auto& f : flags) o << "check capture " << f.capture << ": " << f.reason << "\n";
+  for (const auto& n : dropped) o << "dropped: " << n << " (left out of the fit by --drop-bad)\n";
   o << "rig written to " << out.final_path() << " in " << fmt("%.1f", elapsed()) << " s\n";
   for (const auto& v : violations) o << "over threshold: " << v.capture << " (" << v.reason << ")\n";
   std::cout << o.str();

@@ -1,5 +1,6 @@
 add_library(superpose_solver
   src/align.cpp
+  src/consistency.cpp
   src/fit_neutral.cpp
   src/fit_rig.cpp
   src/surface_fit.cpp

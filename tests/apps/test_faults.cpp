@@ -409,3 +409,30 @@ TEST_F(Faults, CtrlCMidFitExits130AndKeepsTheEarlierRig) {
     fs::remove_all(d);
   }
 }
+
+// ------------------------------------------------------------------------------ wrong expression
+
+// The scans of AU01_L and AU01_R exchanged (the side mislabelled): each fitted action moves the
+// other side of the face; the fit names both, and --drop-bad leaves them out of the rig.
+TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
+  const std::string d = test::make_small_session("faults-side");
+  fs::rename(d + "/scans/AU01_L.ply", d + "/scans/tmp.ply");
+  fs::rename(d + "/scans/AU01_R.ply", d + "/scans/AU01_L.ply");
+  fs::rename(d + "/scans/tmp.ply", d + "/scans/AU01_R.ply");
+  fs::rename(d + "/scans/AU01_L.markers.json", d + "/scans/tmp.markers.json");
+  fs::rename(d + "/scans/AU01_R.markers.json", d + "/scans/AU01_L.markers.json");
+  fs::rename(d + "/scans/tmp.markers.json", d + "/scans/AU01_R.markers.json");
+  const Proc r = run("fit " + d + "/session.json --out " + d + "/rig --drop-bad" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: capture AU01_L: AU01_L moves the actor's right side more")) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: capture AU01_R: AU01_R moves the actor's left side more")) << r.err;
+  EXPECT_TRUE(has(r.out, "dropped: AU01_L (left out of the fit by --drop-bad)")) << r.out;
+  const auto rig = io::read_json(d + "/rig/rig.json");
+  ASSERT_TRUE(rig.contains("dropped_captures")) << rig.dump();
+  EXPECT_EQ(rig["dropped_captures"].size(), 2u);
+  EXPECT_EQ(rig["activation_flags"].size(), 2u);
+  // The clean session raises no flag.
+  const auto clean_json = io::read_json(clean_rig() + "/rig.json");
+  EXPECT_TRUE(clean_json["activation_flags"].empty()) << clean_json["activation_flags"].dump();
+  fs::remove_all(d);
+}

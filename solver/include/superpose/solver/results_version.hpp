@@ -7,10 +7,11 @@
 // that changes a fit. Changes that leave results as they were (speed, messages, refactoring) keep it.
 // 2026-12-14.2: combination captures re-posed only where their static region was small; local
 // supports for the scan-to-model pull; interference suggestions against the capture's own misfit.
+// 2026-12-14.3: rig.json records activation_flags and dropped_captures.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.2";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.3";
 
 }  // namespace superpose::solver
