@@ -5,6 +5,7 @@
 
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/json_util.hpp"
+#include "superpose/io/report.hpp"
 #include "superpose/io/session_init.hpp"
 #include "superpose/io/session_io.hpp"
 #include "superpose/mesh/errors.hpp"
@@ -39,6 +40,9 @@ using nlohmann::json;
 namespace superpose::app {
 
 namespace {
+
+using io::csv_field;
+using io::html_escape;
 
 const char* kHashFile = ".superpose-input-hash";
 
@@ -150,28 +154,6 @@ int count_warnings(const std::string& log) {
   return n;
 }
 
-std::string html_escape(const std::string& s) {
-  std::string o;
-  for (char c : s) {
-    if (c == '<') o += "&lt;";
-    else if (c == '>') o += "&gt;";
-    else if (c == '&') o += "&amp;";
-    else if (c == '"') o += "&quot;";
-    else o += c;
-  }
-  return o;
-}
-
-std::string csv_field(const std::string& s) {
-  if (s.find_first_of(",\"\n") == std::string::npos) return s;
-  std::string o = "\"";
-  for (char c : s) {
-    if (c == '"') o += "\"\"";
-    else if (c == '\n') o += ' ';
-    else o += c;
-  }
-  return o + "\"";
-}
 
 std::string fmt(const char* f, double x) {
   char b[64];

@@ -61,6 +61,14 @@ double median_edge_length(const RowMatrix3d& V, const RowMatrix3i& F) {
   return *mid;
 }
 
+double mean_edge_length(const RowMatrix3d& V, const RowMatrix3i& F) {
+  if (F.rows() == 0) return 0.0;
+  double sum = 0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) sum += (V.row(F(f, k)) - V.row(F(f, (k + 1) % 3))).norm();
+  return sum / (3.0 * static_cast<double>(F.rows()));
+}
+
 Eigen::VectorXd vertex_areas(const RowMatrix3d& V, const RowMatrix3i& F) {
   Eigen::VectorXd A = Eigen::VectorXd::Zero(V.rows());
   const Eigen::VectorXd fa = face_areas(V, F);

@@ -38,17 +38,13 @@ struct Context {
 
   Context(const Mesh& n, const RigFitOptions& opt, std::vector<CaptureData>& caps, Rig& r, const FitProgress& p,
           std::vector<std::unique_ptr<MeshSurface>> s)
-      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), surfaces(std::move(s)), rig(r), progress(p) {
-    double sum = 0;
-    for (Eigen::Index f = 0; f < n.F.rows(); ++f)
-      for (int k = 0; k < 3; ++k) sum += (n.V.row(n.F(f, k)) - n.V.row(n.F(f, (k + 1) % 3))).norm();
-    mean_edge_mm = n.F.rows() ? sum / (3.0 * static_cast<double>(n.F.rows())) : 1.0;
-  }
-  double mean_edge_mm = 1.0;
+      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), surfaces(std::move(s)), rig(r), progress(p),
+        edge_mm(n.F.rows() ? mean_edge_length(n.V, n.F) : 1.0) {}
+  const double edge_mm;
 
   // Rings of vertices that cover `mm` on this mesh (at least `min_rings`).
   int rings_for(double mm, int min_rings) const {
-    return std::max(min_rings, static_cast<int>(std::ceil(mm / std::max(mean_edge_mm, 1e-9))));
+    return std::max(min_rings, static_cast<int>(std::ceil(mm / std::max(edge_mm, 1e-9))));
   }
 
   void say(const std::string& s) {

@@ -92,3 +92,13 @@ TEST(Rigid, ComposeInverseAndMatrixRoundTrip) {
   EXPECT_NEAR(R.scale, 2.5, 1e-12);
   EXPECT_LT((R.apply(p) - S.apply(p)).norm(), 1e-10);
 }
+
+TEST(Geometry, MeanAndMedianEdgeLengthOfAKnownTriangle) {
+  RowMatrix3d V(3, 3);
+  V << 0, 0, 0, 3, 0, 0, 0, 4, 0;  // edges 3, 5, 4
+  RowMatrix3i F(1, 3);
+  F << 0, 1, 2;
+  EXPECT_NEAR(mean_edge_length(V, F), 4.0, 1e-12);
+  EXPECT_NEAR(median_edge_length(V, F), 3.0, 1e-12);  // the first edge of each face
+  EXPECT_EQ(mean_edge_length(V, RowMatrix3i(0, 3)), 0.0);
+}

@@ -17,6 +17,12 @@ namespace superpose::io {
 
 inline constexpr const char* kReportSchema = "superpose.report/1";
 
+// Text for the report formats, shared with the batch summary: `s` escaped for HTML text and
+// attribute values; `s` as one CSV field (quoted when it holds a comma, quote or line break; line
+// breaks become spaces so every record stays on one line).
+std::string html_escape(const std::string& s);
+std::string csv_field(const std::string& s);
+
 // Distance figures in mm; count 0 means no data (the figures are then NaN, written as null).
 struct ReportStats {
   int count = 0;

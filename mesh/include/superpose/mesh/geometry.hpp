@@ -27,6 +27,8 @@ double surface_area(const RowMatrix3d& V, const RowMatrix3i& F);
 
 // Median edge length (a robust spacing figure for thresholds).
 double median_edge_length(const RowMatrix3d& V, const RowMatrix3i& F);
+// Mean length over every face's three edges (interior edges count twice); 0 without faces.
+double mean_edge_length(const RowMatrix3d& V, const RowMatrix3i& F);
 
 // #V lumped vertex areas: a third of the area of each incident face.
 Eigen::VectorXd vertex_areas(const RowMatrix3d& V, const RowMatrix3i& F);
