@@ -18,35 +18,30 @@ else
   echo "setup: all ${#pkgs[@]} Debian packages present"
 fi
 
-# Node tools of the tests (tests/tools: the Khronos glTF validator). npm ships with NodeSource's
-# nodejs but is a separate Debian package; `npm ci` only runs when node_modules is missing or older
-# than the lock file.
-tools="$here/../tests/tools"
-if [ -f "$tools/package-lock.json" ]; then
+# `npm ci` in a folder with a package-lock.json, only when node_modules is missing or older than
+# the lock file. npm ships with NodeSource's nodejs but is a separate Debian package.
+npm_ci() {
+  local dir="$1" name="$2"
   if ! command -v npm >/dev/null 2>&1; then
     echo "setup: installing npm"
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends npm
   fi
-  if [ ! -f "$tools/node_modules/.package-lock.json" ] || [ "$tools/package-lock.json" -nt "$tools/node_modules/.package-lock.json" ]; then
-    echo "setup: npm ci in tests/tools"
-    (cd "$tools" && npm ci --no-audit --no-fund --loglevel=error)
+  if [ ! -f "$dir/node_modules/.package-lock.json" ] || [ "$dir/package-lock.json" -nt "$dir/node_modules/.package-lock.json" ]; then
+    echo "setup: npm ci in $name"
+    (cd "$dir" && npm ci --no-audit --no-fund --loglevel=error)
   fi
-fi
+}
+
+# Node tools of the tests (tests/tools: the Khronos glTF validator).
+tools="$here/../tests/tools"
+if [ -f "$tools/package-lock.json" ]; then npm_ci "$tools" tests/tools; fi
 
 # The rig viewer (apps/viewer: three.js page bundled with esbuild; playwright-core drives chromium
-# in tests/apps/test_viewer.mjs). `npm ci` only when node_modules is missing or older than the
-# lock file; the page is rebuilt only when a source is newer than dist/viewer.js. CMake copies
-# apps/viewer/dist next to the superpose binary at build time.
+# in tests/apps/test_viewer.mjs). The page is rebuilt only when a source is newer than
+# dist/viewer.js. CMake copies apps/viewer/dist next to the superpose binary at build time.
 viewer="$here/../apps/viewer"
 if [ -f "$viewer/package-lock.json" ]; then
-  if ! command -v npm >/dev/null 2>&1; then
-    echo "setup: installing npm"
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends npm
-  fi
-  if [ ! -f "$viewer/node_modules/.package-lock.json" ] || [ "$viewer/package-lock.json" -nt "$viewer/node_modules/.package-lock.json" ]; then
-    echo "setup: npm ci in apps/viewer"
-    (cd "$viewer" && npm ci --no-audit --no-fund --loglevel=error)
-  fi
+  npm_ci "$viewer" apps/viewer
   if [ ! -f "$viewer/dist/viewer.js" ] || [ -n "$(find "$viewer/src" "$viewer/build.mjs" "$viewer/package-lock.json" -newer "$viewer/dist/viewer.js" 2>/dev/null | head -1)" ]; then
     echo "setup: building the viewer (apps/viewer/dist)"
     (cd "$viewer" && npm run --silent build)
