@@ -6,6 +6,7 @@
 # sanitizer report. Crash inputs land in build-fuzz/fuzz-artifacts/<target>/.
 #   FUZZ_SECONDS=600 scripts/fuzz.sh            longer runs
 #   FUZZ_TARGETS="ply obj" scripts/fuzz.sh      some targets only
+#   FUZZ_PARALLEL=1 scripts/fuzz.sh             all targets at once (a process each)
 #   SUPERPOSE_FUZZ_BUILD_DIR=...  FUZZ_JOBS=N   build folder, build parallelism
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -107,7 +108,8 @@ mkdir -p "$build/fuzz-corpus" "$build/fuzz-artifacts" "$build/fuzz-logs"
 status=0
 summary="$build/fuzz-logs/summary.txt"
 : >"$summary"
-for t in $targets; do
+run_target() {
+  local t="$1" corpus artifacts log max_len rc start took execs found line
   corpus="$build/fuzz-corpus/$t"
   artifacts="$build/fuzz-artifacts/$t"
   log="$build/fuzz-logs/$t.log"
@@ -128,9 +130,22 @@ for t in $targets; do
   line="fuzz_$t: ${execs:-?} executions in ${took} s, corpus $(find "$corpus" -type f | wc -l) inputs, exit $rc, $found artifact(s)"
   echo "$line" | tee -a "$summary" >&2
   if [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
-    status=1
     grep -m5 -E "ERROR|runtime error|fuzz:|deadly signal|Test unit written" "$log" >&2 || true
+    return 1
   fi
+}
+# FUZZ_PARALLEL=1 runs the targets at the same time (one process each), else one after the other.
+pids=()
+for t in $targets; do
+  if [ "${FUZZ_PARALLEL:-0}" = 1 ]; then
+    run_target "$t" &
+    pids+=("$!")
+  else
+    run_target "$t" || status=1
+  fi
+done
+for p in "${pids[@]}"; do
+  wait "$p" || status=1
 done
 echo "summary in $summary" >&2
 exit "$status"

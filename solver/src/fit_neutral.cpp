@@ -31,7 +31,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   res.landmark_rms_mm = std::sqrt(lm2 / static_cast<double>(src.size()));
 
   const RowMatrix3d X0 = res.similarity.apply(template_mesh.V);
-  const FieldSolver solver(X0, template_mesh.F);
+  const FieldSolver solver(X0, template_mesh.F, o.membrane);
   Mesh scan = neutral.mesh;
   if (!scan.has_normals()) compute_normals(scan);
   const MeshSurface surface(scan.V, scan.F);

@@ -38,7 +38,7 @@ struct Context {
 
   Context(const Mesh& n, const RigFitOptions& opt, std::vector<CaptureData>& caps, Rig& r, const FitProgress& p,
           std::vector<std::unique_ptr<MeshSurface>> s)
-      : neutral(n), o(opt), solver(n.V, n.F), captures(caps), surfaces(std::move(s)), rig(r), progress(p),
+      : neutral(n), o(opt), solver(n.V, n.F, opt.field_membrane), captures(caps), surfaces(std::move(s)), rig(r), progress(p),
         edge_mm(n.F.rows() ? mean_edge_length(n.V, n.F) : 1.0) {}
   const double edge_mm;
 
@@ -249,7 +249,7 @@ double tukey_weight(double r, double c) {
 // Refines the fitted neutral with every capture (see RigFitOptions::refine_neutral).
 Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, const std::vector<CaptureData>& captures,
                     const std::vector<std::unique_ptr<MeshSurface>>& surfaces, const RigFitOptions& o, std::vector<double>& history) {
-  const FieldSolver solver(neutral.V, neutral.F);
+  const FieldSolver solver(neutral.V, neutral.F, o.neutral_membrane);
   const int nv = neutral.num_vertices();
   const VertexAdjacency adj = vertex_adjacency(nv, neutral.F);
   const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-6);

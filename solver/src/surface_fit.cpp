@@ -144,17 +144,34 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   return out;
 }
 
-FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F) {
+FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double membrane) : membrane_(membrane) {
+  if (!(membrane >= 0.0) || !std::isfinite(membrane)) throw InvalidInputError("FieldSolver: membrane weight must be finite and >= 0");
   const SparseMatrix L = cotangent_laplacian(rest, F);
   mass_ = superpose::vertex_areas(rest, F);
   const double mean_area = mass_.sum() / std::max<Eigen::Index>(1, mass_.size());
   Eigen::VectorXd inv(mass_.size());
   for (Eigen::Index i = 0; i < mass_.size(); ++i) inv(i) = 1.0 / std::max(mass_(i), 1e-6 * mean_area);
-  K_ = SparseMatrix(L.transpose() * inv.asDiagonal() * L);
-  SparseMatrix I(K_.rows(), K_.cols());
+  const SparseMatrix K = SparseMatrix(L.transpose() * inv.asDiagonal() * L);
+  const SparseMatrix S = SparseMatrix(-L);
+  SparseMatrix I(K.rows(), K.cols());
   I.setIdentity();
-  pattern_ = K_ + I;
+  // The union of the patterns with explicit entries; K and S are stored on it so that their value
+  // arrays run in step with the assembled matrix's.
+  pattern_ = SparseMatrix(K + S + I);
   pattern_.makeCompressed();
+  auto on_pattern = [&](const SparseMatrix& X) {
+    SparseMatrix out = pattern_;
+    for (int k = 0; k < out.outerSize(); ++k) {
+      SparseMatrix::InnerIterator xi(X, k);
+      for (SparseMatrix::InnerIterator it(out, k); it; ++it) {
+        while (xi && xi.row() < it.row()) ++xi;
+        it.valueRef() = (xi && xi.row() == it.row()) ? xi.value() : 0.0;
+      }
+    }
+    return out;
+  };
+  K_ = on_pattern(K);
+  S_ = on_pattern(S);
 }
 
 struct FieldSolver::Workspace::Factor {
@@ -215,28 +232,31 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
       }
   }
   for (int i = 0; i < nv; ++i) diag(i) += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i);
-  // Assemble lambda K + diag (+ the scan-to-model couplings) over the unknowns.
+  // Assemble lambda K + kappa S + diag (+ the scan-to-model couplings) over the unknowns.
+  const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
   SparseMatrix A;
   if (!restricted) {
     A = pattern_;
-    for (int k = 0; k < A.outerSize(); ++k) {
-      SparseMatrix::InnerIterator ki(K_, k);
+    const double* kv = K_.valuePtr();
+    const double* sv = S_.valuePtr();
+    for (int k = 0; k < A.outerSize(); ++k)
       for (SparseMatrix::InnerIterator it(A, k); it; ++it) {
-        double v = 0;
-        while (ki && ki.row() < it.row()) ++ki;
-        if (ki && ki.row() == it.row()) v = lambda * ki.value();
+        const Eigen::Index n = &it.valueRef() - A.valuePtr();
+        double v = lambda * kv[n] + kappa * sv[n];
         if (it.row() == it.col()) v += diag(it.row());
         it.valueRef() = v;
       }
-    }
   } else {
     std::vector<Eigen::Triplet<double>> t;
     t.reserve(static_cast<size_t>(nu) * 20);
+    const double* kv = K_.valuePtr();
+    const double* sv = S_.valuePtr();
     for (int j = 0; j < nu; ++j) {
       const int k = support[static_cast<size_t>(j)];
       for (SparseMatrix::InnerIterator it(K_, k); it; ++it) {
         const int r = local[static_cast<size_t>(it.row())];
-        if (r >= 0) t.emplace_back(r, j, lambda * it.value());
+        const Eigen::Index n = &it.value() - K_.valuePtr();
+        if (r >= 0) t.emplace_back(r, j, lambda * kv[n] + kappa * sv[n]);
       }
       t.emplace_back(j, j, diag(k));
     }
@@ -282,7 +302,7 @@ double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_m
   double e = 0;
   for (int k = 0; k < 3; ++k) {
     const Eigen::VectorXd d = D.col(k);
-    e += lambda * d.dot(K_ * d);
+    e += lambda * d.dot(K_ * d) + membrane_ * smoothness_length_mm * smoothness_length_mm * d.dot(S_ * d);
   }
   for (int i = 0; i < num_vertices(); ++i)
     e += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i) * D.row(i).squaredNorm();

@@ -84,6 +84,7 @@ int main(int argc, char** argv) {
   if (set.count("maxd")) for (auto& x : no.max_distance_schedule_mm) x = std::max(x, get("maxd", 3));
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
   no.scan_to_model = get("s2m", 1) != 0;
+  no.membrane = get("neutral_membrane", no.membrane);
   const auto nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, no);
   const double t_neutral = t.seconds();
   const Mesh gN = io::read_obj(ds + "/gt/neutral.obj");
@@ -156,6 +157,8 @@ int main(int argc, char** argv) {
   ro.max_iterations = static_cast<int>(get("iters", ro.max_iterations));
   ro.refine_neutral = get("refine_neutral", 1) != 0;
   ro.neutral_smoothness_mm = get("neutral_refine_mm", ro.neutral_smoothness_mm);
+  ro.neutral_membrane = get("refine_membrane", ro.neutral_membrane);
+  ro.field_membrane = get("field_membrane", ro.field_membrane);
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
   if (stage == "muscles") ro.corrective_sweeps = 0;
@@ -173,6 +176,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "%7.2f s %s\n", t.seconds(), m.c_str());
   });
   const double t_rig = t.seconds();
+  if (!out.empty()) io::write_obj(out + "/neutral_refined.obj", fr.rig.neutral);
   {
     const MeshSurface gs(gN.V, gN.F);
     if (FILE* f = std::fopen("/tmp/neutral_diag_refined.txt", "w")) {

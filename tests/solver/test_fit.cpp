@@ -1,6 +1,7 @@
 // The fitter on synthetic fixtures built in code: a known neutral deformation and known deltas on
 // resampled, noisy, holed surfaces are recovered within tolerances tied to the noise.
 #include "superpose/mesh/closest_point.hpp"
+#include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/laplacian.hpp"
 #include "superpose/mesh/topology.hpp"
@@ -8,6 +9,7 @@
 #include "superpose/solver/fit_rig.hpp"
 #include "support/fixtures.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <ceres/ceres.h>
 #include <gtest/gtest.h>
 #include <random>
@@ -229,6 +231,7 @@ struct FieldEnergy {
   const Mesh* mesh;
   const std::vector<solver::FieldData>* data;
   Eigen::MatrixXd reg;  // sqrt(lambda) M^-1/2 L (dense: the mesh is tiny)
+  Eigen::MatrixXd memb; // sqrt(kappa) R with R^T R = -L (the membrane term; empty: none)
   Eigen::VectorXd sqrt_mu_m;
   int residuals = 0;
   template <typename T>
@@ -258,6 +261,12 @@ struct FieldEnergy {
           if (reg(i, v) != 0.0) s += T(reg(i, v)) * D[3 * v + k];
         r[j++] = s;
       }
+    for (int i = 0; i < memb.rows(); ++i)
+      for (int k = 0; k < 3; ++k) {
+        T s = T(0);
+        for (int v = 0; v < nv; ++v) s += T(memb(i, v)) * D[3 * v + k];
+        r[j++] = s;
+      }
     for (int v = 0; v < nv; ++v)
       for (int k = 0; k < 3; ++k) r[j++] = T(sqrt_mu_m(v)) * D[3 * v + k];
     return j == residuals;
@@ -267,13 +276,16 @@ struct FieldEnergy {
 }  // namespace
 
 TEST(FieldSolver, NormalEquationsMinimiseTheStatedEnergyAsCeresDoes) {
+ // Without and with the membrane term.
+ for (const double membrane : {0.0, 0.7}) {
+  SCOPED_TRACE("membrane " + std::to_string(membrane));
   Mesh grid = test::make_grid(7, 6, 3.0);
   std::mt19937 rng(11);
   std::normal_distribution<double> g(0.0, 1.0);
   std::uniform_real_distribution<double> u(0.0, 1.0);
   for (int v = 0; v < grid.num_vertices(); ++v) grid.V(v, 2) += 0.3 * g(rng);  // not flat
   const int nv = grid.num_vertices();
-  const solver::FieldSolver fs(grid.V, grid.F);
+  const solver::FieldSolver fs(grid.V, grid.F, membrane);
   // Two captures: base + a D should meet noisy targets; a few vertices rejected; scan-to-model
   // constraints on random triangles; one landmark.
   RowMatrix3d base0 = grid.V, base1 = grid.V;
@@ -317,7 +329,13 @@ TEST(FieldSolver, NormalEquationsMinimiseTheStatedEnergyAsCeresDoes) {
   const Eigen::MatrixXd L = Eigen::MatrixXd(cotangent_laplacian(grid.V, grid.F));
   e.reg = std::pow(l, 2) * fs.vertex_areas().cwiseInverse().cwiseSqrt().asDiagonal() * L;
   e.sqrt_mu_m = (mu.array() * fs.vertex_areas().array()).sqrt().matrix();
-  e.residuals = 2 * (3 * nv + 3 * 15) + 3 + 3 * nv + 3 * nv;
+  if (membrane > 0) {
+    // -L is positive semi-definite: R = sqrt(Lambda) Q^T from its eigen-decomposition.
+    const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> es(-L);
+    const Eigen::VectorXd ev = es.eigenvalues().cwiseMax(0.0);
+    e.memb = std::sqrt(membrane) * l * ev.cwiseSqrt().asDiagonal() * es.eigenvectors().transpose();
+  }
+  e.residuals = 2 * (3 * nv + 3 * 15) + 3 + 3 * nv + 3 * static_cast<int>(e.memb.rows()) + 3 * nv;
   auto* cost = new ceres::DynamicAutoDiffCostFunction<FieldEnergy, 8>(new FieldEnergy(e));
   cost->AddParameterBlock(3 * nv);
   cost->SetNumResiduals(e.residuals);
@@ -342,4 +360,45 @@ TEST(FieldSolver, NormalEquationsMinimiseTheStatedEnergyAsCeresDoes) {
   RowMatrix3d P = D;
   P(3, 1) += 1e-3;
   EXPECT_GT(solver::data_energy(fs, data, P) + fs.regulariser(P, l, mu), energy);
+ }
+}
+
+// The membrane term fills a hole with a field bounded by its rim (a harmonic fill), where the
+// bending term alone continues the rim's slopes into the hole and overshoots. Data: a ridge
+// z = -|x| with a hole over its crest; the rim stands at -h on both sides.
+TEST(FieldSolver, MembraneFillsAHoleWithinItsRimWhereBendingOvershoots) {
+  const Mesh grid = test::make_grid(41, 21, 1.0);
+  const int nv = grid.num_vertices();
+  const double cx = 20.0, h = 6.0;
+  solver::Correspondences c;
+  c.target = grid.V;
+  c.weight = Eigen::VectorXd::Ones(nv);
+  c.residual = Eigen::VectorXd::Zero(nv);
+  for (int v = 0; v < nv; ++v) {
+    const double dx = std::abs(grid.V(v, 0) - cx);
+    if (dx < h) c.weight(v) = 0.0;          // the hole
+    else c.target(v, 2) += -dx;
+  }
+  std::vector<solver::FieldData> data(1);
+  data[0].base = &grid.V;
+  data[0].correspondences = &c;
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-6);
+  // Highest point of the fill over the hole, relative to the fitted field's level at the rim.
+  auto overshoot = [&](double membrane) {
+    const solver::FieldSolver fs(grid.V, grid.F, membrane);
+    const RowMatrix3d D = fs.solve(data, 1.0, mu);
+    double top = -1e9, rim = -1e9;
+    for (int v = 0; v < nv; ++v) {
+      const double dx = std::abs(grid.V(v, 0) - cx);
+      if (dx < h) top = std::max(top, D(v, 2));
+      else if (dx < h + 1.5) rim = std::max(rim, D(v, 2));
+    }
+    return top - rim;
+  };
+  // Bending alone: the slopes meet above the rim (a cubic through the rim's values and slopes
+  // peaks h/2 above it).
+  EXPECT_GT(overshoot(0.0), 0.25 * h) << "bending fill should overshoot the rim";
+  // With the membrane: within 5 % of the hole's depth of the rim's level (the maximum principle).
+  EXPECT_LT(overshoot(4.0), 0.05 * h) << "membrane fill should stay at the rim";
+  EXPECT_THROW(solver::FieldSolver(grid.V, grid.F, -1.0), InvalidInputError);
 }

@@ -20,6 +20,11 @@ struct NeutralFitOptions {
   // Correspondence rejection distance at each stage (mm).
   std::vector<double> max_distance_schedule_mm = {20.0, 10.0, 6.0, 4.0, 3.0, 3.0, 3.0};
   int iterations_per_stage = 3;
+  // First-order (membrane) share of the regulariser (see FieldSolver): the template's holes (skin no
+  // scan sees: under the nose, inside the lips) are filled by a field bounded by the rim's
+  // displacement. Measured on ict-dev (score.py neutral after refinement): 0 -> 0.231 mm,
+  // 0.15 -> 0.182, 0.3 -> 0.179, 0.5 -> 0.178, 0.8 -> 0.184.
+  double membrane = 0.3;
   double magnitude = 1e-6;            // keeps the system definite where nothing else does
   double convergence_mm = 1e-3;       // a stage ends early when no vertex moves more than this
   bool scan_to_model = true;          // also pull the template by every scan point (both directions)

@@ -36,6 +36,8 @@ struct RigFitOptions {
   bool refine_neutral = true;
   std::vector<double> neutral_window_schedule_mm = {0.3, 0.2, 0.2, 0.2};
   double neutral_smoothness_mm = 0.8;
+  double neutral_membrane = 0.0;         // first-order share of its regulariser (FieldSolver; measured
+                                         // on ict-dev: 0.3 here made the neutral worse, 0.233 vs 0.231 mm)
   int neutral_neighbourhood_rings = 2;
   bool scan_to_model = true;             // also pull the model by the scan's points (both directions)
   int scan_to_model_stride = 2;          // every n-th scan vertex is used for that
@@ -48,6 +50,10 @@ struct RigFitOptions {
   int iterations_per_level = 1;          // ICP iterations at each smoothing level of the stiff phase
   double stiff_point_to_point = 0.1;     // point-to-point blend while the field is still stiff
   double stiff_robust_scale_mm = 0.0;    // least robust scale while stiff (large motions are not outliers)
+  // First-order (membrane) share of the muscle and corrective regulariser (see FieldSolver): holes
+  // of a capture are filled within their rim's motion instead of continuing its slope. Measured on
+  // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm.
+  double field_membrane = 0.3;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
   double corrective_smoothness_mm = 1.0;

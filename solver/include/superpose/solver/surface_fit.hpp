@@ -88,7 +88,12 @@ struct FieldData {
 // Operators of the model's topology, built once per stage from a rest shape.
 class FieldSolver {
  public:
-  FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F);
+  // `membrane` adds a first-order term to the regulariser: with smoothing length l the field pays
+  //   l^4 D^T K D + membrane * l^2 D^T S D     (K = L^T M^-1 L bending, S = -L the cotangent stiffness).
+  // Where data are dense both are small against it; over a hole the membrane term dominates
+  // (it falls off as 1/h^2 with the hole size h, the bending as 1/h^4), so a hole is filled by a
+  // harmonic field bounded by its rim instead of one that continues the rim's slope.
+  FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double membrane = 0.0);
 
   int num_vertices() const { return static_cast<int>(mass_.size()); }
   const Eigen::VectorXd& vertex_areas() const { return mass_; }
@@ -124,9 +129,11 @@ class FieldSolver {
   double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
 
  private:
-  SparseMatrix K_;          // L^T M^-1 L
+  SparseMatrix K_;          // L^T M^-1 L, stored on the pattern below
+  SparseMatrix S_;          // -L (cotangent stiffness), stored on the same pattern
+  double membrane_ = 0.0;
   Eigen::VectorXd mass_;    // lumped vertex areas
-  SparseMatrix pattern_;    // K + I with explicit entries, the fixed pattern
+  SparseMatrix pattern_;    // K + S + I with explicit entries, the fixed pattern
 };
 
 // The data term's value for fixed correspondences: sum_c sum_i m_i w_ci |x_ci - t_ci|^2.
