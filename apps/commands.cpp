@@ -311,13 +311,33 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
                                             [&](const std::string& s) { con.progress(s); });
   con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
-  // Captures whose fitted motion disagrees with their name; --drop-bad refits without them.
+  // Captures whose fitted motion disagrees with their name, and captures that do not match the neutral where
+  // none of their actions moves skin (another person); --drop-bad refits without them.
+  const std::string drop_note = a.flag("drop-bad") ? " (dropped)" : " (--drop-bad leaves it out)";
   std::vector<solver::ActivationFlag> flags = solver::check_activations(fr.rig, d.template_markers, caps);
-  for (const auto& f : flags) con.warn("capture " + f.capture + ": " + f.reason + (a.flag("drop-bad") ? " (dropped)" : " (--drop-bad leaves it out)"));
+  for (const auto& f : flags) con.warn("capture " + f.capture + ": " + f.reason + drop_note);
+  // The identity check poses each scan as the alignment did (ICP on the skin that did not move): the fit's
+  // re-pose of a combination against the model can move that skin by a millimetre.
+  std::vector<RigidTransform> fit_poses;
+  for (auto& c : caps) fit_poses.push_back(c.pose);
+  for (size_t i = 0; i < caps.size() && i < alignment.size(); ++i) caps[i].pose = alignment[i].scan_to_neutral;
+  const std::vector<solver::IdentityFlag> identity =
+      solver::check_identity(fr.rig.neutral, d.template_markers, caps, fr.noise_sigma_mm, {}, threads);
+  for (size_t i = 0; i < caps.size(); ++i) caps[i].pose = fit_poses[i];
+  auto mesh_file = [&](const std::string& capture) {
+    for (const auto& ref : d.session.scans)
+      if (ref.name == capture) return ref.mesh_path;
+    return std::string();
+  };
+  for (const auto& f : identity) {
+    const std::string file = mesh_file(f.capture);
+    con.warn("capture " + f.capture + (file.empty() ? "" : " (" + file + ")") + ": " + f.reason + drop_note);
+  }
   std::vector<std::string> dropped;
-  if (a.flag("drop-bad") && !flags.empty()) {
+  if (a.flag("drop-bad") && (!flags.empty() || !identity.empty())) {
     std::set<std::string> bad;
     for (const auto& f : flags) bad.insert(f.capture);
+    for (const auto& f : identity) bad.insert(f.capture);
     caps = solver::make_captures(d.scans, alignment);
     for (auto& c : caps)
       if (bad.count(c.name)) {
@@ -345,6 +365,17 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   json flags_json = json::array();
   for (const auto& f : flags) flags_json.push_back({{"capture", f.capture}, {"shape", f.shape}, {"reason", f.reason}});
   extra["activation_flags"] = flags_json;
+  json identity_json = json::array();
+  for (const auto& f : identity) {
+    json e = {{"capture", f.capture}, {"file", mesh_file(f.capture)}, {"static_regions", f.measure.static_regions},
+              {"static_area_share", f.measure.static_area_share}, {"data_share", f.measure.data_share},
+              {"noise_sigma_mm", f.noise_sigma_mm}, {"reason", f.reason}};
+    // Infinite when the closest matches all face another way (JSON has no infinity).
+    e["static_misfit_mm"] = std::isfinite(f.measure.quantile_mm) ? json(f.measure.quantile_mm) : json(nullptr);
+    e["static_misfit_sigmas"] = std::isfinite(f.measure.sigmas) ? json(f.measure.sigmas) : json(nullptr);
+    identity_json.push_back(e);
+  }
+  extra["identity_flags"] = identity_json;
   extra["dropped_captures"] = dropped;
   extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
                                {"landmark_rms_mm", nf.landmark_rms_mm}}},
@@ -412,6 +443,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   }
   for (const auto& s : fr.suggestions) o << "suggestion: " << s.text << "\n";
   for (const auto& f : flags) o << "check capture " << f.capture << ": " << f.reason << "\n";
+  for (const auto& f : identity) o << "check capture " << f.capture << ": " << f.reason << "\n";
   for (const auto& n : dropped) o << "dropped: " << n << " (left out of the fit by --drop-bad)\n";
   o << "rig written to " << out.final_path() << " in " << fmt("%.1f", elapsed()) << " s\n";
   for (const auto& v : violations) o << "over threshold: " << v.capture << " (" << v.reason << ")\n";

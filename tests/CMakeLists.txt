@@ -23,6 +23,7 @@ target_link_libraries(test_solver PRIVATE Ceres::ceres)  # the field solve check
 superpose_test(test_fit_determinism solver/test_fit_determinism.cpp)  # one thread and two give the same rig
 superpose_test(test_report io/test_render.cpp io/test_report.cpp)
 superpose_test(test_validate solver/test_validate.cpp)
+superpose_test(test_consistency solver/test_consistency.cpp)  # solver::check_identity
 superpose_test(test_validate_cli apps/test_validate_cli.cpp)
 superpose_test(test_apps apps/test_cli.cpp apps/test_broken_inputs.cpp)
 # The fault table of docs/robustness.md: fits and alignments of broken copies of the demo, full disk, Ctrl-C.

@@ -2,9 +2,14 @@
 
 #include "superpose/mesh/facs.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/kdtree.hpp"
+#include "superpose/mesh/parallel.hpp"
 #include "superpose/solver/validate.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdio>
+#include <limits>
 #include <set>
 
 namespace superpose::solver {
@@ -106,6 +111,139 @@ std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMark
                              s.name + " in the " + to_string(*expected) + ": is capture " + capture + " another expression?"});
     }
   }
+  return flags;
+}
+
+namespace {
+
+// The regions no action of `activations` moves (outside the face always among them), as a mask
+// over the region labels 0..5 and -1 (index 6); only the outside when an action is outside the FACS
+// table.
+void static_regions(const Activations& activations, std::vector<bool>& is_static) {
+  is_static.assign(7, true);
+  for (const auto& [name, w] : activations) {
+    if (!(w > 0)) continue;
+    const auto r = facs_region(name);
+    if (!r) {
+      for (int k = 0; k < 6; ++k) is_static[static_cast<size_t>(k)] = false;
+      return;
+    }
+    for (int k = 0; k < 6; ++k)
+      if (neighbouring(static_cast<FaceRegion>(k), *r)) is_static[static_cast<size_t>(k)] = false;
+  }
+}
+
+std::string region_list(const std::vector<bool>& is_static) {
+  std::string s = "outside the face";
+  for (int k = 0; k < 6; ++k)
+    if (is_static[static_cast<size_t>(k)]) s += ", " + to_string(static_cast<FaceRegion>(k));
+  return s;
+}
+
+}  // namespace
+
+std::vector<IdentityFlag> check_identity(const Mesh& neutral_in, const TemplateMarkers& markers,
+                                         const std::vector<CaptureData>& captures, double noise_sigma_mm,
+                                         const IdentityOptions& o, int threads, std::vector<IdentityMeasure>* measures) {
+  std::vector<IdentityMeasure> out(captures.size());
+  for (size_t c = 0; c < captures.size(); ++c) out[c].capture = captures[c].name;
+  std::vector<IdentityFlag> flags;
+  std::vector<int> region;
+  try {
+    region = face_regions(neutral_in, markers);
+  } catch (const std::exception&) {
+    region.clear();  // no landmarks to place regions: nothing is judged
+  }
+  const int nv = neutral_in.num_vertices();
+  if (region.size() != static_cast<size_t>(nv) || neutral_in.num_faces() == 0) {
+    if (measures) *measures = out;
+    return flags;
+  }
+  const RowMatrix3d N = vertex_normals(neutral_in.V, neutral_in.F);
+  const Eigen::VectorXd area = vertex_areas(neutral_in.V, neutral_in.F);
+  const double total_area = area.sum();
+  const double sigma = std::max(noise_sigma_mm, o.min_noise_mm);
+  const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
+  parallel_for(static_cast<int>(captures.size()), threads, [&](int ci) {
+    check_interrupt();
+    const CaptureData& cd = captures[static_cast<size_t>(ci)];
+    IdentityMeasure& m = out[static_cast<size_t>(ci)];
+    if (!cd.use || cd.scan.mesh.num_faces() == 0) return;
+    std::vector<bool> is_static;
+    static_regions(cd.activations, is_static);
+    m.static_regions = region_list(is_static);
+    std::vector<int> verts;
+    double static_area = 0;
+    for (int v = 0; v < nv; ++v) {
+      const int r = region[static_cast<size_t>(v)];
+      if (is_static[static_cast<size_t>(r < 0 ? 6 : r)]) {
+        verts.push_back(v);
+        static_area += area(v);
+      }
+    }
+    m.static_area_share = total_area > 0 ? static_area / total_area : 0.0;
+    if (verts.empty() || !(static_area > 0)) return;
+    // The aligned scan: its nearest vertex to each static vertex of the neutral, and the distance to its
+    // tangent plane there (a k-d tree costs a tenth of a closest-point hierarchy to build). A nearest vertex
+    // farther along the surface than the scan's edge length means the neutral vertex lies beyond the
+    // scan's border or over a hole: no data there.
+    const RowMatrix3d P = cd.pose.apply(cd.scan.mesh.V);
+    const RowMatrix3d PN = vertex_normals(P, cd.scan.mesh.F);
+    const double spacing = mean_edge_length(P, cd.scan.mesh.F);
+    const KdTree tree(P);
+    std::vector<std::pair<double, double>> d;  // (distance, area); infinity: the normals disagree
+    d.reserve(verts.size());
+    double data_area = 0;
+    const double max_d2 = o.max_distance_mm * o.max_distance_mm;
+    for (int v : verts) {
+      const Eigen::Vector3d x = neutral_in.V.row(v).transpose();
+      double d2 = 0;
+      const int j = tree.nearest(x, &d2);
+      if (j < 0 || d2 > max_d2) continue;  // no scan there
+      const Eigen::Vector3d n = PN.row(j).transpose();
+      if (n.squaredNorm() < 0.5) continue;  // a vertex of no face
+      const Eigen::Vector3d e = x - P.row(j).transpose();
+      const double normal_part = n.dot(e);
+      if ((e - normal_part * n).norm() > spacing) continue;  // beyond a border or over a hole
+      const double agree = std::abs(n.dot(N.row(v).transpose()));  // either winding
+      d.emplace_back(agree > cos_max ? std::abs(normal_part) : std::numeric_limits<double>::infinity(), area(v));
+      data_area += area(v);
+    }
+    m.data_share = data_area / static_area;
+    if (m.data_share < o.min_data_share || d.empty()) return;
+    std::sort(d.begin(), d.end());
+    double acc = 0;
+    m.quantile_mm = d.back().first;
+    for (const auto& [dist, a] : d) {
+      acc += a;
+      if (acc >= o.quantile * data_area) {
+        m.quantile_mm = dist;
+        break;
+      }
+    }
+    m.sigmas = m.quantile_mm / sigma;
+    m.judged = true;
+  });
+  for (const IdentityMeasure& m : out) {
+    if (!m.judged || !(m.sigmas > o.max_quantile_sigmas)) continue;
+    char pct[16], share[16], times[32], noise[32];
+    std::snprintf(pct, sizeof pct, "%.0f %%", 100 * (1 - o.quantile));
+    std::snprintf(share, sizeof share, "%.0f %%", 100 * m.static_area_share);
+    std::snprintf(noise, sizeof noise, "%.3f mm", sigma);
+    std::string seen;
+    if (std::isfinite(m.quantile_mm)) {
+      std::snprintf(times, sizeof times, "%.0f", m.sigmas);
+      seen = "lies " + mm(m.quantile_mm) + " or more from the neutral, " + times + " times the scan noise (" + noise + ")";
+    } else {
+      seen = "faces another way than the neutral's surface there";
+    }
+    flags.push_back({m.capture, m, sigma,
+                     "its scan does not match the neutral where none of its actions moves skin (" + m.static_regions + ", " +
+                         share + " of the face): " + pct + " of that skin " + seen +
+                         ", where a capture of the same person stays within a few noise sigmas: is capture " + m.capture +
+                         " a scan of another person?"});
+  }
+  if (measures) *measures = std::move(out);
   return flags;
 }
 

@@ -1,7 +1,7 @@
 // The fault table of docs/robustness.md, the rows that need a fit, an alignment or the process itself: faces
 // that a scanner writes but a surface has no use for, empty scans, scans in other units, markers that are
-// missing, swapped, duplicated or off, a scan beside the face, another person, an output folder that cannot be
-// written, a full disk and Ctrl-C. Each case starts from the small copy of datasets/ict-demo
+// missing, swapped, duplicated or off, a scan beside the face, another person, the wrong expression, an output
+// folder that cannot be written, a full disk and Ctrl-C. Each case starts from the small copy of datasets/ict-demo
 // (tests/support/small_session.hpp) and runs the superpose binary; what must hold is the exit code, a message
 // naming the file or capture and the problem, and that an earlier rig in the output folder survives intact.
 #include "superpose/io/json_util.hpp"
@@ -15,7 +15,9 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cmath>
 #include <csignal>
+#include <cstdio>
 #include <cstdlib>
 #include <fcntl.h>
 #include <filesystem>
@@ -88,6 +90,22 @@ void write_scan_markers(const std::string& d, const std::string& name, const Mar
   io::write_markers(d + "/scans/" + name + ".markers.json", m);
 }
 
+// Another face for capture `name`: its scan and markers stretched 8 % across and squashed 6 % in depth about
+// its markers' centre.
+void make_another_person(const std::string& d, const std::string& name) {
+  Mesh m = read_scan(d, name);
+  MarkerSet mk = read_scan_markers(d, name);
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& [n, p] : mk) c += p;
+  c /= static_cast<double>(mk.size());
+  const Eigen::Vector3d s(1.08, 1.0, 0.94);
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i)
+    m.V.row(i) = (c + s.cwiseProduct(m.V.row(i).transpose() - c)).transpose();
+  for (auto& [n, p] : mk) p = c + s.cwiseProduct(p - c);
+  write_scan(d, name, m);
+  write_scan_markers(d, name, mk);
+}
+
 // The scan_to_neutral pose of a capture in an alignment.json.
 Eigen::Matrix4d pose_of(const std::string& alignment_json, const std::string& capture) {
   const json j = io::read_json(alignment_json);
@@ -113,6 +131,14 @@ double target_difference_mm(const std::string& rig_a, const std::string& rig_b, 
   EXPECT_EQ(a.V.rows(), b.V.rows());
   if (a.V.rows() != b.V.rows()) return 1e9;
   return (a.V - b.V).rowwise().norm().maxCoeff();
+}
+
+// RMS over the vertices of the distance between the same target of two rigs.
+double target_rms_mm(const std::string& rig_a, const std::string& rig_b, const std::string& file) {
+  const Mesh a = io::read_obj(rig_a + "/" + file), b = io::read_obj(rig_b + "/" + file);
+  EXPECT_EQ(a.V.rows(), b.V.rows());
+  if (a.V.rows() != b.V.rows() || a.V.rows() == 0) return 1e9;
+  return std::sqrt((a.V - b.V).rowwise().squaredNorm().mean());
 }
 
 const char* kFitArgs = " --export none --no-report --threads 2";
@@ -315,25 +341,75 @@ TEST_F(Faults, ScanThatDoesNotOverlapTheNeutralIsRefused) {
   fs::remove_all(d);
 }
 
-TEST_F(Faults, ScanOfAnotherPersonIsFlaggedByTheAlignment) {
-  // Another face: the capture stretched 8 % across and squashed 6 % in depth about its markers' centre.
+// Another face (make_another_person) as capture AU01_L. The alignment warns; the fit names the capture and its file (its scan does not match the neutral where
+// AU01_L moves no skin), lists it in rig.json identity_flags and, with --drop-bad, leaves it out: the shapes
+// fitted from the other captures stay close to the clean fit.
+TEST_F(Faults, ScanOfAnotherPersonIsFlaggedAndDroppedWithDropBad) {
   const std::string d = test::make_small_session("faults-person");
-  Mesh m = read_scan(d, "AU01_L");
-  MarkerSet mk = read_scan_markers(d, "AU01_L");
-  Eigen::Vector3d c = Eigen::Vector3d::Zero();
-  for (const auto& [n, p] : mk) c += p;
-  c /= static_cast<double>(mk.size());
-  const Eigen::Vector3d s(1.08, 1.0, 0.94);
-  for (Eigen::Index i = 0; i < m.V.rows(); ++i)
-    m.V.row(i) = (c + s.cwiseProduct(m.V.row(i).transpose() - c)).transpose();
-  for (auto& [n, p] : mk) p = c + s.cwiseProduct(p - c);
-  write_scan(d, "AU01_L", m);
-  write_scan_markers(d, "AU01_L", mk);
-  const Proc r = run("align " + d + "/session.json --out " + d + "/align --threads 2", d);
+  make_another_person(d, "AU01_L");
+  Proc r = run("align " + d + "/session.json --out " + d + "/align --threads 2", d);
   EXPECT_EQ(r.code, 0) << r.err;
   EXPECT_TRUE(has(r.err, "warning: alignment of AU01_L: ")) << r.err;
   EXPECT_FALSE(has(r.err, "warning: alignment of AU01_R: ")) << r.err;
+
+  const std::string flagged = "warning: capture AU01_L (" + d + "/scans/AU01_L.ply): its scan does not match the neutral "
+                              "where none of its actions moves skin (outside the face, cheeks, mouth, chin";
+  // Without --drop-bad: a warning, the capture is still used.
+  r = run("fit " + d + "/session.json --out " + d + "/rig" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, flagged)) << r.err;
+  EXPECT_TRUE(has(r.err, "is capture AU01_L a scan of another person? (--drop-bad leaves it out)")) << r.err;
+  EXPECT_FALSE(has(r.err, "capture AU01_R (")) << r.err;
+  EXPECT_FALSE(has(r.err, "capture AU01_L+AU01_R (")) << r.err;
+  json rig = io::read_json(d + "/rig/rig.json");
+  ASSERT_EQ(rig["identity_flags"].size(), 1u) << rig["identity_flags"].dump();
+  const json& f = rig["identity_flags"][0];
+  EXPECT_EQ(f["capture"], "AU01_L");
+  EXPECT_EQ(f["file"], d + "/scans/AU01_L.ply");
+  EXPECT_GT(f["static_misfit_sigmas"].get<double>(), 10.0) << f.dump();  // the same person stays under 2.2
+  EXPECT_GT(f["static_misfit_mm"].get<double>(), 0.5) << f.dump();
+  EXPECT_TRUE(rig["dropped_captures"].empty());
+
+  // With --drop-bad: named, dropped, and the rest of the rig is the clean one's.
+  r = run("fit " + d + "/session.json --out " + d + "/rig-drop --drop-bad" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, flagged)) << r.err;
+  EXPECT_TRUE(has(r.err, "is capture AU01_L a scan of another person? (dropped)")) << r.err;
+  EXPECT_TRUE(has(r.out, "dropped: AU01_L (left out of the fit by --drop-bad)")) << r.out;
+  rig = io::read_json(d + "/rig-drop/rig.json");
+  EXPECT_EQ(rig["dropped_captures"], json::array({"AU01_L"})) << rig["dropped_captures"].dump();
+  EXPECT_EQ(rig["identity_flags"].size(), 1u);
+  // RMS over the vertices to the clean fit (scan noise 0.15 mm per axis). Measured 2026-12-14: the neutral
+  // 0.070 mm with AU01_L dropped / 0.195 mm with it used, AU01_R 0.061 / 0.191, AU01_L (when dropped, fitted
+  // from AU01_L+AU01_R alone) 0.20 / 3.2 mm.
+  for (const std::string file : {"neutral.obj", "shapes/AU01_R.obj", "shapes/AU01_L.obj"}) {
+    const double kept = target_rms_mm(clean_rig(), d + "/rig-drop", file), used = target_rms_mm(clean_rig(), d + "/rig", file);
+    std::printf("%s: %.3f mm RMS from the clean fit with AU01_L dropped, %.3f mm with it used\n", file.c_str(), kept, used);
+    EXPECT_LT(kept, file == "shapes/AU01_L.obj" ? 0.5 : 0.1) << file;
+    if (file == "shapes/AU01_L.obj") {
+      EXPECT_GT(used, 1.0) << "the other person's scan no longer harms AU01_L?";
+    }
+  }
+  // The clean session raises no identity flag.
+  const auto clean_json = io::read_json(clean_rig() + "/rig.json");
+  EXPECT_TRUE(clean_json["identity_flags"].empty()) << clean_json["identity_flags"].dump();
   fs::remove_all(d);
+
+  // The same face as the combination capture: no shape of its own for check_activations to judge; this check
+  // names it.
+  const std::string e = test::make_small_session("faults-person-combination");
+  make_another_person(e, "AU01_L+AU01_R");
+  r = run("fit " + e + "/session.json --out " + e + "/rig --drop-bad" + kFitArgs, e);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "warning: capture AU01_L+AU01_R (" + e + "/scans/AU01_L+AU01_R.ply): its scan does not match the "
+                         "neutral where none of its actions moves skin")) << r.err;
+  EXPECT_TRUE(has(r.out, "dropped: AU01_L+AU01_R (left out of the fit by --drop-bad)")) << r.out;
+  rig = io::read_json(e + "/rig/rig.json");
+  EXPECT_EQ(rig["dropped_captures"], json::array({"AU01_L+AU01_R"})) << rig["dropped_captures"].dump();
+  EXPECT_TRUE(rig["activation_flags"].empty()) << rig["activation_flags"].dump();
+  for (const std::string file : {"shapes/AU01_L.obj", "shapes/AU01_R.obj"})
+    EXPECT_LT(target_rms_mm(clean_rig(), e + "/rig", file), 0.1) << file;
+  fs::remove_all(e);
 }
 
 // ---------------------------------------------------------------------------------------------- outputs

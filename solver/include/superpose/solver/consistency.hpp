@@ -1,7 +1,9 @@
-// Does each capture show what its activations say? A scan filed under the wrong name (another
-// expression, the other side, a neutral) fits without complaint: its muscle simply becomes the
-// wrong shape. These checks compare the fitted motion of every muscle action that has a capture of
-// its own with its FACS name: the side it moves, the region where it moves most, whether it moves.
+// Does each capture show what its activations say, and is it the actor's? A scan filed under the
+// wrong name (another expression, the other side, a neutral) fits without complaint: its muscle
+// simply becomes the wrong shape. check_activations compares the fitted motion of every muscle
+// action that has a capture of its own with its FACS name: the side it moves, the region where it
+// moves most, whether it moves. check_identity compares every capture with the neutral where none
+// of its actions moves skin: a scan of another person does not match it there.
 #pragma once
 #include "superpose/mesh/markers.hpp"
 #include "superpose/mesh/rig.hpp"
@@ -36,5 +38,57 @@ struct ActivationFlag {
 // shapes without a capture of their own, or with a name outside the FACS table, are not judged.
 std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMarkers& markers,
                                               const std::vector<CaptureData>& captures, const ConsistencyOptions& options = {});
+
+struct IdentityOptions {
+  // The capture's static skin: the neutral's vertices outside the face regions (skin held by bone:
+  // the cranium, temples, sides of the head; see face_regions()) and in the face regions that are
+  // neither the FACS region of one of its actions nor a neighbour of one. A capture with an action
+  // outside the FACS table is judged on the outside of the face only.
+  // Each such vertex is matched to the nearest vertex of the aligned scan within max_distance_mm
+  // (none there, or one farther along the surface than the scan's mean edge length, i.e. beyond its
+  // border or over a hole: no data), and its distance is the one to the scan's tangent plane there;
+  // normals more than max_normal_angle_deg apart count as not matching.
+  double max_distance_mm = 10.0;
+  double max_normal_angle_deg = 60.0;
+  // The statistic: the area-weighted `quantile` of those distances (the closest quarter of the static
+  // skin lies within it), in noise sigmas; over max_quantile_sigmas the capture is flagged. Noise
+  // alone puts it at about 0.3 sigma; motion that spills out of an action's regions and pose error
+  // move only part of that skin. Measured (docs/robustness.md): the genuine captures of ict-demo and
+  // ict-dev reach at most 2.3 sigmas, also with 0.3 mm noise added to their scans; a scan of another
+  // face, 8 % wider and 6 % shallower, gives 15 to 23.
+  double quantile = 0.25;
+  double max_quantile_sigmas = 6.0;
+  double min_noise_mm = 0.02;   // floor of the noise sigma (noise-free data)
+  // Captures whose data cover less than this share of their static skin's area are not judged.
+  double min_data_share = 0.2;
+};
+
+// What check_identity measured on one capture.
+struct IdentityMeasure {
+  std::string capture;
+  bool judged = false;           // false: no static skin, too little data, or not used
+  std::string static_regions;    // "outside the face, cheeks, mouth, chin"
+  double static_area_share = 0;  // of the neutral's area
+  double data_share = 0;         // of the static skin's area with a match
+  double quantile_mm = 0;        // the closest quarter of the static skin lies within this of the neutral
+  double sigmas = 0;             // quantile_mm / the noise sigma used
+};
+
+struct IdentityFlag {
+  std::string capture;
+  IdentityMeasure measure;
+  double noise_sigma_mm = 0;     // the noise sigma used (after the floor)
+  std::string reason;            // one sentence: what was seen; ends asking whether it is another person
+};
+
+// `neutral` is the rig's neutral (template topology, neutral frame) with the template's markers;
+// `captures` posed as the alignment posed them (ICP on the skin that did not move: `fit` passes those,
+// not the fit's re-pose of a combination against the model); `noise_sigma_mm` the fit's noise estimate
+// (RigFitResult::noise_sigma_mm). Captures with use == false are not judged. Deterministic for any
+// thread count. `measures`, when given, gets one entry per capture (same order).
+std::vector<IdentityFlag> check_identity(const Mesh& neutral, const TemplateMarkers& markers,
+                                         const std::vector<CaptureData>& captures, double noise_sigma_mm,
+                                         const IdentityOptions& options = {}, int threads = 0,
+                                         std::vector<IdentityMeasure>* measures = nullptr);
 
 }  // namespace superpose::solver

@@ -8,10 +8,11 @@
 // 2026-12-14.2: combination captures re-posed only where their static region was small; local
 // supports for the scan-to-model pull; interference suggestions against the capture's own misfit.
 // 2026-12-14.3: rig.json records activation_flags and dropped_captures.
+// 2026-12-14.4: rig.json records identity_flags; --drop-bad also leaves out the captures they name.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.3";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.4";
 
 }  // namespace superpose::solver
