@@ -66,7 +66,11 @@ struct RigFitOptions {
   bool local_support = true;
   double support_threshold_mm = 0.05;
   double convergence_mm = 2e-3;          // stop when no vertex moves more than this
-  int corrective_sweeps = 2;             // 1: staged only; more: block-coordinate refinement over all captures
+  // 1: staged only; more: block-coordinate refinement over all captures. Measured (score.py, all
+  // captures, mean / worst): ict-dev 0.547 / 1.514 mm with 2, 0.546 / 1.523 with 1; ict-dev with
+  // 0.3 mm noise 0.574 / 1.392 with 2, 0.578 / 1.413 with 1; one sweep takes about a third less
+  // field-fit time, so it is the default.
+  int corrective_sweeps = 1;
   bool joint_refinement = false;         // re-solve muscles from all captures in the sweeps too
   bool refine_combination_poses = true;  // re-pose combination captures against the model ...
   // ... but only those whose alignment found less than this share of the scan static: where the
