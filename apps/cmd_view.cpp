@@ -18,11 +18,15 @@
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/rigid.hpp"
+#include "superpose/solver/validate.hpp"
 
 #include <arpa/inet.h>
 #include <netinet/in.h>
+#include <fcntl.h>
 #include <poll.h>
+#include <sys/sendfile.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <sys/time.h>
 #include <unistd.h>
 
@@ -87,25 +91,75 @@ void copy_file(const std::string& from, const std::string& to) {
   io::write_file_atomic(to, [&](std::ostream& out) { out << in.rdbuf(); });
 }
 
-// The pose of every capture (scan -> neutral frame) from RIG_DIR/alignment.json, which fit writes
-// (its refined fit_pose, else scan_to_neutral), by capture name. Empty, with a warning, when the
-// folder has none or it does not cover this session's captures.
-std::map<std::string, RigidTransform> rig_poses(const std::string& rig_dir, const Session& s, const Console& con) {
+// What `view --session` measures the captures with: the session's data and RIG_DIR/alignment.json
+// (fit writes it: its refined fit_pose, else scan_to_neutral). Without the alignment (or when it
+// does not cover this session's captures: a warning) there are no poses and no validation.
+struct SessionMeasure {
+  std::optional<io::SessionData> data;               // the scans as read once (none: read per capture)
+  std::vector<std::optional<RigidTransform>> pose;   // per session capture
+  std::optional<solver::ValidationResult> validation;
+};
+
+SessionMeasure measure_session(const std::string& rig_dir, const Session& s, const Rig& rig, const Console& con) {
+  SessionMeasure m;
+  m.pose.resize(s.scans.size());
   const std::string path = rig_dir + "/alignment.json";
-  std::map<std::string, RigidTransform> out;
   if (!fs::is_regular_file(path)) {
-    con.progress("[view] " + path + " not found: the scan overlay needs it (or " + rig_dir + "/aligned/ from fit --write-aligned)");
-    return out;
+    con.progress("[view] " + path + " not found: the scan overlay needs it (or " + rig_dir +
+                 "/aligned/ from fit --write-aligned), and so do the validation's residuals");
+    return m;
   }
   std::vector<Scan> names(s.scans.size());
   for (size_t i = 0; i < s.scans.size(); ++i) names[i].name = s.scans[i].name;
+  std::vector<solver::AlignmentResult> alignment;
   try {
-    for (const auto& r : read_alignment(path, names)) out[r.name] = r.scan_to_neutral;
+    alignment = read_alignment(path, names);
   } catch (const InvalidInputError& e) {
     con.warn(std::string("[view] no scan overlay from the alignment: ") + e.what());
-    out.clear();
+    return m;
   }
-  return out;
+  for (size_t i = 0; i < alignment.size(); ++i) m.pose[i] = alignment[i].scan_to_neutral;
+  // The residuals are the validation's own (solver::validate with its default options, on these
+  // poses, as fit makes its report): the heatmap shows the distances report.json summarises.
+  const std::string why = "[view] residuals computed here, not the validation's: ";
+  try {
+    io::LoadOptions lo;
+    lo.warn = [&](const std::string& w) { con.warn("[view] " + w); };
+    m.data = io::load_session(s, lo);
+    if (rig.neutral.num_vertices() != m.data->template_mesh.num_vertices()) {
+      con.warn(why + rig_dir + " has " + std::to_string(rig.neutral.num_vertices()) + " vertices, the session's template " +
+               std::to_string(m.data->template_mesh.num_vertices()));
+      return m;
+    }
+    solver::ValidateOptions vo;
+    vo.scan_to_rig = false;  // the heatmap is on the rig: rig->scan only
+    m.validation = solver::validate(rig, m.data->scans, m.data->neutral, m.data->template_markers, vo, alignment);
+  } catch (const InvalidInputError& e) {
+    con.warn(why + e.what());
+  } catch (const IoError& e) {
+    con.warn(why + e.what());
+  }
+  return m;
+}
+
+// The validation's rig->scan distances of one capture as the page's residual file: -1 where it has
+// no data (outside the face, on a scan border, beyond max_distance_mm, normals apart); the colour
+// scale ends at the capture's rig->scan p95, the figure report.json gives for it.
+void write_validation_residual(const std::string& path, const solver::CaptureValidation& c) {
+  json d = json::array();
+  double largest = 0;
+  for (double v : c.rig_to_scan_distance) {
+    d.push_back(std::isfinite(v) ? v : -1.0);
+    if (std::isfinite(v)) largest = std::max(largest, v);
+  }
+  const double top = c.rig_to_scan.p95_mm > 0 && std::isfinite(c.rig_to_scan.p95_mm) ? c.rig_to_scan.p95_mm : std::max(largest, 1e-6);
+  io::write_json(path, json{{"distances_mm", d},
+                            {"max_mm", top},
+                            {"rms_mm", c.rig_to_scan.rms_mm},
+                            {"p95_mm", c.rig_to_scan.p95_mm},
+                            {"count", c.rig_to_scan.count},
+                            {"source", "superpose view: the validation's rig->scan distances (solver::validate, default options, "
+                                       "the rig folder's alignment.json; -1: no data); colour scale to the capture's p95"}});
 }
 
 // The distance of every rig vertex, evaluated at the capture's activations, to the scan's surface
@@ -144,7 +198,11 @@ size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, c
   const Rig rig = io::read_rig(rig_dir, &rig_json);
   con.progress("[view] " + rig_dir + ": " + std::to_string(rig.shapes.size()) + " muscle actions, " +
                std::to_string(rig.correctives.size()) + " correctives, rule " + to_string(rig.rule));
-  io::write_gltf(dir + "/rig.glb", rig);
+  // The page computes the normals of the evaluated mesh itself: the targets' NORMAL deltas (half
+  // the file) are left out of the viewer's copy (`superpose export --format glb` writes them).
+  io::GltfExportOptions glb;
+  glb.target_normals = false;
+  io::write_gltf(dir + "/rig.glb", rig, glb);
   json extra = json::object();
   const json base = io::rig_to_json(rig);
   for (const auto& [k, v] : rig_json.items())
@@ -159,48 +217,53 @@ size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, c
         if (rig.shape_index(name) < 0)
           throw InvalidInputError(session_path + ": capture '" + sc.name + "': activation '" + name +
                                   "' is not a muscle action of the rig in " + rig_dir);
-    const std::map<std::string, RigidTransform> poses = rig_poses(rig_dir, s, con);
+    const SessionMeasure measure = measure_session(rig_dir, s, rig, con);
     io::make_directories(dir + "/captures");
     // One capture per task: its scan in the rig's frame and its residuals are independent files.
     std::vector<json> entries(s.scans.size());
     std::vector<std::string> sources(s.scans.size());
     parallel_for(static_cast<int>(s.scans.size()), 0, [&](int i) {
       check_interrupt();
-      const ScanRef& sc = s.scans[static_cast<size_t>(i)];
+      const size_t k = static_cast<size_t>(i);
+      const ScanRef& sc = s.scans[k];
       json c{{"name", sc.name}, {"activations", json::object()}};
       for (const auto& [name, w] : sc.activations) c["activations"][name] = w;
       // The scan in the rig's frame: RIG_DIR/aligned/<capture>.ply (fit --write-aligned) as it is,
       // else the session's scan moved by the capture's pose from RIG_DIR/alignment.json.
       const std::string aligned = rig_dir + "/aligned/" + sc.name + ".ply";
       const std::string out_scan = dir + "/captures/" + sc.name + ".ply";
-      const auto pose = poses.find(sc.name);
       const std::string residual = rig_dir + "/residuals/" + sc.name + ".json";
+      const std::string out_residual = dir + "/captures/" + sc.name + ".residual.json";
+      const bool validated = measure.validation.has_value() && !fs::is_regular_file(residual);
       std::optional<Mesh> scan;
       if (fs::is_regular_file(aligned)) {
         copy_file(aligned, out_scan);
         c["scan"] = "captures/" + sc.name + ".ply";
-        if (!fs::is_regular_file(residual)) scan = io::read_mesh(aligned);  // read only for the residual
-        sources[static_cast<size_t>(i)] = "aligned";
-      } else if (pose != poses.end() && fs::is_regular_file(sc.mesh_path)) {
-        scan = io::read_mesh(sc.mesh_path);
-        transform_mesh(*scan, pose->second);
+        if (!fs::is_regular_file(residual) && !validated) scan = io::read_mesh(aligned);  // read only for the residual
+        sources[k] = "aligned";
+      } else if (measure.pose[k] && (measure.data || fs::is_regular_file(sc.mesh_path))) {
+        scan = measure.data ? measure.data->scans[k].mesh : io::read_mesh(sc.mesh_path);
+        transform_mesh(*scan, *measure.pose[k]);
         io::WriteMeshOptions wo;
         wo.normals = false;  // the page computes its own
         io::write_ply(out_scan, *scan, wo);
         c["scan"] = "captures/" + sc.name + ".ply";
-        sources[static_cast<size_t>(i)] = "pose";
+        sources[k] = "pose";
       }
       // Per-vertex residual distances ({"distances_mm": [...]} per rig vertex): the rig folder's
-      // file, else computed from the scan when it has faces.
+      // file, else the validation's, else (no alignment) computed from the aligned scan when it has faces.
       if (fs::is_regular_file(residual)) {
-        copy_file(residual, dir + "/captures/" + sc.name + ".residual.json");
+        copy_file(residual, out_residual);
+        c["residual"] = "captures/" + sc.name + ".residual.json";
+      } else if (validated) {
+        write_validation_residual(out_residual, measure.validation->captures[k]);
         c["residual"] = "captures/" + sc.name + ".residual.json";
       } else if (scan && scan->F.rows() > 0) {
-        write_residual(dir + "/captures/" + sc.name + ".residual.json", rig, sc.activations, *scan,
-                       sources[static_cast<size_t>(i)] == "aligned" ? aligned : sc.mesh_path + " (posed by " + rig_dir + "/alignment.json)");
+        write_residual(out_residual, rig, sc.activations, *scan,
+                       sources[k] == "aligned" ? aligned : sc.mesh_path + " (posed by " + rig_dir + "/alignment.json)");
         c["residual"] = "captures/" + sc.name + ".residual.json";
       }
-      entries[static_cast<size_t>(i)] = std::move(c);
+      entries[k] = std::move(c);
     });
     size_t from_aligned = 0, from_pose = 0, residuals = 0;
     for (size_t i = 0; i < entries.size(); ++i) {
@@ -212,7 +275,8 @@ size_t write_viewer_folder(const std::string& dir, const std::string& rig_dir, c
     con.progress("[view] " + std::to_string(captures.size()) + " capture presets, " + std::to_string(from_aligned + from_pose) +
                  " with a scan in the rig's frame (" + std::to_string(from_aligned) + " from " + rig_dir + "/aligned/, " +
                  std::to_string(from_pose) + " from the session's scans posed by " + rig_dir + "/alignment.json), " +
-                 std::to_string(residuals) + " with residuals");
+                 std::to_string(residuals) + " with residuals" +
+                 (measure.validation ? " (the validation's rig->scan distances)" : ""));
   }
   io::write_json(dir + "/viewer.json", json{{"schema", "superpose.viewer/1"}, {"glb", "rig.glb"}, {"rig", "rig.json"},
                                             {"captures", captures}});
@@ -281,12 +345,38 @@ void send_all(int fd, const std::string& data) {
   }
 }
 
-void respond(int fd, int code, const std::string& reason, const std::string& type, const std::string& body) {
+std::string response_head(int code, const std::string& reason, const std::string& type, size_t length) {
   std::string h = "HTTP/1.1 " + std::to_string(code) + " " + reason + "\r\nContent-Type: " + type +
-                  "\r\nContent-Length: " + std::to_string(body.size()) +
+                  "\r\nContent-Length: " + std::to_string(length) +
                   "\r\nCache-Control: no-store\r\nX-Content-Type-Options: nosniff\r\nConnection: close\r\n";
   if (code == 405) h += "Allow: GET\r\n";
-  send_all(fd, h + "\r\n" + body);
+  return h + "\r\n";
+}
+
+void respond(int fd, int code, const std::string& reason, const std::string& type, const std::string& body) {
+  send_all(fd, response_head(code, reason, type, body.size()) + body);
+}
+
+// A file as the body: the head goes out at once and the file follows straight from the page cache
+// (sendfile), so the first bytes of the 4-7 MB rig are on their way at once, not after the whole
+// file was read into memory and copied twice (on the loaded 2-core machine the browser saw the
+// rig's first byte 0.2-0.8 s after asking; now 2-15 ms).
+void respond_file(int fd, const std::string& file) {
+  const int in = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+  struct stat st {};
+  if (in < 0 || ::fstat(in, &st) != 0 || !S_ISREG(st.st_mode)) {
+    if (in >= 0) ::close(in);
+    return respond(fd, 404, "Not Found", "text/plain", "not found\n");
+  }
+  const size_t size = static_cast<size_t>(st.st_size);
+  send_all(fd, response_head(200, "OK", content_type(file), size));
+  off_t offset = 0;
+  while (static_cast<size_t>(offset) < size) {
+    const ssize_t n = ::sendfile(fd, in, &offset, size - static_cast<size_t>(offset));
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;  // the client went away, or the file shrank
+  }
+  ::close(in);
 }
 
 void handle(int fd, const std::string& root) {
@@ -309,10 +399,7 @@ void handle(int fd, const std::string& root) {
   std::error_code ec;
   if (file.empty()) return respond(fd, 403, "Forbidden", "text/plain", "forbidden\n");
   if (!fs::is_regular_file(file, ec)) return respond(fd, 404, "Not Found", "text/plain", "not found\n");
-  std::ifstream in(file, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  respond(fd, 200, "OK", content_type(file), ss.str());
+  respond_file(fd, file);
 }
 
 // Serves `root` on 127.0.0.1:port until interrupt_flag() is set. Port 0 takes a free port.

@@ -146,7 +146,7 @@ std::string gltf_bytes(const Rig& rig, const GltfExportOptions& opt) {
     json t;
     const Vec3fList d = to_float(delta, sv.vertex_map, Eigen::Vector3d::Zero(), scale);
     t["POSITION"] = vec3_accessor(b, d, true, true, opt.sparse_ratio, n);
-    if (opt.normals) {
+    if (opt.normals && opt.target_normals) {
       const Vec3fList nt = unit_normals(vertex_normals(m.V + delta, m.F), sv.vertex_map);
       Vec3fList dn(nt.size());
       for (size_t i = 0; i < nt.size(); ++i) dn[i] = nt[i] - nrm_base[i];

@@ -4,12 +4,12 @@
 //   node tests/apps/test_viewer.mjs SUPERPOSE_BINARY VIEW_FIXTURE WORK_DIR
 //
 // The first-render time is measured on SUPERPOSE_VIEWER_TIMING_RIG (a rig folder, e.g. a fit of
-// ict-dev) when set, else on the fixture rig (the same size: 8060 vertices, 36 targets): three
+// ict-dev) when set, else on the fixture rig (the same size: 8060 vertices, 36 targets): five
 // loads, each the first page of a fresh browser, printed, not asserted.
 //
 // Exit 0 pass, 1 fail, 77 skipped (no /usr/bin/chromium; the reason is printed).
 import { spawn, spawnSync } from 'node:child_process';
-import { existsSync, mkdirSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
+import { cpSync, existsSync, mkdirSync, readFileSync, rmSync, statSync, writeFileSync } from 'node:fs';
 import net from 'node:net';
 import { dirname, join } from 'node:path';
 import { fileURLToPath } from 'node:url';
@@ -56,33 +56,66 @@ check(w.status === 0, `view --out exits 0 (${w.status} ${w.stderr.trim()})`);
 for (const f of ['index.html', 'viewer.js', 'viewer.css', 'rig.glb', 'rig.json', 'viewer.json'])
   check(existsSync(join(outDir, f)) && statSync(join(outDir, f)).size > 0, `--out folder has ${f}`);
 const manifest = JSON.parse(readFileSync(join(outDir, 'viewer.json'), 'utf8'));
+{
+  // The viewer's .glb: the neutral's normals, no normal deltas on the targets (the page computes them).
+  const b = readFileSync(join(outDir, 'rig.glb'));
+  const doc = JSON.parse(b.subarray(20, 20 + b.readUInt32LE(12)).toString('utf8'));
+  const prim = doc.meshes[0].primitives[0];
+  check(prim.attributes.NORMAL !== undefined && prim.targets.length === 36 && prim.targets.every((t) => t.POSITION !== undefined && t.NORMAL === undefined),
+    `rig.glb of the viewer: neutral NORMAL, 36 targets with POSITION deltas only (${b.length} bytes)`);
+}
 const cap = manifest.captures.find((c) => c.name === expected.capture);
 check(manifest.captures.length === 36, `viewer.json: 36 capture presets (${manifest.captures.length})`);
 check(cap && cap.scan && cap.residual && existsSync(join(outDir, cap.scan)), `capture ${expected.capture} has scan + residual`);
-const computed = manifest.captures.find((c) => c.name === expected.mesh_capture && c.scan && c.residual);
-if (computed) {
-  const r = JSON.parse(readFileSync(join(outDir, computed.residual), 'utf8'));
-  const valid = r.distances_mm.filter((d) => d >= 0);
-  check(r.distances_mm.length === 8060 && valid.length > 7000 && Math.max(...valid) < 1e-6,
-    `view computed ${computed.name}'s residual from its aligned mesh (${valid.length} of ${r.distances_mm.length} vertices, ` +
-    `max ${Math.max(...valid).toExponential(1)} mm: the rig lies on that scan)`);
-} else {
-  check(false, 'a capture with an aligned mesh and a residual computed by view');
-}
 // A capture with neither aligned/ nor residuals/ in the rig folder: the session's scan posed by the
-// rig's alignment.json, and its residual computed from it (the ground-truth rig lies on the scan
-// within its noise; unposed, the scan is centimetres away).
+// rig's alignment.json, and its residual the validation's rig->scan distances (unposed, the scan is
+// centimetres away): the same figures `superpose validate` reports for it.
 const posed = manifest.captures.find((c) => c.name === expected.posed_capture);
 check(posed && posed.scan && posed.residual, `capture ${expected.posed_capture}: scan posed by alignment.json + residual (no fit --write-aligned)`);
+const vrep = spawnSync(superpose, ['validate', session, rigDir, '-o', join(work, 'report'), '-q'], { encoding: 'utf8' });
+check(vrep.status === 0, `validate of the fixture rig exits 0 (${vrep.status} ${vrep.stderr.trim().slice(-200)})`);
+const report = vrep.status === 0 ? JSON.parse(readFileSync(join(work, 'report', 'report.json'), 'utf8')) : { captures: [] };
+let posedResidual = null;
 if (posed && posed.scan && posed.residual) {
   const ply = readFileSync(join(outDir, posed.scan));
   const header = ply.subarray(0, ply.indexOf('end_header')).toString('latin1');
   const nv = Number((header.match(/element vertex (\d+)/) || [])[1]);
   check(nv === expected.posed_vertices, `posed scan has the session scan's ${expected.posed_vertices} vertices (${nv})`);
   const r = JSON.parse(readFileSync(join(outDir, posed.residual), 'utf8'));
+  posedResidual = r;
   const valid = r.distances_mm.filter((d) => d >= 0).sort((a, b) => a - b);
   const median = valid[Math.floor(valid.length / 2)];
-  check(valid.length > 4000 && median < 0.5, `rig to posed scan: median ${median.toFixed(3)} mm over ${valid.length} vertices`);
+  const rc = report.captures.find((c) => c.name === expected.posed_capture);
+  const rms = Math.sqrt(valid.reduce((t, d) => t + d * d, 0) / valid.length);
+  check(r.distances_mm.length === 8060 && valid.length > 1000 && median < 0.5,
+    `rig to posed scan: median ${median.toFixed(3)} mm over ${valid.length} vertices (the face region; -1 elsewhere)`);
+  check(rc && valid.length === rc.rig_to_scan.count && Math.abs(rms - rc.rig_to_scan.rms_mm) < 1e-9 &&
+    Math.abs(r.max_mm - rc.rig_to_scan.p95_mm) < 1e-12,
+    `the heatmap's distances are the validation's: ${valid.length} vertices, rms ${rms.toFixed(4)} mm, colour scale to p95 ` +
+    `${r.max_mm.toFixed(4)} mm (report.json: ${rc ? `${rc.rig_to_scan.count}, ${rc.rig_to_scan.rms_mm.toFixed(4)}, ${rc.rig_to_scan.p95_mm.toFixed(4)}` : 'missing'})`);
+}
+// Without alignment.json there are no poses: a capture with an aligned mesh (and no residual file)
+// gets the residual computed by view from that mesh (the rig evaluated there lies on it: ~0); the
+// posed capture has no scan.
+{
+  const noAlign = join(work, 'rig-no-alignment');
+  cpSync(rigDir, noAlign, { recursive: true, filter: (f) => !f.endsWith('alignment.json') });
+  const out2 = join(work, 'out-no-alignment');
+  const w2 = spawnSync(superpose, ['view', noAlign, '--session', session, '--out', out2, '-q'], { encoding: 'utf8' });
+  check(w2.status === 0, `view --out of a rig folder without alignment.json exits 0 (${w2.status})`);
+  const m2 = w2.status === 0 ? JSON.parse(readFileSync(join(out2, 'viewer.json'), 'utf8')) : { captures: [] };
+  const computed = m2.captures.find((c) => c.name === expected.mesh_capture && c.scan && c.residual);
+  if (computed) {
+    const r = JSON.parse(readFileSync(join(out2, computed.residual), 'utf8'));
+    const valid = r.distances_mm.filter((d) => d >= 0);
+    check(r.distances_mm.length === 8060 && valid.length > 7000 && Math.max(...valid) < 1e-6,
+      `view computed ${computed.name}'s residual from its aligned mesh (${valid.length} of ${r.distances_mm.length} vertices, ` +
+      `max ${Math.max(...valid).toExponential(1)} mm: the rig lies on that scan)`);
+  } else {
+    check(false, 'without alignment.json: a capture with an aligned mesh and a residual computed by view');
+  }
+  const p2 = m2.captures.find((c) => c.name === expected.posed_capture);
+  check(p2 && !p2.scan && !p2.residual, `without alignment.json ${expected.posed_capture} has no scan and no residual`);
 }
 check(!readFileSync(join(outDir, 'viewer.js'), 'utf8').match(/https?:\/\/(cdn|unpkg|esm\.sh)/), 'viewer.js loads nothing from a CDN');
 const bad = spawnSync(superpose, ['view', join(work, 'no-such-rig'), '--out', join(work, 'x')], { encoding: 'utf8' });
@@ -150,7 +183,11 @@ check(status(await raw('POST / HTTP/1.1\r\nHost: x\r\nContent-Length: 0\r\n\r\n'
 check(status(await raw('garbage\r\n\r\n')) === 400, 'a malformed request line is 400');
 
 // 4. The first render, each time the first page of a fresh browser (the GPU process keeps compiled
-// shaders for later pages).
+// shaders for later pages). The browser is left 1.5 s on about:blank first: a fresh chromium spends
+// its first half second loading its own pages (the omnibox popup's WebUI), work that is not the
+// viewer's and that a browser the user already has open has done. The test waits for the page's
+// console line instead of polling it (waitForFunction injects a script and runs a callback every
+// frame while the page loads).
 const browserArgs = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run', '--disable-background-networking',
   '--disable-component-update', '--disable-sync', '--use-angle=swiftshader', '--enable-unsafe-swiftshader'];
 {
@@ -158,21 +195,26 @@ const browserArgs = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-q
   const tsrv = startServer(timingRig);
   const tport = await tsrv.port.catch((e) => fatal(e.message));
   const runs = [];
-  for (let k = 0; k < 3; ++k) {
+  const loadavg = () => readFileSync('/proc/loadavg', 'utf8').split(' ')[0];
+  for (let k = 0; k < 5; ++k) {
     const ctx = await chromium.launchPersistentContext(join(work, `timing-profile-${k}`), {
       executablePath: chromiumPath, viewport: { width: 1400, height: 900 }, args: browserArgs });
     try {
-      const pg = await ctx.newPage();
-      await pg.goto(`http://127.0.0.1:${tport}/`);
-      await pg.waitForFunction(() => window.superposeViewer && (window.superposeViewer.ready || window.superposeViewer.error), null,
-        { timeout: 60000 });
+      const pg = ctx.pages()[0] || await ctx.newPage();
+      await pg.goto('about:blank');
+      await new Promise((r) => setTimeout(r, 1500));
+      const load = loadavg();
+      const done = pg.waitForEvent('console', { predicate: (m) => m.text().startsWith('superpose viewer:'), timeout: 60000 });
+      await pg.goto(`http://127.0.0.1:${tport}/`, { waitUntil: 'commit' });
+      await done;
       const r = await pg.evaluate(() => ({ error: window.superposeViewer.error, t: window.superposeViewer.timings,
-        n: window.superposeViewer.vertexCount && window.superposeViewer.vertexCount(), targets: window.superposeViewer.targetCount && window.superposeViewer.targetCount() }));
+        n: window.superposeViewer.vertexCount(), targets: window.superposeViewer.targetCount(),
+        renderer: window.superposeViewer.renderer(), aa: window.superposeViewer.antialias() }));
       if (r.error) throw new Error(r.error);
       runs.push(r);
       let prev = 0;
-      const parts = Object.entries(r.t).map(([name, ms]) => { const d = ms - prev; prev = ms; return `${name} +${d.toFixed(0)}`; });
-      console.log(`first render ${r.t.drawn.toFixed(0)} ms after navigation start (load ${k + 1}: ${parts.join(', ')})`);
+      const parts = Object.entries(r.t).sort((a, b) => a[1] - b[1]).map(([name, ms]) => { const d = ms - prev; prev = ms; return `${name} +${d.toFixed(0)}`; });
+      console.log(`first render ${r.t.drawn.toFixed(0)} ms after navigation start (load ${k + 1}, load average ${load}: ${parts.join(', ')})`);
     } catch (e) {
       check(false, `timing load ${k + 1}: ${e.message}`);
     } finally {
@@ -182,7 +224,8 @@ const browserArgs = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-q
   if (runs.length) {
     const ms = runs.map((r) => r.t.drawn).sort((a, b) => a - b);
     console.log(`first render: median ${ms[Math.floor(ms.length / 2)].toFixed(0)} ms of ${ms.map((x) => x.toFixed(0)).join(', ')} ` +
-      `(${timingRig}: ${runs[0].n} vertices, ${runs[0].targets} morph targets; headless chromium, SwiftShader; goal < 2000 ms, not asserted)`);
+      `(${timingRig}: ${runs[0].n} vertices, ${runs[0].targets} morph targets; headless chromium, ${runs[0].renderer}, ` +
+      `${runs[0].aa ? '' : 'no '}multisampling; goal < 2000 ms, not asserted)`);
   }
   check((await stopServer(tsrv.proc)) === 0, 'timing server stops on SIGINT');
 }
@@ -202,13 +245,16 @@ try {
   page.on('console', (m) => logs.push(`${m.type()}: ${m.text()}`));
   page.on('pageerror', (e) => logs.push(`pageerror: ${e.message}`));
   const external = [];
-  page.on('request', (r) => { if (!r.url().startsWith(base)) external.push(r.url()); });
+  // (the loader's worker runs from a blob: URL of the page's own origin)
+  page.on('request', (r) => { if (!r.url().startsWith(base) && !r.url().startsWith(`blob:${base}`)) external.push(r.url()); });
   await page.goto(base);
   await page.waitForFunction(() => window.superposeViewer && (window.superposeViewer.ready || window.superposeViewer.error), null,
     { timeout: 60000 });
   const err = await page.evaluate(() => window.superposeViewer.error);
   if (err) throw new Error(`page error: ${err}\n${logs.join('\n')}`);
   check((await page.evaluate(() => window.superposeViewer.programs())) === 1, 'one shader program for the first frame (none recompiled)');
+  const gpu = await page.evaluate(() => ({ renderer: window.superposeViewer.renderer(), aa: window.superposeViewer.antialias() }));
+  check(/swiftshader/i.test(gpu.renderer) && !gpu.aa, `software WebGL (${gpu.renderer}): drawn without multisampling`);
   check(external.length === 0, `no request leaves the server (${external.join(', ')})`);
   const V = (f, ...a) => page.evaluate(f, ...a);
   const shapes = await V(() => window.superposeViewer.shapes());
@@ -292,7 +338,7 @@ try {
   check((await V(() => window.superposeViewer.maxDisplacement())) === 0, 'after reset the mesh is the neutral');
 
   // The meters against superpose's own evaluation (ActivationPlan::activations, evaluate).
-  let worstA = 0, worstX = 0;
+  let worstA = 0, worstX = 0, worstN = 0;
   for (const c of expected.cases) {
     await V((wc) => window.superposeViewer.setWeights(wc), c.weights);
     const a = await V(() => window.superposeViewer.activations());
@@ -300,10 +346,13 @@ try {
     for (const [i, x] of Object.entries(c.vertices_mm)) {
       const p = await V((k) => window.superposeViewer.rigVertexWorld(k), Number(i));
       for (let d = 0; d < 3; ++d) worstX = Math.max(worstX, Math.abs(p[d] * 1000 - x[d]));
+      const nrm = await V((k) => window.superposeViewer.rigVertexNormal(k), Number(i));
+      for (let d = 0; d < 3; ++d) worstN = Math.max(worstN, Math.abs(nrm[d] - c.normals[i][d]));
     }
   }
   check(worstA < 1e-12, `corrective activations match superpose's ActivationPlan (worst ${worstA.toExponential(2)})`);
   check(worstX < 1e-3, `evaluated vertices match superpose's evaluate (worst ${worstX.toExponential(2)} mm)`);
+  check(worstN < 1e-4, `the page's normals of the evaluated mesh match superpose's vertex_normals (worst ${worstN.toExponential(2)})`);
 
   // A capture preset, its scan overlay and residual heatmap.
   await page.selectOption('#preset', expected.capture);
@@ -329,6 +378,11 @@ try {
   const sPosed = await shot('posed-overlay');
   check(sPosed.url !== sPreset.url, 'the posed overlay changed the picture');
   await page.locator('#overlay').uncheck();
+  await page.locator('#heatmap').check();
+  const bar = await page.locator('#colourbar-max').textContent();
+  check(posedResidual && bar === `${posedResidual.max_mm.toFixed(2)} mm`, `${expected.posed_capture}'s heatmap: colour bar to the validation's p95 (${bar})`);
+  await shot('posed-heatmap');
+  await page.locator('#heatmap').uncheck();
   await page.selectOption('#preset', expected.capture);
   await page.waitForFunction(() => !document.getElementById('heatmap').disabled, null, { timeout: 10000 });
   await page.locator('#heatmap').check();

@@ -2,7 +2,8 @@
 // (io::write_rig_files) plus, for one capture, an "aligned scan" (the ground-truth rig evaluated
 // at that capture, as a point PLY) and a residual file (per-vertex distance in mm of that
 // evaluation from the neutral), and expected.json: weight sets with superpose's own corrective
-// activations (ActivationPlan::activations) and evaluated vertices (evaluate) to compare the page with.
+// activations (ActivationPlan::activations), evaluated vertices (evaluate) and their normals
+// (vertex_normals) to compare the page with.
 // rig/alignment.json holds every capture's true pose (ict-demo gt/rigid), as fit writes its poses:
 // `view --session` then shows the session's own scans, posed, for the captures without aligned/.
 //
@@ -14,6 +15,7 @@
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/io/session_io.hpp"
+#include "superpose/mesh/geometry.hpp"
 
 #include <cstdio>
 #include <exception>
@@ -99,9 +101,15 @@ int main(int argc, char** argv) {
       json aj = json::object();
       for (size_t c = 0; c < rig.correctives.size(); ++c) aj[rig.correctives[c].name()] = a[static_cast<Eigen::Index>(c)];
       const RowMatrix3d xe = evaluate(rig, plan, w);
-      json vj = json::object();
-      for (int i : probe) vj[std::to_string(i)] = {xe(i, 0), xe(i, 1), xe(i, 2)};
-      cases.push_back({{"weights", wj}, {"activations", aj}, {"vertices_mm", vj}});
+      // The normals of the evaluated mesh (area-weighted, as the exporter computes the neutral's):
+      // the page computes them itself (the viewer's .glb has no normal deltas).
+      const RowMatrix3d ne = vertex_normals(xe, rig.neutral.F);
+      json vj = json::object(), nj = json::object();
+      for (int i : probe) {
+        vj[std::to_string(i)] = {xe(i, 0), xe(i, 1), xe(i, 2)};
+        nj[std::to_string(i)] = {ne(i, 0), ne(i, 1), ne(i, 2)};
+      }
+      cases.push_back({{"weights", wj}, {"activations", aj}, {"vertices_mm", vj}, {"normals", nj}});
     }
     // The same rig under the other rules: hierarchical drivers read smaller correctives (the
     // evaluation order matters), min drivers take the lowest member weight.

@@ -172,6 +172,34 @@ TEST(ExportGltf, DemoPassesTheKhronosValidator) {
               rep["issues"].value("numWarnings", -1), rep["issues"].value("numInfos", -1), rep["issues"].value("numHints", -1));
 }
 
+TEST(ExportGltf, ViewerCopyWithoutTargetNormalsValidatesAndKeepsEverythingElse) {
+  // GltfExportOptions::target_normals = false (superpose view's copy: the page computes the normals
+  // of the evaluated mesh): the neutral keeps its NORMAL, the targets carry POSITION only, the
+  // positions and extras are those of the full file, and it is about half the size.
+  const Rig r = with_rule(test::demo_gt_rig(), Rule::hierarchical);
+  io::GltfExportOptions lean;
+  lean.target_normals = false;
+  const std::string full_bytes = io::gltf_bytes(r), lean_bytes = io::gltf_bytes(r, lean);
+  const ScratchDir scratch("glblean");
+  io::write_text_atomic(scratch.path + "/lean.glb", lean_bytes);
+  validate(scratch.path + "/lean.glb");
+  const io::GltfMesh full = io::parse_glb(full_bytes, "full.glb"), g = io::parse_glb(lean_bytes, "lean.glb");
+  for (const json& t : g.document["meshes"][0]["primitives"][0]["targets"]) {
+    EXPECT_TRUE(t.contains("POSITION"));
+    EXPECT_FALSE(t.contains("NORMAL"));
+  }
+  EXPECT_TRUE(g.document["meshes"][0]["primitives"][0]["attributes"].contains("NORMAL"));
+  EXPECT_EQ(g.N, full.N);
+  EXPECT_EQ(g.V, full.V);
+  ASSERT_EQ(g.position_deltas.size(), full.position_deltas.size());
+  for (size_t k = 0; k < g.position_deltas.size(); ++k) EXPECT_EQ(g.position_deltas[k], full.position_deltas[k]) << k;
+  EXPECT_EQ(g.extras, full.extras);
+  std::printf("glb without target normals: %zu bytes (full %zu)\n", lean_bytes.size(), full_bytes.size());
+  EXPECT_LT(lean_bytes.size(), full_bytes.size() * 6 / 10);
+  const auto cases = test::demo_cases(r);
+  EXPECT_LT(max_error(r, cases, [&](size_t i) { return io::evaluate_glb(g, cases[i]); }), 1e-3);
+}
+
 TEST(ExportGltf, CaptureAnimationValidatesAndKeysTheDrivenWeights) {
   const Rig r = with_rule(test::demo_gt_rig(), Rule::hierarchical);
   const auto cases = test::demo_cases(r, 0);

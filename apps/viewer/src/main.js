@@ -1,24 +1,26 @@
 // The superpose rig viewer: one slider per muscle action, the correctives as read-only meters driven
 // by the rig's rule (rule.js), capture presets, the aligned scan as an overlay and the residual
 // heatmap when the folder has them. Loads viewer.json (written by `superpose view`) or, without it,
-// rig.glb + rig.json; URL parameters ?glb=, ?rig=, ?manifest= override the names.
+// rig.glb + rig.json (fetched by index.html's inline loader, loader.js); URL parameters ?glb=,
+// ?rig=, ?manifest= override the names.
 import * as THREE from 'three';
 import { OrbitControls } from 'three/examples/jsm/controls/OrbitControls.js';
-import { GLTFLoader } from 'three/examples/jsm/loaders/GLTFLoader.js';
 import { PLYLoader } from 'three/examples/jsm/loaders/PLYLoader.js';
-import { correctiveActivations, glbJson } from './rule.js';
+import { readGlb } from './glb.js';
+import { fetchFiles } from './loader.js';
+import { correctiveActivations } from './rule.js';
 
 const params = new URLSearchParams(location.search);
 const $ = (id) => document.getElementById(id);
 const state = {
   superpose: null, mesh: null, shapes: [], weights: {}, activations: {}, selected: null, linked: true,
   captures: [], capture: null, overlay: null, overlayOn: false, heatOn: false, residual: null,
-  firstRenderMs: null, rigJson: null, base: null,
+  firstRenderMs: null, rigJson: null, renderer: '',
 };
 const api = { ready: false, error: null, timings: {} };
 window.superposeViewer = api;
 // Load timings (ms since navigation start, performance.now()), read by the test.
-const mark = (name) => { api.timings[name] = performance.now(); };
+const mark = (name, at = performance.now()) => { api.timings[name] = at; };
 mark('script');
 
 function status(text, isError = false) {
@@ -32,24 +34,51 @@ async function fetchOk(url, kind) {
   if (!r.ok) throw new Error(`${url}: HTTP ${r.status} (${kind})`);
   return r;
 }
-async function fetchOptionalJson(url) {
-  try {
-    const r = await fetch(url);
-    return r.ok ? await r.json() : null;
-  } catch {
-    return null;
-  }
-}
 
-// --- scene --------------------------------------------------------------------------------------
-// The canvas gets its size before the context exists: the drawing buffer is allocated once (a
-// resize reallocates it, slow in software WebGL). screenshot() renders right before reading the
-// canvas, so the drawing buffer need not be preserved between frames.
-$('view').width = $('view').clientWidth;
-$('view').height = $('view').clientHeight;
-// ?aa=0 turns multisampling off (a lighter frame in software WebGL).
-const renderer = new THREE.WebGLRenderer({ canvas: $('view'), antialias: params.get('aa') !== '0' });
-if (window.devicePixelRatio !== 1) renderer.setPixelRatio(Math.min(window.devicePixelRatio, 2));
+// --- scene ---------------------------------------------------------------------------------------
+// The context (WebGL2, three's default attributes), on the canvas sized to its CSS box first: the
+// drawing buffer is allocated once (a resize reallocates it, slow in software WebGL).
+// Multisampling only on a GPU: in software WebGL (SwiftShader, llvmpipe) a 4x multisampled frame
+// of the rig costs about twice one without (and its drawing buffer 120 ms more to allocate), so
+// there the context has none. ?aa=1 asks for it anyway, ?aa=0 never. screenshot() renders right
+// before reading the canvas, so the drawing buffer need not be preserved between frames.
+const pixelRatio = window.devicePixelRatio !== 1 ? Math.min(window.devicePixelRatio, 2) : 1;
+const contextAttributes = {
+  alpha: false, depth: true, stencil: false, premultipliedAlpha: true, preserveDrawingBuffer: false,
+  powerPreference: 'default', failIfMajorPerformanceCaveat: false,
+};
+function rendererName(gl) {
+  const info = gl.getExtension('WEBGL_debug_renderer_info');
+  return String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER));
+}
+const softwareRenderer = (name) => /swiftshader|llvmpipe|softpipe|software|basic render/i.test(name);
+function makeContext() {
+  let canvas = $('view');
+  const size = (c) => {
+    c.width = Math.floor(c.clientWidth * pixelRatio);
+    c.height = Math.floor(c.clientHeight * pixelRatio);
+  };
+  size(canvas);
+  const aa = params.get('aa');
+  if (aa === '1') return canvas.getContext('webgl2', { ...contextAttributes, antialias: true });
+  const gl = canvas.getContext('webgl2', { ...contextAttributes, antialias: false });
+  if (!gl || aa === '0' || softwareRenderer(rendererName(gl))) return gl;
+  // A GPU: a new canvas for a multisampled context (a canvas keeps its first context's attributes).
+  gl.getExtension('WEBGL_lose_context')?.loseContext();
+  const fresh = canvas.cloneNode(false);
+  canvas.replaceWith(fresh);
+  canvas = fresh;
+  size(canvas);
+  return canvas.getContext('webgl2', { ...contextAttributes, antialias: true });
+}
+const gl0 = makeContext();
+if (!gl0) {
+  status('WebGL 2 is not available in this browser', true);
+  throw new Error('WebGL 2 is not available in this browser');
+}
+state.renderer = rendererName(gl0);
+const renderer = new THREE.WebGLRenderer({ canvas: $('view'), context: gl0 });
+if (pixelRatio !== 1) renderer.setPixelRatio(pixelRatio);
 mark('context');
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x2a2d33);
@@ -60,7 +89,8 @@ const key = new THREE.DirectionalLight(0xffffff, 1.8);
 scene.add(key);
 scene.add(key.target);
 // Phong, not MeshStandardMaterial: its shaders compile in about half the time in software WebGL
-// (SwiftShader), and a skin without textures looks the same.
+// (SwiftShader), and a skin without textures looks the same. The morph targets are evaluated on
+// this thread (evaluateMorph), so the program is three's plain Phong one.
 const material = new THREE.MeshPhongMaterial({ color: 0xd9b8a0, specular: 0x1a1a1a, shininess: 12, flatShading: false });
 let home = null;
 let pending = false;
@@ -75,16 +105,21 @@ function resize() {
   camera.updateProjectionMatrix();
   requestRender();
 }
+// One frame: the mesh evaluated at the current weights when they changed, then drawn.
+function draw() {
+  if (morph.dirty) evaluateMorph();
+  key.position.copy(camera.position);
+  key.target.position.copy(controls.target);
+  renderer.render(scene, camera);
+}
 function requestRender() {
   if (pending) return;
   pending = true;
   requestAnimationFrame(() => {
     pending = false;
-    key.position.copy(camera.position);
-    key.target.position.copy(controls.target);
     const first = state.mesh && state.firstRenderMs === null;
     if (first) mark('render_start');
-    renderer.render(scene, camera);
+    draw();
     if (first) {
       mark('render_returned');
       // Wait for the frame itself (render() only queues the GPU work): a one-pixel read-back.
@@ -99,126 +134,130 @@ function requestRender() {
 }
 controls.addEventListener('change', requestRender);
 window.addEventListener('resize', resize);
-resize();  // the drawing buffer is allocated while the rig downloads
-mark('canvas');
+resize();
 
-// --- morph targets ------------------------------------------------------------------------------
-// The morph targets are taken out of the geometry and applied by a few lines added to the
-// material's vertex shader: one RGBA float texture array (a layer per target: the position
-// deltas of every vertex, then the normal deltas) built with typed-array copies straight from the
-// loaded accessors, and a uniform array of influences. three's own morph path would build the
-// same texture with a per-vertex loop of generic attribute reads (the largest single cost of the
-// first frame in SwiftShader) and redo it for every geometry it sees.
-const morph = { count: 0, n: 0, hasNormals: false, positions: [], normals: [], influences: new Float32Array(1), texture: null, width: 1 };
-
-function vec3Array(attr) {
-  if (!attr.isInterleavedBufferAttribute && attr.itemSize === 3 && attr.array instanceof Float32Array && !attr.normalized)
-    return attr.array;
-  const out = new Float32Array(attr.count * 3);
-  for (let i = 0; i < attr.count; ++i) {
-    out[3 * i] = attr.getX(i);
-    out[3 * i + 1] = attr.getY(i);
-    out[3 * i + 2] = attr.getZ(i);
-  }
-  return out;
-}
-
-// The shader's shape (target and vertex count, normal deltas or not) from the .glb's JSON, before
-// the geometry is parsed: the program is compiled from it while the loader runs.
-function morphLayout(gltfJson) {
-  const prim = gltfJson.meshes?.[0]?.primitives?.[0] || {};
-  const targets = prim.targets || [];
-  morph.count = targets.length;
-  morph.n = gltfJson.accessors?.[prim.attributes?.POSITION]?.count ?? 0;
-  morph.hasNormals = targets.length > 0 && targets.every((t) => t.NORMAL !== undefined);
-  morph.influences = new Float32Array(Math.max(1, morph.count));
-}
-function compileEarly() {
-  const g = new THREE.BufferGeometry();
-  g.setAttribute('position', new THREE.Float32BufferAttribute(new Float32Array(9), 3));
-  g.setAttribute('normal', new THREE.Float32BufferAttribute(new Float32Array(9), 3));
+// The program of the first frame, compiled and drawn once while the rig downloads, on a grid of
+// about as many triangles as a face rig (16k) with the rig mesh's attributes (position, normal),
+// index type (uint32), material and lights: the GPU process compiles and links it, and SwiftShader
+// builds its draw routines and whatever its first large draw sets up (after a three-vertex
+// stand-in the rig's first draw was 150-400 ms slower than its second; after the grid it costs
+// what a later frame does, 50-100 ms on the loaded 2-core machine). Nothing waits for this draw
+// here; the canvas is hidden until the rig's frame.
+function warmUp() {
+  const g = new THREE.PlaneGeometry(0.02, 0.02, 90, 90);  // ~30 pixels across: the setup, not the raster
+  g.deleteAttribute('uv');
+  g.setIndex(new THREE.BufferAttribute(new Uint32Array(g.index.array), 1));
   const proxy = new THREE.Mesh(g, material);
+  proxy.position.z = -1;  // in front of the camera as it is before framing
+  proxy.frustumCulled = false;
   scene.add(proxy);
-  renderer.compile(scene, camera);
+  renderer.render(scene, camera);
+  renderer.getContext().flush();
   scene.remove(proxy);
   g.dispose();
 }
 
-function takeMorphTargets(geometry) {
-  const pos = geometry.morphAttributes.position || [];
-  const nrm = geometry.morphAttributes.normal || [];
-  const n = geometry.attributes.position.count;
-  const hasNormals = pos.length > 0 && nrm.length === pos.length;
-  if (pos.length !== morph.count || n !== morph.n || hasNormals !== morph.hasNormals) {
-    // Not what the JSON said (not a superpose export?): compile again for what the geometry holds.
-    Object.assign(morph, { count: pos.length, n, hasNormals, influences: new Float32Array(Math.max(1, pos.length)) });
-    material.needsUpdate = true;
-  }
-  morph.positions = pos.map(vec3Array);
-  morph.normals = hasNormals ? nrm.map(vec3Array) : [];
-  geometry.morphAttributes = {};
-  if (!morph.count) return;
-  const texels = n * (morph.normals.length ? 2 : 1);
-  const max = renderer.capabilities.maxTextureSize;
-  const width = Math.min(texels, max), height = Math.ceil(texels / width);
-  const layer = width * height * 4;
-  const data = new Float32Array(layer * morph.count);
-  for (let k = 0; k < morph.count; ++k) {
-    const o = layer * k, p = morph.positions[k], q = morph.normals[k];
-    for (let i = 0, j = o; i < n; ++i, j += 4) {
-      data[j] = p[3 * i];
-      data[j + 1] = p[3 * i + 1];
-      data[j + 2] = p[3 * i + 2];
-    }
-    if (q) {
-      for (let i = 0, j = o + 4 * n; i < n; ++i, j += 4) {
-        data[j] = q[3 * i];
-        data[j + 1] = q[3 * i + 1];
-        data[j + 2] = q[3 * i + 2];
-      }
+// --- morph targets ------------------------------------------------------------------------------
+// Evaluated on this thread: positions = neutral + sum of influence * delta over the targets with a
+// non-zero influence, normals from the evaluated faces (area-weighted, accumulated on the rig's
+// vertices through vertex_map so that the copies of a vertex split at a UV seam share one normal,
+// as the exporter computes them). The viewer's .glb has no normal deltas (superpose view writes
+// it with GltfExportOptions::target_normals = false), the first frame (all weights 0) needs no
+// delta at all, and the program stays three's plain Phong one. 36 targets of 8060 vertices
+// evaluate in a few ms per frame.
+const morph = {
+  count: 0, n: 0, positions: [], influences: new Float32Array(1), base: null, baseNormals: null,
+  map: null, rigCount: 0, acc: null, dirty: false, neutral: true,
+};
+
+function vertexNormals(pos, index, out) {
+  const map = morph.map;
+  const acc = morph.acc || (morph.acc = new Float32Array(3 * morph.rigCount));
+  acc.fill(0);
+  for (let f = 0; f < index.length; f += 3) {
+    const a = index[f], b = index[f + 1], c = index[f + 2];
+    const a3 = 3 * a, b3 = 3 * b, c3 = 3 * c;
+    const ux = pos[b3] - pos[a3], uy = pos[b3 + 1] - pos[a3 + 1], uz = pos[b3 + 2] - pos[a3 + 2];
+    const vx = pos[c3] - pos[a3], vy = pos[c3 + 1] - pos[a3 + 1], vz = pos[c3 + 2] - pos[a3 + 2];
+    const nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+    for (const v of [map ? map[a] : a, map ? map[b] : b, map ? map[c] : c]) {
+      acc[3 * v] += nx;
+      acc[3 * v + 1] += ny;
+      acc[3 * v + 2] += nz;
     }
   }
-  const texture = new THREE.DataArrayTexture(data, width, height, morph.count);
-  texture.type = THREE.FloatType;
-  texture.needsUpdate = true;
-  morph.texture = texture;
-  morph.width = width;
-  morphUniforms.spMorphTex.value = texture;
-  morphUniforms.spMorphInfl.value = morph.influences;
-  morphUniforms.spMorphWidth.value = width;
+  for (let o = 0; o < morph.n; ++o) {
+    const r = 3 * (map ? map[o] : o);
+    const x = acc[r], y = acc[r + 1], z = acc[r + 2];
+    const len = Math.sqrt(x * x + y * y + z * z);
+    if (len > 0) {
+      out[3 * o] = x / len;
+      out[3 * o + 1] = y / len;
+      out[3 * o + 2] = z / len;
+    } else {
+      out[3 * o] = 0;
+      out[3 * o + 1] = 0;
+      out[3 * o + 2] = 1;
+    }
+  }
+  return out;
 }
 
-const morphUniforms = { spMorphTex: { value: null }, spMorphInfl: { value: null }, spMorphWidth: { value: 1 } };
-material.onBeforeCompile = (shader) => {
-  if (!morph.count) return;
-  morphUniforms.spMorphInfl.value = morph.influences;
-  Object.assign(shader.uniforms, morphUniforms);
-  const normals = morph.hasNormals;
-  shader.vertexShader = shader.vertexShader
-    .replace('#include <common>', `#include <common>
-#define SP_MORPHS ${morph.count}
-#define SP_VERTICES ${morph.n}
-uniform highp sampler2DArray spMorphTex;
-uniform float spMorphInfl[SP_MORPHS];
-uniform int spMorphWidth;
-vec3 spMorph(const in int texel, const in int layer) {
-  int y = texel / spMorphWidth;
-  return texelFetch(spMorphTex, ivec3(texel - y * spMorphWidth, y, layer), 0).xyz;
-}`)
-    .replace('#include <beginnormal_vertex>', `#include <beginnormal_vertex>
-${normals ? 'for (int i = 0; i < SP_MORPHS; ++i) if (spMorphInfl[i] != 0.0) objectNormal += spMorphInfl[i] * spMorph(SP_VERTICES + gl_VertexID, i);' : ''}`)
-    .replace('#include <begin_vertex>', `#include <begin_vertex>
-for (int i = 0; i < SP_MORPHS; ++i) if (spMorphInfl[i] != 0.0) transformed += spMorphInfl[i] * spMorph(gl_VertexID, i);`);
-};
-material.customProgramCacheKey = () => `superpose-morph-${morph.count}-${morph.n}-${morph.hasNormals}`;
+function evaluateMorph() {
+  morph.dirty = false;
+  const g = state.mesh.geometry;
+  const pos = g.attributes.position.array, nrm = g.attributes.normal.array;
+  pos.set(morph.base);
+  let moved = false;
+  for (let k = 0; k < morph.count; ++k) {
+    const w = morph.influences[k];
+    if (!w) continue;
+    moved = true;
+    const d = morph.positions[k];
+    for (let j = 0; j < pos.length; ++j) pos[j] += w * d[j];
+  }
+  if (!moved && morph.neutral) return;  // as it is
+  if (moved) vertexNormals(pos, g.index.array, nrm);
+  else nrm.set(morph.baseNormals);
+  morph.neutral = !moved;
+  g.attributes.position.needsUpdate = true;
+  g.attributes.normal.needsUpdate = true;
+}
+
+// The mesh from the superpose .glb (glb.js): the neutral as the geometry (its positions and normals
+// copied: they are evaluated in place), the targets' position deltas kept as views into the file.
+function buildMesh(glb, ext) {
+  const n = glb.count;
+  const map = ext.vertex_map || null;
+  const rigCount = ext.vertex_count ?? n;
+  if (map && (map.length !== n || map.some((v) => !(v >= 0 && v < rigCount))))
+    throw new Error(`extras.superpose.vertex_map: expected ${n} rig vertex indices below ${rigCount}`);
+  if (!map && rigCount !== n) throw new Error(`extras.superpose.vertex_count ${rigCount} but the mesh has ${n} vertices and no vertex_map`);
+  Object.assign(morph, {
+    count: glb.targets.length, n, positions: glb.targets, influences: new Float32Array(Math.max(1, glb.targets.length)),
+    base: glb.positions, map: map ? Int32Array.from(map) : null, rigCount, acc: null, dirty: false, neutral: true,
+  });
+  morph.baseNormals = glb.normals || vertexNormals(glb.positions, glb.indices, new Float32Array(3 * n));
+  const g = new THREE.BufferGeometry();
+  g.setAttribute('position', new THREE.BufferAttribute(new Float32Array(glb.positions), 3).setUsage(THREE.DynamicDrawUsage));
+  g.setAttribute('normal', new THREE.BufferAttribute(new Float32Array(morph.baseNormals), 3).setUsage(THREE.DynamicDrawUsage));
+  g.setIndex(new THREE.BufferAttribute(glb.indices, 1));
+  const mesh = new THREE.Mesh(g, material);
+  const nd = glb.node;
+  if (nd.matrix) new THREE.Matrix4().fromArray(nd.matrix).decompose(mesh.position, mesh.quaternion, mesh.scale);
+  if (nd.translation) mesh.position.fromArray(nd.translation);
+  if (nd.rotation) mesh.quaternion.fromArray(nd.rotation);
+  if (nd.scale) mesh.scale.fromArray(nd.scale);
+  mesh.frustumCulled = false;  // the bounds are the neutral's; the targets move it
+  return mesh;
+}
 
 // The rig keeps the scan's frame, so the view is found from the rig itself: the face looks along
 // its mean normal, and up runs from the mouth and chin actions' region to the brows'.
 function faceAxes() {
-  const g = state.mesh.geometry;
-  const pos = vec3Array(g.attributes.position), nrm = g.attributes.normal ? vec3Array(g.attributes.normal) : null;
+  const pos = morph.base, nrm = morph.baseNormals;
   const front = new THREE.Vector3();
-  if (nrm) for (let i = 0; i < nrm.length; i += 3) front.x += nrm[i], front.y += nrm[i + 1], front.z += nrm[i + 2];
+  for (let i = 0; i < nrm.length; i += 3) front.x += nrm[i], front.y += nrm[i + 1], front.z += nrm[i + 2];
   if (front.lengthSq() === 0) front.set(0, 0, 1);
   front.normalize();
   const centroid = (regions) => {
@@ -228,8 +267,8 @@ function faceAxes() {
       if (!regions.includes(s.region)) continue;
       const m = morph.positions[s.target];
       if (!m) continue;
-      for (let i = 0; i < m.length; i += 3) {
-        const w = Math.hypot(m[i], m[i + 1], m[i + 2]);
+      for (let i = 0; i < m.length; i += 3 * 5) {  // every 5th vertex: the direction, not the exact centroid
+        const w = Math.sqrt(m[i] * m[i] + m[i + 1] * m[i + 1] + m[i + 2] * m[i + 2]);
         if (w > 0) {
           c.x += w * pos[i], c.y += w * pos[i + 1], c.z += w * pos[i + 2];
           total += w;
@@ -276,6 +315,7 @@ function applyWeights() {
   const infl = morph.influences;
   for (const s of state.superpose.shapes) infl[s.target] = state.weights[s.name] ?? 0;
   for (const c of state.superpose.correctives || []) infl[c.target] = state.activations[c.name];
+  morph.dirty = true;
   for (const s of state.shapes) {
     s.input.value = String(state.weights[s.name] ?? 0);
     s.value.textContent = (state.weights[s.name] ?? 0).toFixed(2);
@@ -300,7 +340,8 @@ function setWeight(name, value, fromUser = true) {
 
 // Evaluated position (metres, world frame) of glTF vertex i, as the vertex shader computes it.
 function vertexWorld(i) {
-  const p = new THREE.Vector3().fromBufferAttribute(state.mesh.geometry.attributes.position, i);
+  const b = morph.base;
+  const p = new THREE.Vector3(b[3 * i], b[3 * i + 1], b[3 * i + 2]);
   for (let k = 0; k < morph.count; ++k) {
     const w = morph.influences[k], d = morph.positions[k];
     if (w) p.x += w * d[3 * i], p.y += w * d[3 * i + 1], p.z += w * d[3 * i + 2];
@@ -528,7 +569,7 @@ function setFlat(on) {
 }
 
 function screenshot() {
-  renderer.render(scene, camera);
+  draw();
   const url = renderer.domElement.toDataURL('image/png');
   const a = document.createElement('a');
   a.href = url;
@@ -558,47 +599,24 @@ window.addEventListener('keydown', (e) => {
 
 // --- load ---------------------------------------------------------------------------------------
 async function main() {
-  // The three files are asked for at once (index.html preloads them under their default names);
-  // a manifest naming other files is followed.
-  const glbOf = (m) => params.get('glb') || m.glb || 'rig.glb';
-  const rigOf = (m) => params.get('rig') || m.rig || 'rig.json';
-  const fetchGlb = (url) => fetchOk(url, 'the rig .glb').then((r) => r.arrayBuffer());
-  const early = { glb: glbOf({}), rig: rigOf({}) };
-  const earlyGlb = fetchGlb(early.glb), earlyRig = fetchOptionalJson(early.rig);
-  earlyGlb.catch(() => {});
-  const manifest = (await fetchOptionalJson(params.get('manifest') || 'viewer.json')) || {};
-  const glbUrl = glbOf(manifest), rigUrl = rigOf(manifest);
-  state.captures = manifest.captures || [];
-  mark('manifest');
-  status(`loading ${glbUrl}`);
-  const [buf, rigJson] = await Promise.all([
-    glbUrl === early.glb ? earlyGlb : fetchGlb(glbUrl),
-    rigUrl === early.rig ? earlyRig : fetchOptionalJson(rigUrl),
-  ]);
-  state.rigJson = rigJson;
+  // The program of the first frame compiles in the GPU process while the files arrive.
+  warmUp();
+  mark('warm_issued');
+  // viewer.json, the .glb and rig.json, fetched by index.html's inline loader in a worker (or here
+  // when the page has no loader).
+  const files = await (window.superposeFiles || fetchFiles(location.href));
   mark('fetched');
-  const json = glbJson(buf);
-  const ext = json.meshes?.[0]?.extras?.superpose;
-  if (!ext) throw new Error(`${glbUrl}: meshes[0].extras.superpose missing (not a superpose export)`);
+  const origin = performance.timeOrigin;
+  for (const [k, t] of Object.entries(files.arrived || {})) mark(`arrived_${k}`, t - origin);
+  state.captures = files.manifest.captures || [];
+  state.rigJson = files.rigJson;
+  const glb = readGlb(files.glb, files.glbUrl);
+  const ext = glb.json.meshes?.[0]?.extras?.superpose;
+  if (!ext) throw new Error(`${files.glbUrl}: meshes[0].extras.superpose missing (not a superpose export)`);
   state.superpose = ext;
-  // The shaders go to the GPU process now and compile there while the geometry is parsed and the
-  // morph texture built on this thread.
-  morphLayout(json);
-  compileEarly();
-  mark('compile_issued');
-  const gltf = await new GLTFLoader().parseAsync(buf, '');
-  gltf.scene.traverse((o) => {
-    if (o.isMesh && !state.mesh) state.mesh = o;
-  });
-  if (!state.mesh) throw new Error(`${glbUrl}: no mesh`);
+  state.mesh = buildMesh(glb, ext);
+  scene.add(state.mesh);
   mark('parsed');
-  takeMorphTargets(state.mesh.geometry);
-  state.mesh.morphTargetInfluences = undefined;
-  state.mesh.frustumCulled = false;  // the bounds are the neutral's; the targets move it
-  state.mesh.material = material;
-  scene.add(gltf.scene);
-  renderer.initTexture(morph.texture || new THREE.DataArrayTexture());
-  mark('morph');
   // The first frame, then the panels.
   frameMesh();
   mark('framed');
@@ -620,6 +638,8 @@ async function main() {
   status(`${n} muscle actions, ${nc} correctives, ${state.captures.length} captures · ${state.superpose.vertex_count} vertices`);
   await new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r)));
   api.ready = true;
+  // The test waits for this line instead of polling the page while it loads.
+  console.info(`superpose viewer: ready, first frame ${api.firstRenderMs.toFixed(0)} ms after navigation start`);
 }
 
 // The test API (tests/apps/test_viewer.mjs): state readers and the same setters the UI uses.
@@ -649,8 +669,20 @@ Object.assign(api, {
     if (o < 0) throw new Error(`rig vertex ${i} not in vertex_map`);
     return vertexWorld(o).toArray();
   },
+  // The normal the page draws rig vertex i with at the current weights (world frame).
+  rigVertexNormal: (i) => {
+    if (morph.dirty) evaluateMorph();
+    const map = state.superpose.vertex_map;
+    const o = map ? map.indexOf(i) : i;
+    if (o < 0) throw new Error(`rig vertex ${i} not in vertex_map`);
+    const n = new THREE.Vector3().fromBufferAttribute(state.mesh.geometry.attributes.normal, o);
+    return n.transformDirection(state.mesh.matrixWorld).toArray();
+  },
   maxDisplacement,
   vertexCount: () => morph.n,
+  // The WebGL renderer's name and whether the drawing buffer is multisampled (not in software WebGL).
+  renderer: () => state.renderer,
+  antialias: () => Boolean(renderer.getContext().getContextAttributes().antialias),
   targetCount: () => morph.count,
   programs: () => renderer.info.programs.length,
   // Median over k rig vertices (evaluated, spread over the mesh) of the distance in mm to the
@@ -675,5 +707,5 @@ Object.assign(api, {
 main().catch((e) => {
   api.error = String(e && e.message ? e.message : e);
   status(api.error, true);
-  console.error(e);
+  console.error(`superpose viewer: error: ${api.error}`, e);
 });

@@ -35,12 +35,3 @@ export function correctiveActivations(superpose, weights) {
   }
   return out;
 }
-
-// The .glb's JSON chunk (glTF 2.0 binary: 12-byte header, then chunks of length + type + data).
-export function glbJson(arrayBuffer) {
-  const dv = new DataView(arrayBuffer);
-  if (dv.byteLength < 20 || dv.getUint32(0, true) !== 0x46546c67) throw new Error('not a .glb file (magic glTF expected)');
-  const length = dv.getUint32(12, true);
-  if (dv.getUint32(16, true) !== 0x4e4f534a) throw new Error('.glb: first chunk is not JSON');
-  return JSON.parse(new TextDecoder().decode(new Uint8Array(arrayBuffer, 20, length)));
-}

@@ -20,6 +20,9 @@ using GltfKeyframe = std::pair<std::string, Activations>;
 
 struct GltfExportOptions {
   bool normals = true;         // NORMAL on the neutral and NORMAL deltas on every target
+  bool target_normals = true;  // with normals: also the targets' NORMAL deltas (false: the neutral's
+                               // NORMAL only, for a client that computes the normals of the evaluated
+                               // mesh itself, as the rig viewer does: about half the file)
   bool uvs = true;             // TEXCOORD_0 when the neutral has UVs
   double sparse_ratio = 0.5;   // a target is stored sparse when it touches at most this fraction of vertices
   std::string generator = "superpose";
