@@ -7,11 +7,15 @@
 #   FUZZ_SECONDS=600 scripts/fuzz.sh            longer runs
 #   FUZZ_TARGETS="ply obj" scripts/fuzz.sh      some targets only
 #   FUZZ_PARALLEL=1 scripts/fuzz.sh             all targets at once (a process each)
+#   FUZZ_TIMEOUT=300 nice -n 19 scripts/fuzz.sh  in the background (a starved input is not a hang)
 #   SUPERPOSE_FUZZ_BUILD_DIR=...  FUZZ_JOBS=N   build folder, build parallelism
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 build="${SUPERPOSE_FUZZ_BUILD_DIR:-$root/build-fuzz}"
 secs="${FUZZ_SECONDS:-60}"
+# Wall-clock seconds one input may take before it counts as a hang. Raise it when the fuzzers run
+# at low priority beside other work: a starved process trips a short timeout without any hang.
+input_timeout="${FUZZ_TIMEOUT:-10}"
 targets="${FUZZ_TARGETS:-ply obj markers session}"
 jobs="${FUZZ_JOBS:-$(nproc)}"
 
@@ -120,14 +124,26 @@ run_target() {
   echo "fuzz_$t: ${secs} s ..." >&2
   rc=0
   start=$(date +%s)
-  # -timeout: an input that takes 10 s is reported as a hang; -rss_limit_mb: a reader that allocates
+  # -timeout: an input that takes FUZZ_TIMEOUT s is reported as a hang; -rss_limit_mb: a reader that allocates
   # what the data cannot hold is reported as out of memory.
-  "$build/tests/fuzz/fuzz_$t" -max_total_time="$secs" -max_len="$max_len" -timeout=10 -rss_limit_mb=2048 \
+  "$build/tests/fuzz/fuzz_$t" -max_total_time="$secs" -max_len="$max_len" -timeout="$input_timeout" -rss_limit_mb=2048 \
     -print_final_stats=1 -artifact_prefix="$artifacts/" "$corpus" "$seeds/$t" >"$log" 2>&1 || rc=$?
   took=$(( $(date +%s) - start ))
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
-  found=$(find "$artifacts" -type f | wc -l)
-  line="fuzz_$t: ${execs:-?} executions in ${took} s, corpus $(find "$corpus" -type f | wc -l) inputs, exit $rc, $found artifact(s)"
+  # Crashes, leaks, hangs and out-of-memory inputs are findings; a "slow unit" (an input that took
+  # over 10 s of wall time) is a hint, and under load it is usually the process being starved: each
+  # is run again on its own and its time is reported, and only one that is slow again is a finding.
+  found=$(find "$artifacts" -type f ! -name 'slow-unit-*' | wc -l)
+  local slow="" s0 s1 dt
+  for f in $(find "$artifacts" -type f -name 'slow-unit-*' | sort); do
+    s0=$(date +%s.%N)
+    "$build/tests/fuzz/fuzz_$t" -timeout="$input_timeout" "$f" >/dev/null 2>&1 || found=$((found + 1))
+    s1=$(date +%s.%N)
+    dt=$(awk -v a="$s0" -v b="$s1" 'BEGIN { printf "%.2f", b - a }')
+    slow="$slow $(basename "$f") again in ${dt} s;"
+    awk -v d="$dt" 'BEGIN { exit !(d > 10) }' && found=$((found + 1))
+  done
+  line="fuzz_$t: ${execs:-?} executions in ${took} s, corpus $(find "$corpus" -type f | wc -l) inputs, exit $rc, $found finding(s)${slow:+, slow units:$slow}"
   echo "$line" | tee -a "$summary" >&2
   if [ "$rc" -ne 0 ] || [ "$found" -ne 0 ]; then
     grep -m5 -E "ERROR|runtime error|fuzz:|deadly signal|Test unit written" "$log" >&2 || true
