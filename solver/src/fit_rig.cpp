@@ -197,8 +197,11 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       wsum += corr[j].num_valid;
     }
     const auto t_solve = std::chrono::steady_clock::now();
+    const double assemble0 = workspace.seconds_assemble, factorise0 = workspace.seconds_factorise;
     const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace, support);
     rep.seconds_solve += seconds_since(t_solve);
+    rep.seconds_assemble += workspace.seconds_assemble - assemble0;
+    rep.seconds_factorise += workspace.seconds_factorise - factorise0;
     if (p.adaptive_support && o.local_support) {
       // The support grows from where the field moves, with a margin of about twice the current
       // smoothing length (the field decays over it); it never shrinks within one fit.

@@ -7,6 +7,7 @@
 #include <Eigen/CholmodSupport>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 namespace superpose::solver {
@@ -195,6 +196,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
 
 RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                                Workspace& ws, const std::vector<int>& support) const {
+  const auto t_start = std::chrono::steady_clock::now();
   const int nv = num_vertices();
   const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
   // Local index of each vertex in the unknowns (-1: held at zero).
@@ -276,6 +278,8 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
         }
       }
   }
+  const auto t_assembled = std::chrono::steady_clock::now();
+  ws.seconds_assemble += std::chrono::duration<double>(t_assembled - t_start).count();
   if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();
   auto& llt = ws.factor->llt;
   const std::vector<int> key = restricted ? support : std::vector<int>{};
@@ -291,6 +295,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   for (int i = 0; i < nv; ++i)
     if (local[static_cast<size_t>(i)] >= 0) b.row(local[static_cast<size_t>(i)]) = rhs.row(i);
   const Eigen::MatrixXd x = llt.solve(b);
+  ws.seconds_factorise += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_assembled).count();
   RowMatrix3d out = RowMatrix3d::Zero(nv, 3);
   for (int i = 0; i < nv; ++i)
     if (local[static_cast<size_t>(i)] >= 0) out.row(i) = x.row(local[static_cast<size_t>(i)]);

@@ -198,17 +198,19 @@ int main(int argc, char** argv) {
   }
   std::printf("mean shape delta err %.4f\n", sum / static_cast<double>(fr.rig.shapes.size()));
   {
-    double tc = 0, ts = 0, tl = 0;
+    double tc = 0, ts = 0, tl = 0, ta = 0, tf = 0;
     int iters = 0;
     for (const auto* reps : {&fr.muscles, &fr.correctives})
       for (const auto& r : *reps) {
         tc += r.seconds_closest;
         ts += r.seconds_scan_to_model;
         tl += r.seconds_solve;
+        ta += r.seconds_assemble;
+        tf += r.seconds_factorise;
         iters += r.iterations;
       }
-    std::printf("field fits: %d iterations; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f\n", iters, tc, ts,
-                tl);
+    std::printf("field fits: %d iterations; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f "
+                "(assemble %.2f, factorise and back-substitute %.2f)\n", iters, tc, ts, tl, ta, tf);
   }
   for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
     const auto& c = fr.rig.correctives[k];

@@ -95,10 +95,13 @@ struct FieldReport {
   double regulariser = 0.0;
   std::vector<double> cost_history;   // data + regulariser after each outer iteration
   // Where the time went (seconds on the thread that fitted it): closest points model -> scan,
-  // scan -> model (incl. updating the model's tree), assembling and factorising the system.
+  // scan -> model (incl. updating the model's tree), the whole linear solve, and of that solve
+  // the assembly of the normal equations and the factorisation with back-substitution.
   double seconds_closest = 0.0;
   double seconds_scan_to_model = 0.0;
   double seconds_solve = 0.0;
+  double seconds_assemble = 0.0;
+  double seconds_factorise = 0.0;
 };
 
 struct CaptureResidual {

@@ -116,6 +116,11 @@ class FieldSolver {
     std::unique_ptr<Factor> factor;
     bool analysed = false;
     std::vector<int> support;  // the support the analysis was made for
+    // Where the solves through this workspace spent their time (seconds, accumulated): the
+    // normal equations assembled, then the ordering (when the support changed), numeric
+    // factorisation and the three back-substitutions.
+    double seconds_assemble = 0.0;
+    double seconds_factorise = 0.0;
   };
   RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                     Workspace& workspace) const;
