@@ -307,7 +307,8 @@ double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_m
   double e = 0;
   for (int k = 0; k < 3; ++k) {
     const Eigen::VectorXd d = D.col(k);
-    e += lambda * d.dot(K_ * d) + membrane_ * smoothness_length_mm * smoothness_length_mm * d.dot(S_ * d);
+    e += lambda * d.dot(K_ * d);
+    if (membrane_ > 0) e += membrane_ * smoothness_length_mm * smoothness_length_mm * d.dot(S_ * d);
   }
   for (int i = 0; i < num_vertices(); ++i)
     e += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i) * D.row(i).squaredNorm();
