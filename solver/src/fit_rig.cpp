@@ -8,6 +8,7 @@
 #include "superpose/mesh/topology.hpp"
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -139,6 +140,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   std::vector<Correspondences> corr(p.captures.size());
   std::vector<ScanToModel> s2m(p.captures.size());
   FieldSolver::Workspace workspace;
+  workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
   const int nv = ctx.neutral.num_vertices();
   std::vector<int> support = p.support;
@@ -147,23 +149,36 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     in_support.assign(static_cast<size_t>(nv), false);
     for (int v : support) in_support[static_cast<size_t>(v)] = true;
   }
-  // Stiff phase: the smoothing length anneals (one level per `iterations_per_level` iterations)
-  // while the correspondence distance stays wide (large motions must find their surface first);
-  // then the distance tightens.
+  // Stiff phase: the smoothing length anneals, up to `iterations_per_level` iterations per level
+  // (fewer once the field settles), while the correspondence distance stays wide (large motions
+  // must find their surface first); then the distance tightens.
+  std::vector<double> steps;  // smoothing length of every iteration
+  std::vector<int> level_end;  // per iteration: the first iteration of the next level
   const double anneal = std::clamp(o.smoothness_anneal, 0.1, 0.95);
-  const int per_level = std::max(1, o.iterations_per_level);
   int stiff_levels = 0;
-  while (p.initial_smoothness * std::pow(anneal, stiff_levels) > p.final_smoothness * 1.0001) ++stiff_levels;
-  const int stiff = stiff_levels * per_level;
-  const int max_iterations = o.max_iterations + stiff - stiff_levels;
+  for (;; ++stiff_levels) {
+    const double smooth = p.initial_smoothness * std::pow(anneal, stiff_levels);
+    if (smooth <= p.final_smoothness * 1.0001) break;
+    const int n = std::max(1, o.iterations_per_level);
+    for (int k = 0; k < n; ++k) steps.push_back(smooth);
+    level_end.resize(steps.size(), static_cast<int>(steps.size()));
+  }
+  const int stiff = static_cast<int>(steps.size());
+  // The final phase: what max_iterations leaves after one iteration per stiff level, at least
+  // min_iterations (a long stiff schedule must not leave the final smoothing a single step).
+  for (int k = 0; k < std::max(o.max_iterations - stiff_levels, o.min_iterations); ++k) steps.push_back(p.final_smoothness);
+  level_end.resize(steps.size(), static_cast<int>(steps.size()));
+  const int max_iterations = static_cast<int>(steps.size());
+  int done_iterations = 0;
+  std::vector<Eigen::VectorXd> aa_g, aa_f;  // Anderson history: steps G(D) and residuals G(D) - D
+  double aa_level = -1.0;
   for (int it = 0; it < max_iterations; ++it) {
     check_interrupt();
-    const int level = it / per_level;
-    const double smooth = std::max(p.final_smoothness, p.initial_smoothness * std::pow(anneal, level));
+    const double smooth = steps[static_cast<size_t>(it)];
     CorrespondenceOptions co = o.correspondences;
     if (smooth > p.final_smoothness * 1.0001) {
       co.point_to_point = std::max(co.point_to_point, o.stiff_point_to_point);
-      co.min_robust_scale_mm = std::max(co.min_robust_scale_mm, o.stiff_robust_scale_mm);
+      co.min_robust_scale_mm = std::max({co.min_robust_scale_mm, o.stiff_robust_scale_mm, o.stiff_robust_fraction * smooth});
     }
     co.max_distance_mm = it <= stiff ? p.initial_max_distance
                                      : std::max(o.final_max_distance_mm, p.initial_max_distance * std::pow(0.5, it - stiff));
@@ -202,33 +217,104 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     rep.seconds_solve += seconds_since(t_solve);
     rep.seconds_assemble += workspace.seconds_assemble - assemble0;
     rep.seconds_factorise += workspace.seconds_factorise - factorise0;
-    if (p.adaptive_support && o.local_support) {
+    const double change = D.rows() ? (Dn - D).rowwise().norm().maxCoeff() : 0.0;
+    // A level has settled when 95 % of the moving vertices moved less than level_convergence_mm
+    // (the largest change alone follows the noise of a few border vertices).
+    bool change_small_for_level = false;
+    if (it < stiff) {
+      std::vector<double> moved;
+      for (int v = 0; v < nv; ++v)
+        if (Dn.row(v).squaredNorm() > 0 || D.row(v).squaredNorm() > 0) moved.push_back((Dn.row(v) - D.row(v)).norm());
+      if (!moved.empty()) {
+        auto q = moved.begin() + static_cast<std::ptrdiff_t>(0.95 * static_cast<double>(moved.size() - 1));
+        std::nth_element(moved.begin(), q, moved.end());
+        change_small_for_level = *q < o.level_convergence_mm;
+      }
+    }
+    // Within a stiff level the support is held (so the level's factorisation can be reused); it
+    // grows after the level's last iteration, the first one, and every iteration after the stiff phase.
+    const bool may_grow = it == 0 || it >= stiff || it + 1 == level_end[static_cast<size_t>(it)] || change_small_for_level;
+    if (p.adaptive_support && o.local_support && may_grow) {
       // The support grows from where the field moves, with a margin of about twice the current
       // smoothing length (the field decays over it); it never shrinks within one fit.
       const double threshold = support.empty() ? o.support_threshold_mm : 2.0 * o.support_threshold_mm;
       std::vector<bool> moving(static_cast<size_t>(nv), false);
       for (int v = 0; v < nv; ++v) moving[static_cast<size_t>(v)] = Dn.row(v).norm() > threshold;
+      // ... and from where the scan still disagrees with the model by well over its noise (a
+      // motion the field has not taken up yet, e.g. while robust weights still discount it).
+      for (size_t j = 0; j < corr.size(); ++j) {
+        const double far = std::max(4.0 * corr[j].robust_sigma, 0.5);
+        for (int v = 0; v < nv; ++v)
+          if (corr[j].weight(v) > 0 && std::abs(corr[j].residual(v)) > far) moving[static_cast<size_t>(v)] = true;
+      }
       std::vector<bool> grown = dilate(moving, ctx.neutral.F, ctx.rings_for(2.0 * smooth, 2));
       if (!in_support.empty())
         for (int v = 0; v < nv; ++v) grown[static_cast<size_t>(v)] = grown[static_cast<size_t>(v)] || in_support[static_cast<size_t>(v)];
       in_support = grown;
       support = mask_to_ids(in_support);
-      if (static_cast<int>(support.size()) >= nv) {
+      if (static_cast<int>(support.size()) >= nv || support.empty()) {  // everywhere, or not yet known
         support.clear();
         in_support.clear();
       }
     }
-    const double change = D.rows() ? (Dn - D).rowwise().norm().maxCoeff() : 0.0;
-    D = Dn;
-    rep.iterations = it + 1;
+    rep.iterations = ++done_iterations;
+    if (it < stiff) rep.stiff_iterations = rep.iterations;
     rep.data_rms_mm = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
-    rep.regulariser = ctx.solver.regulariser(D, smooth, p.magnitude);
-    rep.cost_history.push_back(data_energy(ctx.solver, data, D) + rep.regulariser);
+    rep.regulariser = ctx.solver.regulariser(Dn, smooth, p.magnitude);
+    rep.cost_history.push_back(data_energy(ctx.solver, data, Dn) + rep.regulariser);
+    // Anderson acceleration of the stiff phase's fixed-point iteration D <- G(D) (one ICP step):
+    // sliding skin converges linearly and slowly; a combination of the last few steps that
+    // minimises the fixed-point residual extrapolates along it. Reset at every new level.
+    if (o.anderson_depth > 0 && it < stiff) {
+      if (aa_level != smooth) {
+        aa_g.clear();
+        aa_f.clear();
+        aa_level = smooth;
+      }
+      const Eigen::Map<const Eigen::VectorXd> g(Dn.data(), Dn.size());
+      const Eigen::Map<const Eigen::VectorXd> x(D.data(), D.size());
+      aa_g.push_back(g);
+      aa_f.push_back(g - x);
+      if (static_cast<int>(aa_g.size()) > o.anderson_depth + 1) {
+        aa_g.erase(aa_g.begin());
+        aa_f.erase(aa_f.begin());
+      }
+      const int m = static_cast<int>(aa_g.size()) - 1;
+      if (m > 0) {
+        Eigen::MatrixXd dF(g.size(), m), dG(g.size(), m);
+        for (int k = 0; k < m; ++k) {
+          dF.col(k) = aa_f[static_cast<size_t>(k + 1)] - aa_f[static_cast<size_t>(k)];
+          dG.col(k) = aa_g[static_cast<size_t>(k + 1)] - aa_g[static_cast<size_t>(k)];
+        }
+        Eigen::MatrixXd N = dF.transpose() * dF;
+        N.diagonal().array() += 1e-10 * std::max(N.trace(), 1e-30);
+        const Eigen::VectorXd gamma = N.ldlt().solve(dF.transpose() * aa_f.back());
+        if (gamma.allFinite() && gamma.cwiseAbs().maxCoeff() < o.anderson_max_coefficient) {
+          Eigen::VectorXd xa = g - dG * gamma;
+          RowMatrix3d Da = Eigen::Map<RowMatrix3d>(xa.data(), Dn.rows(), 3);
+          if (!in_support.empty())
+            for (int v = 0; v < nv; ++v)
+              if (!in_support[static_cast<size_t>(v)]) Da.row(v).setZero();
+          D = Da;
+        } else {
+          D = Dn;
+          aa_g.assign(1, g);
+          aa_f.assign(1, aa_f.back());
+        }
+      } else {
+        D = Dn;
+      }
+    } else {
+      D = Dn;
+    }
     if (it + 1 >= o.min_iterations && it >= stiff && smooth <= p.final_smoothness * 1.0001 && change < o.convergence_mm) {
       rep.stop = "converged";
       break;
     }
+    // A settled stiff level hands over to the next one.
+    if (change_small_for_level) it = level_end[static_cast<size_t>(it)] - 1;
   }
+  rep.factorisations = workspace.solves_factorised;
   return rep;
 }
 
@@ -340,9 +426,9 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::vector<std::unique_ptr<MeshSurface>> surfaces(nc);
   parallel_for(static_cast<int>(nc), o.threads, [&](int c) { surfaces[static_cast<size_t>(c)] = Context::aligned_surface(captures[static_cast<size_t>(c)]); });
   Mesh neutral = neutral_fit;
+  const MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
   if (o.refine_neutral && nc > 0) {
-    const MeshSurface ns(neutral_scan.mesh.V, neutral_scan.mesh.F);
-    neutral = refine_neutral(neutral_fit, ns, captures, surfaces, o, result.neutral_history_mm);
+    neutral = refine_neutral(neutral_fit, neutral_surface, captures, surfaces, o, result.neutral_history_mm);
     if (progress) progress("[neutral] refined with every capture where it did not move");
   }
   rig.neutral = neutral;

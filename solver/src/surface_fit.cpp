@@ -194,9 +194,8 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   return solve(data, smoothness_length_mm, magnitude, ws, {});
 }
 
-RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                               Workspace& ws, const std::vector<int>& support) const {
-  const auto t_start = std::chrono::steady_clock::now();
+void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                           const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b) const {
   const int nv = num_vertices();
   const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
   // Local index of each vertex in the unknowns (-1: held at zero).
@@ -236,7 +235,6 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   for (int i = 0; i < nv; ++i) diag(i) += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i);
   // Assemble lambda K + kappa S + diag (+ the scan-to-model couplings) over the unknowns.
   const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
-  SparseMatrix A;
   if (!restricted) {
     A = pattern_;
     const double* kv = K_.valuePtr();
@@ -278,27 +276,79 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
         }
       }
   }
+  b.resize(nu, 3);
+  for (int i = 0; i < nv; ++i)
+    if (local[static_cast<size_t>(i)] >= 0) b.row(local[static_cast<size_t>(i)]) = rhs.row(i);
+}
+
+RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                               Workspace& ws, const std::vector<int>& support) const {
+  const auto t_start = std::chrono::steady_clock::now();
+  const int nv = num_vertices();
+  const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
+  SparseMatrix A;
+  Eigen::MatrixXd b;
+  assemble(data, smoothness_length_mm, magnitude, restricted ? support : std::vector<int>{}, A, b);
   const auto t_assembled = std::chrono::steady_clock::now();
   ws.seconds_assemble += std::chrono::duration<double>(t_assembled - t_start).count();
   if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();
   auto& llt = ws.factor->llt;
   const std::vector<int> key = restricted ? support : std::vector<int>{};
-  if (!ws.analysed || ws.support != key) {
-    llt.analyzePattern(A);
-    ws.analysed = true;
-    ws.support = key;
+  Eigen::MatrixXd x;
+  bool solved = false;
+  // Between ICP iterations of one smoothing level only the data weights change: the last
+  // factorisation preconditions conjugate gradients from the last solution, which usually
+  // converge in a few back-substitutions; otherwise (or when they do not) factorise afresh.
+  if (ws.reuse_tolerance > 0 && ws.analysed && ws.support == key && ws.factored_smoothness == smoothness_length_mm &&
+      ws.last_solution.rows() == A.rows()) {
+    x = ws.last_solution;
+    Eigen::MatrixXd r = b - A * x;
+    const Eigen::ArrayXd bnorm = b.colwise().norm().transpose().array().max(1e-300);
+    Eigen::MatrixXd z = llt.solve(r);
+    Eigen::MatrixXd p = z;
+    Eigen::ArrayXd rz = (r.array() * z.array()).colwise().sum().transpose();
+    for (int k = 0; k < ws.reuse_max_iterations; ++k) {
+      if ((r.colwise().norm().transpose().array() / bnorm <= ws.reuse_tolerance).all()) {
+        solved = true;
+        break;
+      }
+      const Eigen::MatrixXd Ap = A * p;
+      const Eigen::ArrayXd pAp = (p.array() * Ap.array()).colwise().sum().transpose();
+      for (int c = 0; c < 3; ++c) {
+        if (!(pAp(c) > 0)) continue;
+        const double alpha = rz(c) / pAp(c);
+        x.col(c) += alpha * p.col(c);
+        r.col(c) -= alpha * Ap.col(c);
+      }
+      z = llt.solve(r);
+      const Eigen::ArrayXd rz_new = (r.array() * z.array()).colwise().sum().transpose();
+      for (int c = 0; c < 3; ++c) p.col(c) = z.col(c) + (rz(c) > 0 ? rz_new(c) / rz(c) : 0.0) * p.col(c);
+      rz = rz_new;
+    }
+    if (!solved) solved = (r.colwise().norm().transpose().array() / bnorm <= ws.reuse_tolerance).all();
+    if (solved) ++ws.solves_reused;
   }
-  llt.factorize(A);
-  if (llt.info() != Eigen::Success)
-    throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
-  Eigen::MatrixXd b(nu, 3);
-  for (int i = 0; i < nv; ++i)
-    if (local[static_cast<size_t>(i)] >= 0) b.row(local[static_cast<size_t>(i)]) = rhs.row(i);
-  const Eigen::MatrixXd x = llt.solve(b);
+  if (!solved) {
+    if (!ws.analysed || ws.support != key) {
+      llt.analyzePattern(A);
+      ws.analysed = true;
+      ws.support = key;
+    }
+    llt.factorize(A);
+    if (llt.info() != Eigen::Success)
+      throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
+    x = llt.solve(b);
+    ws.factored_smoothness = smoothness_length_mm;
+    ++ws.solves_factorised;
+  }
+  ws.last_solution = x;
   ws.seconds_factorise += std::chrono::duration<double>(std::chrono::steady_clock::now() - t_assembled).count();
   RowMatrix3d out = RowMatrix3d::Zero(nv, 3);
-  for (int i = 0; i < nv; ++i)
-    if (local[static_cast<size_t>(i)] >= 0) out.row(i) = x.row(local[static_cast<size_t>(i)]);
+  if (restricted) {
+    for (size_t j = 0; j < support.size(); ++j) out.row(support[j]) = x.row(static_cast<Eigen::Index>(j));
+  } else {
+    out = x;
+  }
   return out;
 }
 

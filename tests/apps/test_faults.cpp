@@ -381,11 +381,14 @@ TEST_F(Faults, ScanOfAnotherPersonIsFlaggedAndDroppedWithDropBad) {
   EXPECT_EQ(rig["identity_flags"].size(), 1u);
   // RMS over the vertices to the clean fit (scan noise 0.15 mm per axis). Measured 2026-12-14: the neutral
   // 0.070 mm with AU01_L dropped / 0.195 mm with it used, AU01_R 0.061 / 0.191, AU01_L (when dropped, fitted
-  // from AU01_L+AU01_R alone) 0.20 / 3.2 mm.
+  // from AU01_L+AU01_R alone) 0.20 / 3.2 mm; with session 4's stiff phase AU01_R 0.066 / 0.189, AU01_L 0.24 / 5.8.
   for (const std::string file : {"neutral.obj", "shapes/AU01_R.obj", "shapes/AU01_L.obj"}) {
     const double kept = target_rms_mm(clean_rig(), d + "/rig-drop", file), used = target_rms_mm(clean_rig(), d + "/rig", file);
     std::printf("%s: %.3f mm RMS from the clean fit with AU01_L dropped, %.3f mm with it used\n", file.c_str(), kept, used);
     EXPECT_LT(kept, file == "shapes/AU01_L.obj" ? 0.5 : 0.1) << file;
+    if (file != "shapes/AU01_L.obj") {
+      EXPECT_LT(kept, 0.75 * used) << file;
+    }
     if (file == "shapes/AU01_L.obj") {
       EXPECT_GT(used, 1.0) << "the other person's scan no longer harms AU01_L?";
     }

@@ -144,6 +144,11 @@ int main(int argc, char** argv) {
   ro.iterations_per_level = static_cast<int>(get("per_level", ro.iterations_per_level));
   ro.stiff_point_to_point = get("stiff_p2p", ro.stiff_point_to_point);
   ro.stiff_robust_scale_mm = get("stiff_robust", ro.stiff_robust_scale_mm);
+  ro.level_convergence_mm = get("level_conv", ro.level_convergence_mm);
+  ro.anderson_depth = static_cast<int>(get("aa", ro.anderson_depth));
+  ro.factor_reuse_tolerance = get("reuse_tol", ro.factor_reuse_tolerance);
+  ro.stiff_robust_fraction = get("robust_frac", ro.stiff_robust_fraction);
+  ro.anderson_max_coefficient = get("aa_max", ro.anderson_max_coefficient);
   ro.correspondences.point_to_point = get("rig_p2p", ro.correspondences.point_to_point);
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
@@ -199,7 +204,7 @@ int main(int argc, char** argv) {
   std::printf("mean shape delta err %.4f\n", sum / static_cast<double>(fr.rig.shapes.size()));
   {
     double tc = 0, ts = 0, tl = 0, ta = 0, tf = 0;
-    int iters = 0;
+    int iters = 0, nfact = 0;
     for (const auto* reps : {&fr.muscles, &fr.correctives})
       for (const auto& r : *reps) {
         tc += r.seconds_closest;
@@ -208,9 +213,10 @@ int main(int argc, char** argv) {
         ta += r.seconds_assemble;
         tf += r.seconds_factorise;
         iters += r.iterations;
+        nfact += r.factorisations;
       }
-    std::printf("field fits: %d iterations; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f "
-                "(assemble %.2f, factorise and back-substitute %.2f)\n", iters, tc, ts, tl, ta, tf);
+    std::printf("field fits: %d iterations, %d factorisations; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f "
+                "(assemble %.2f, factorise and back-substitute %.2f)\n", iters, nfact, tc, ts, tl, ta, tf);
   }
   for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
     const auto& c = fr.rig.correctives[k];

@@ -402,3 +402,114 @@ TEST(FieldSolver, MembraneFillsAHoleWithinItsRimWhereBendingOvershoots) {
   EXPECT_LT(overshoot(4.0), 0.05 * h) << "membrane fill should stay at the rim";
   EXPECT_THROW(solver::FieldSolver(grid.V, grid.F, -1.0), InvalidInputError);
 }
+
+// Between the ICP iterations of one smoothing level only the data change; the solve then runs
+// conjugate gradients preconditioned by the level's factorisation and must land on the solution a
+// fresh factorisation gives. A new smoothing length factorises again.
+TEST(FieldSolver, ReusedFactorisationSolvesTheChangedSystem) {
+  const Mesh grid = test::make_grid(40, 40, 2.0);
+  const solver::FieldSolver fs(grid.V, grid.F, 0.3);
+  const int nv = grid.num_vertices();
+  std::mt19937 rng(7);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  auto make = [&](double height) {
+    solver::Correspondences c;
+    c.target = grid.V;
+    c.weight = Eigen::VectorXd::Zero(nv);
+    c.residual = Eigen::VectorXd::Zero(nv);
+    const Eigen::Vector3d centre = grid.V.row(20 * 40 + 20).transpose();
+    for (int v = 0; v < nv; ++v) {
+      c.weight(v) = u(rng) < 0.2 ? 0.0 : u(rng);  // a fifth rejected, robust weights elsewhere
+      c.target.row(v) += test::bump(grid.V.row(v).transpose(), centre, 25.0, Eigen::Vector3d(1.0, -0.5, height)).transpose();
+    }
+    return c;
+  };
+  const solver::Correspondences c1 = make(2.0), c2 = make(2.6);
+  std::vector<solver::FieldData> d1(1), d2(1);
+  d1[0].base = d2[0].base = &grid.V;
+  d1[0].correspondences = &c1;
+  d2[0].correspondences = &c2;
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-4);
+  solver::FieldSolver::Workspace ws;
+  ws.reuse_tolerance = 1e-10;
+  ws.reuse_max_iterations = 60;
+  fs.solve(d1, 4.0, mu, ws);
+  const RowMatrix3d reused = fs.solve(d2, 4.0, mu, ws);
+  EXPECT_EQ(ws.solves_factorised, 1);
+  EXPECT_EQ(ws.solves_reused, 1);
+  const RowMatrix3d fresh = fs.solve(d2, 4.0, mu);
+  EXPECT_GT(fresh.cwiseAbs().maxCoeff(), 1.5);
+  EXPECT_LT((reused - fresh).cwiseAbs().maxCoeff(), 1e-6);
+  // Another smoothing length: a new factorisation, and again the fresh solution.
+  const RowMatrix3d other = fs.solve(d2, 2.0, mu, ws);
+  EXPECT_EQ(ws.solves_factorised, 2);
+  EXPECT_LT((other - fs.solve(d2, 2.0, mu)).cwiseAbs().maxCoeff(), 1e-9);
+  // Too few iterations for the tolerance: it falls back to a factorisation, not to a rough answer.
+  ws.reuse_max_iterations = 1;
+  ws.reuse_tolerance = 1e-14;
+  const RowMatrix3d back = fs.solve(d1, 2.0, mu, ws);
+  EXPECT_EQ(ws.solves_factorised, 3);
+  EXPECT_LT((back - fs.solve(d1, 2.0, mu)).cwiseAbs().maxCoeff(), 1e-9);
+}
+
+// Skin that slides along itself: a feature (a 'nose', 8 mm high) moves 5 mm sideways over a flat
+// face, a motion point-to-plane data cannot see except through the feature. The stiff phase
+// (point-to-point, a robust scale annealed with the smoothing, many accelerated iterations per
+// level) must carry it; the old schedule (one iteration per level, point-to-plane) left most of it out. After the stiff phase, at a fixed
+// smoothing length, the cost never rises from one outer iteration to the next.
+TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
+  const Eigen::Vector3d centre(60, 60, 0);
+  auto lift = [&](const Eigen::Vector3d& p) { return test::bump(p, centre, 15.0, Eigen::Vector3d(0, 0, 8.0)); };
+  auto slide = [&](const Eigen::Vector3d& p) { return test::bump(p, centre, 40.0, Eigen::Vector3d(5.0, 0, 0)); };
+  Mesh neutral = test::make_grid(61, 61, 2.0);  // 120 mm square
+  test::displace(neutral, lift);
+  Mesh truth = neutral;
+  test::displace(truth, slide);
+  // The scan: the slid surface sampled on its own, finer grid, with noise.
+  Mesh scan = test::make_grid(76, 76, 1.6);
+  test::displace(scan, [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector3d q = p + lift(p);
+    return Eigen::Vector3d(lift(p) + slide(q));
+  });
+  test::add_noise(scan, kNoise, 11);
+  Session s;
+  s.shapes = {{"AU09", "slide"}};
+  std::vector<solver::CaptureData> caps(1);
+  caps[0] = {"AU09", {{"AU09", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[0].scan.name = "AU09";
+  caps[0].scan.mesh = scan;
+  Scan neutral_scan;
+  neutral_scan.name = "neutral";
+  neutral_scan.mesh = neutral;
+  auto error = [&](const Rig& rig) {  // RMS vertex error of the delta within 25 mm of the feature
+    double s2 = 0;
+    int n = 0;
+    for (int v = 0; v < neutral.num_vertices(); ++v) {
+      if ((neutral.V.row(v).transpose() - centre).head<2>().norm() > 25) continue;
+      s2 += (rig.shapes[0].delta.row(v) - (truth.V.row(v) - neutral.V.row(v))).squaredNorm();
+      ++n;
+    }
+    return std::sqrt(s2 / n);
+  };
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  const solver::RigFitResult r = solver::fit_rig(neutral, neutral_scan, s, caps, o);
+  solver::RigFitOptions old = o;
+  old.initial_smoothness_mm = 6.0;
+  old.iterations_per_level = 1;
+  old.stiff_point_to_point = 0.1;
+  old.anderson_depth = 0;
+  old.factor_reuse_tolerance = 0;
+  old.stiff_robust_fraction = 0;
+  const solver::RigFitResult r_old = solver::fit_rig(neutral, neutral_scan, s, caps, old);
+  const double e = error(r.rig), e_old = error(r_old.rig);
+  std::printf("sliding feature: delta RMS error %.3f mm (old schedule %.3f mm) of a %.1f mm motion\n", e, e_old, 5.0);
+  // Measured 2026-12-14: 1.71 mm against 3.28 with the old schedule. Half of the slide is taken up;
+  // the rest is the limit of what the feature alone shows (see docs/fitting.md).
+  EXPECT_LT(e, 0.6 * e_old);
+  EXPECT_LT(e, 2.0);
+  const solver::FieldReport& rep = r.muscles[0];
+  ASSERT_GT(rep.iterations, rep.stiff_iterations + 2);
+  for (int k = rep.stiff_iterations + 1; k < static_cast<int>(rep.cost_history.size()); ++k)
+    EXPECT_LE(rep.cost_history[static_cast<size_t>(k)], rep.cost_history[static_cast<size_t>(k - 1)] * (1 + 1e-9)) << "iteration " << k;
+}

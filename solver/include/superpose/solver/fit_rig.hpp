@@ -45,11 +45,31 @@ struct RigFitOptions {
   int min_iterations = 4;
   double initial_max_distance_mm = 20.0; // correspondence distance anneals to the final value
   double final_max_distance_mm = 3.0;
-  double initial_smoothness_mm = 6.0;    // smoothing length anneals to the final value
+  // The stiff phase. Skin that slides (the upper lip and nose rising in AU09, 7-8 mm along
+  // the skin) is invisible to point-to-plane data on smooth skin; only its features (nostrils, the
+  // lip line) pull it along, and only while the field is stiff enough to move as a whole. That
+  // takes many ICP iterations per level, made affordable by Anderson acceleration and by reusing
+  // each level's factorisation. Measured on ict-dev (score.py, all captures mean / worst; novel):
+  //   one iteration per level from 6 mm, point-to-point 0.1 (the old defaults): 0.546 / 1.523; 0.616
+  //   from 20 mm, point-to-point 1, up to 5 per level:                          0.491 / 1.372; 0.522
+  //   ... with Anderson (5), up to 8 / 12 / 25 per level:   0.440 / 1.007; 0.455  0.418 / 1.001; 0.424
+  //                                                          0.398 / 1.011; 0.391
+  double initial_smoothness_mm = 20.0;   // smoothing length anneals to the final value
   double smoothness_anneal = 0.7;        // factor per level of the stiff phase
-  int iterations_per_level = 1;          // ICP iterations at each smoothing level of the stiff phase
-  double stiff_point_to_point = 0.1;     // point-to-point blend while the field is still stiff
+  int iterations_per_level = 20;         // most ICP iterations at each smoothing level of the stiff phase
+  // A stiff level ends early once 95 % of the field's vertices moved less than this in an
+  // iteration (settled fields move on at once).
+  double level_convergence_mm = 0.01;
+  double factor_reuse_tolerance = 1e-4;  // see FieldSolver::Workspace (0: factorise every solve)
+  int anderson_depth = 5;                // Anderson acceleration of the stiff phase (0: off)
+  double anderson_max_coefficient = 10.0;  // larger mixing coefficients: a plain step instead
+  double stiff_point_to_point = 1.0;     // point-to-point blend while the field is still stiff
   double stiff_robust_scale_mm = 0.0;    // least robust scale while stiff (large motions are not outliers)
+  // ... and at least this share of the smoothing length: while the field is stiff, residuals of
+  // millimetres are motion still to be taken up, not outliers (a sliding feature's flanks); the
+  // scale anneals with the smoothing. Measured on ict-dev (all captures mean / worst; novel):
+  // 0 -> 0.409 / 1.012; 0.405, 0.1 -> 0.391 / 1.090; 0.380, 0.2 -> 0.389 / 1.248; 0.356.
+  double stiff_robust_fraction = 0.1;
   // First-order (membrane) share of the muscle and corrective regulariser (see FieldSolver): holes
   // of a capture are filled within their rim's motion instead of continuing its slope. Measured on
   // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm.
@@ -94,6 +114,7 @@ struct FieldReport {
   double data_rms_mm = 0.0;           // weighted point-to-plane RMS at the end (over its captures)
   double regulariser = 0.0;
   std::vector<double> cost_history;   // data + regulariser after each outer iteration
+  int stiff_iterations = 0;           // how many of them were of the stiff phase (annealed smoothing)
   // Where the time went (seconds on the thread that fitted it): closest points model -> scan,
   // scan -> model (incl. updating the model's tree), the whole linear solve, and of that solve
   // the assembly of the normal equations and the factorisation with back-substitution.
@@ -102,6 +123,7 @@ struct FieldReport {
   double seconds_solve = 0.0;
   double seconds_assemble = 0.0;
   double seconds_factorise = 0.0;
+  int factorisations = 0;             // solves that factorised; the others reused a factorisation
 };
 
 struct CaptureResidual {

@@ -116,6 +116,14 @@ class FieldSolver {
     std::unique_ptr<Factor> factor;
     bool analysed = false;
     std::vector<int> support;  // the support the analysis was made for
+    // Factor reuse: with reuse_tolerance > 0, a solve with the same support and smoothing length
+    // as the last factorisation runs conjugate gradients preconditioned by it, from the last
+    // solution, up to reuse_max_iterations steps to that relative residual; else it factorises.
+    double reuse_tolerance = 0.0;
+    int reuse_max_iterations = 8;
+    double factored_smoothness = -1.0;
+    Eigen::MatrixXd last_solution;
+    int solves_reused = 0, solves_factorised = 0;
     // Where the solves through this workspace spent their time (seconds, accumulated): the
     // normal equations assembled, then the ordering (when the support changed), numeric
     // factorisation and the three back-substitutions.
@@ -134,6 +142,10 @@ class FieldSolver {
   double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
 
  private:
+  // The normal equations over the unknowns (the support's vertices, or all when it is empty).
+  void assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b) const;
+
   SparseMatrix K_;          // L^T M^-1 L, stored on the pattern below
   SparseMatrix S_;          // -L (cotangent stiffness), stored on the same pattern
   double membrane_ = 0.0;
