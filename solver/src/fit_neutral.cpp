@@ -45,6 +45,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   const size_t stages = std::min({o.smoothness_schedule_mm.size(), o.landmark_schedule.size(), o.max_distance_schedule_mm.size()});
   Correspondences corr;
   FieldSolver::Workspace workspace;
+  workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::unique_ptr<MeshSurface> model;
   res.stop = "schedule complete";
   for (size_t s = 0; s < stages; ++s) {

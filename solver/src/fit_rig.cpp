@@ -167,6 +167,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   // The final phase: what max_iterations leaves after one iteration per stiff level, at least
   // min_iterations (a long stiff schedule must not leave the final smoothing a single step).
   for (int k = 0; k < std::max(o.max_iterations - stiff_levels, o.min_iterations); ++k) steps.push_back(p.final_smoothness);
+  if (o.max_iterations <= 0) steps.clear();  // no field iterations at all (the neutral refinement alone)
   level_end.resize(steps.size(), static_cast<int>(steps.size()));
   const int max_iterations = static_cast<int>(steps.size());
   int done_iterations = 0;

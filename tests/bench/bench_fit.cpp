@@ -85,6 +85,8 @@ int main(int argc, char** argv) {
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
   no.scan_to_model = get("s2m", 1) != 0;
   no.membrane = get("neutral_membrane", no.membrane);
+  no.iterations_per_stage = static_cast<int>(get("neutral_iters", no.iterations_per_stage));
+  no.factor_reuse_tolerance = get("neutral_reuse", no.factor_reuse_tolerance);
   const auto nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, no);
   const double t_neutral = t.seconds();
   const Mesh gN = io::read_obj(ds + "/gt/neutral.obj");

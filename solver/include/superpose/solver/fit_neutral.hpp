@@ -19,7 +19,11 @@ struct NeutralFitOptions {
   std::vector<double> landmark_schedule = {1.0, 0.5, 0.25, 0.1, 0.0, 0.0, 0.0};
   // Correspondence rejection distance at each stage (mm).
   std::vector<double> max_distance_schedule_mm = {20.0, 10.0, 6.0, 4.0, 3.0, 3.0, 3.0};
-  int iterations_per_stage = 3;
+  // ICP iterations per stage (fewer when a stage converges). Measured (score.py neutral after the
+  // refinement; ict-dev / its copy with 0.30 mm noise): 3 -> 0.179 / 0.212 mm, 6 -> 0.174 / 0.200,
+  // 10 -> 0.167 / 0.201, 20 -> 0.174 on ict-dev. Within a stage the factorisation is reused.
+  int iterations_per_stage = 10;
+  double factor_reuse_tolerance = 1e-4;  // see FieldSolver::Workspace (0: factorise every solve)
   // First-order (membrane) share of the regulariser (see FieldSolver): the template's holes (skin no
   // scan sees: under the nose, inside the lips) are filled by a field bounded by the rim's
   // displacement. Measured on ict-dev (score.py neutral after refinement): 0 -> 0.231 mm,

@@ -9,11 +9,11 @@
 // supports for the scan-to-model pull; interference suggestions against the capture's own misfit.
 // 2026-12-14.3: rig.json records activation_flags and dropped_captures.
 // 2026-12-14.4: rig.json records identity_flags; --drop-bad also leaves out the captures they name.
-// 2026-12-14.6: membrane term in the neutral and field regularisers; one corrective sweep.
+// 2026-12-14.7: membrane term in the neutral and field regularisers; one corrective sweep.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.6";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.7";
 
 }  // namespace superpose::solver
