@@ -8,7 +8,6 @@
 #include "superpose/mesh/topology.hpp"
 
 #include <algorithm>
-#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -427,8 +426,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::vector<std::unique_ptr<MeshSurface>> surfaces(nc);
   parallel_for(static_cast<int>(nc), o.threads, [&](int c) { surfaces[static_cast<size_t>(c)] = Context::aligned_surface(captures[static_cast<size_t>(c)]); });
   Mesh neutral = neutral_fit;
-  const MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
   if (o.refine_neutral && nc > 0) {
+    const MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
     neutral = refine_neutral(neutral_fit, neutral_surface, captures, surfaces, o, result.neutral_history_mm);
     if (progress) progress("[neutral] refined with every capture where it did not move");
   }

@@ -9,7 +9,11 @@
 // supports for the scan-to-model pull; interference suggestions against the capture's own misfit.
 // 2026-12-14.3: rig.json records activation_flags and dropped_captures.
 // 2026-12-14.4: rig.json records identity_flags; --drop-bad also leaves out the captures they name.
-// 2026-12-14.7: membrane term in the neutral and field regularisers; one corrective sweep.
+// 2026-12-14.5: membrane term in the neutral and field regularisers; one corrective sweep.
+// 2026-12-14.6: the muscle/corrective stiff phase for sliding skin (from 20 mm, point-to-point, a
+// robust scale annealed with the smoothing, up to 20 Anderson-accelerated iterations per level,
+// factorisations reused); supports grow from the residuals too and are never empty.
+// 2026-12-14.7: the neutral fit runs up to 10 ICP iterations per stage (was 3).
 #pragma once
 
 namespace superpose::solver {
