@@ -179,10 +179,25 @@ void MeshSurface::refit(int id) {
   m.hi = a.hi.cwiseMax(b.hi);
 }
 
-SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance) const {
+SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, int hint_face) const {
   SurfaceHit best;
   if (nodes_.empty()) return best;
   double best_d = max_distance > 0 ? max_distance * max_distance : std::numeric_limits<double>::infinity();
+  if (hint_face >= 0 && hint_face < F_.rows()) {
+    // The hint only tightens the bound. Boxes at exactly the bound are still visited and ties go
+    // to the lower face index, so the result is the one the search without a hint finds.
+    Eigen::Vector3d bc;
+    const Eigen::Vector3d q =
+        closest_point_on_triangle(p, V_.row(F_(hint_face, 0)), V_.row(F_(hint_face, 1)), V_.row(F_(hint_face, 2)), &bc);
+    const double d = (p - q).squaredNorm();
+    if (d < best_d) {
+      best_d = d;
+      best.face = hint_face;
+      best.point = q;
+      best.barycentric = bc;
+      best.squared_distance = d;
+    }
+  }
   int stack[128];
   int top = 0;
   stack[top++] = 0;

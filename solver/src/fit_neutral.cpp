@@ -47,6 +47,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   FieldSolver::Workspace workspace;
   workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::unique_ptr<MeshSurface> model;
+  std::vector<int> scan_hints, model_hints;  // last iteration's faces: they bound the next search
   res.stop = "schedule complete";
   for (size_t s = 0; s < stages; ++s) {
     CorrespondenceOptions co = o.correspondences;
@@ -55,14 +56,14 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
     for (int it = 0; it < o.iterations_per_stage; ++it) {
       check_interrupt();
       const RowMatrix3d X = X0 + D;
-      corr = find_correspondences(X, vertex_normals(X, template_mesh.F), surface, {}, co, o.threads);
+      corr = find_correspondences(X, vertex_normals(X, template_mesh.F), surface, {}, co, o.threads, &scan_hints);
       if (corr.num_valid < 10) throw SolverError("neutral fit: the template found no scan surface within " +
                                                  std::to_string(co.max_distance_mm) + " mm (are the landmarks right?)");
       ScanToModel s2m;
       if (o.scan_to_model) {
         if (!model) model = std::make_unique<MeshSurface>(X, template_mesh.F);
         else model->update_positions(X);
-        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, scan_usable, co, o.threads);
+        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, scan_usable, co, o.threads, &model_hints);
       }
       std::vector<FieldData> data(1);
       data[0].base = &X0;

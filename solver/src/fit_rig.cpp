@@ -138,6 +138,8 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   rep.stop = "max_iterations";
   std::vector<Correspondences> corr(p.captures.size());
   std::vector<ScanToModel> s2m(p.captures.size());
+  // The faces each search landed on last iteration: they bound the next search.
+  std::vector<std::vector<int>> scan_hints(p.captures.size()), model_hints(p.captures.size());
   FieldSolver::Workspace workspace;
   workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
@@ -187,7 +189,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     for (size_t j = 0; j < p.captures.size(); ++j) {
       const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
       auto t0 = std::chrono::steady_clock::now();
-      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], in_support, co, threads);
+      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], in_support, co, threads, &scan_hints[j]);
       rep.seconds_closest += seconds_since(t0);
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
@@ -204,7 +206,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           usable.resize(sp.nearest_vertex.size());
           for (size_t q = 0; q < usable.size(); ++q) usable[q] = in_support[static_cast<size_t>(sp.nearest_vertex[q])];
         }
-        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads);
+        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j]);
         data[j].scan_to_model = &s2m[j];
         rep.seconds_scan_to_model += seconds_since(t0);
       }

@@ -168,6 +168,7 @@ int main(int argc, char** argv) {
   ro.field_membrane = get("field_membrane", ro.field_membrane);
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
+  ro.overlap_scale_mm = get("overlap_mm", ro.overlap_scale_mm);
   if (stage == "muscles") ro.corrective_sweeps = 0;
   if (stage == "refine") ro.max_iterations = 0;
   Session s2 = d.session;

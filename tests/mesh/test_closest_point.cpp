@@ -68,6 +68,38 @@ TEST(ClosestPoint, MeshQueryEqualsBruteForceOverAllFaces) {
   }
 }
 
+TEST(ClosestPoint, AHintFaceNeverChangesTheAnswer) {
+  // Hints that are right, near, far, out of range or beyond the search radius: the face, point and
+  // distance are exactly those of the search without a hint (ties included: a flat grid has many).
+  Mesh m = test::make_head(20, 36, 3, 0.3);
+  test::add_noise(m, 0.5, 4);
+  const MeshSurface surf(m.V, m.F);
+  const Mesh g = test::make_grid(8, 8, 1.0);
+  const MeshSurface flat(g.V, g.F);
+  std::mt19937 rng(31);
+  std::uniform_real_distribution<double> u(-130, 130), ug(-1, 8);
+  std::uniform_int_distribution<int> face(-3, static_cast<int>(m.num_faces()) + 3);
+  int helped = 0;
+  for (int t = 0; t < 400; ++t) {
+    const bool on_grid = t % 4 == 3;
+    const MeshSurface& s = on_grid ? flat : surf;
+    const Eigen::Vector3d p = on_grid ? Eigen::Vector3d(std::round(ug(rng)), std::round(ug(rng)), 0.5) : Eigen::Vector3d(u(rng), u(rng), u(rng));
+    const double radius = t % 3 == 0 ? 40.0 : -1.0;
+    const SurfaceHit plain = s.closest(p, radius);
+    const int right = plain.face;
+    for (int hint : {right, right + 1, face(rng), -1, 1 << 30}) {
+      const SurfaceHit h = s.closest(p, radius, hint);
+      ASSERT_EQ(h.face, plain.face) << "query " << t << " hint " << hint;
+      if (!plain.valid()) continue;
+      EXPECT_EQ(h.squared_distance, plain.squared_distance);
+      EXPECT_EQ((h.point - plain.point).norm(), 0.0);
+      EXPECT_EQ((h.barycentric - plain.barycentric).norm(), 0.0);
+      helped += hint == right;
+    }
+  }
+  EXPECT_GT(helped, 100);  // the exact-hint case was exercised, not skipped by the radius
+}
+
 TEST(ClosestPoint, BorderFacesAreReported) {
   const Mesh g = test::make_grid(6, 6, 1.0);
   const MeshSurface surf(g.V, g.F);

@@ -144,6 +144,132 @@ TEST(FitRig, RecoversMusclesAndTheirCorrectiveUnderEachRule) {
   }
 }
 
+// Two pairs and a triple with known correctives, captured at partial weights so that the rules
+// give different activations: under each rule the truth is generated with that rule's own plan.
+// The rig evaluated under its rule reproduces the captures and combinations no capture has within
+// a tolerance tied to the noise, the correctives remove most of the pure sum's miss, and each
+// corrective peaks where the truth does, with its sign and about its size.
+TEST(FitRig, RecoversPairAndTripleCorrectivesUnderEachRule) {
+  const World w = make_world();
+  const Eigen::Vector3d cC = test::head_surface_point(1.5, 1.4);  // overlaps A and B
+  auto delta_c = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, cC, 35.0, 2.0 * cC.normalized()); };
+  const Eigen::Vector3d mBC = 0.5 * (kCentreB + cC), mABC = (kCentreA + kCentreB + cC) / 3.0;
+  auto corrective_bc = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, mBC, 18.0, 1.8 * mBC.normalized()); };
+  auto corrective_abc = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, mABC, 16.0, -1.6 * mABC.normalized()); };
+  const std::vector<std::function<Eigen::Vector3d(const Eigen::Vector3d&)>> muscles = {delta_a, delta_b, delta_c};
+  const std::vector<std::function<Eigen::Vector3d(const Eigen::Vector3d&)>> corrs = {corrective_ab, corrective_bc, corrective_abc};
+  const std::vector<std::vector<int>> members = {{0, 1}, {1, 2}, {0, 1, 2}};
+  const std::vector<std::string> names = {"AU01_L", "AU02_L", "AU04_L"};
+  // Weights per capture: the singles, the pairs (one at partial weight), the triple at partial weights.
+  const std::vector<std::vector<double>> weights = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0}, {0, 0.7, 1}, {1, 0.8, 0.9}};
+  for (Rule rule : {Rule::product, Rule::hierarchical, Rule::min}) {
+    const ActivationPlan plan = make_activation_plan(rule, 3, members);
+    Session s;
+    s.rule = rule;
+    s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
+    s.correctives = {{"AU01_L", "AU02_L"}, {"AU02_L", "AU04_L"}, {"AU01_L", "AU02_L", "AU04_L"}};
+    auto truth_delta = [&](const Eigen::VectorXd& wv, const Eigen::Vector3d& q) {
+      const Eigen::VectorXd act = plan.activations(wv);
+      Eigen::Vector3d d = Eigen::Vector3d::Zero();
+      for (int k = 0; k < 3; ++k) d += wv(k) * muscles[static_cast<size_t>(k)](q);
+      for (int k = 0; k < 3; ++k) d += act(k) * corrs[static_cast<size_t>(k)](q);
+      return d;
+    };
+    std::vector<solver::CaptureData> caps;
+    for (size_t c = 0; c < weights.size(); ++c) {
+      const Eigen::VectorXd wv = Eigen::Map<const Eigen::VectorXd>(weights[c].data(), 3);
+      solver::CaptureData cd;
+      std::string name;
+      for (int k = 0; k < 3; ++k)
+        if (wv(k) > 0) {
+          cd.activations[names[static_cast<size_t>(k)]] = wv(k);
+          name += (name.empty() ? "" : "+") + names[static_cast<size_t>(k)];
+        }
+      cd.name = name;
+      cd.pose = RigidTransform::identity();
+      cd.use = true;
+      cd.scan.mesh = scan_of([&](const Eigen::Vector3d& q) { return truth_delta(wv, q); }, static_cast<unsigned>(20 + c), false);
+      cd.scan.name = name;
+      cd.scan.markers = w.neutral.markers;
+      caps.push_back(cd);
+    }
+    solver::RigFitOptions o;
+    o.refine_combination_poses = false;
+    const solver::RigFitResult r = solver::fit_rig(w.true_neutral, w.neutral, s, caps, o);
+    ASSERT_EQ(r.rig.correctives.size(), 3u);
+    // Each fitted corrective against the truth at the template's vertices, away from the
+    // template's open border (see docs/fitting.md on border artefacts).
+    const std::vector<bool> rim = dilate(boundary_vertices(w.true_neutral.num_vertices(), w.true_neutral.F), w.true_neutral.F, 4);
+    const RowMatrix3d normals = vertex_normals(w.true_neutral.V, w.true_neutral.F);
+    // The rig under its rule reproduces the captures and combinations no capture has, within the
+    // noise, and the correctives remove most of what the pure sum misses.
+    const ActivationPlan rig_plan = r.rig.plan();
+    for (const std::vector<double>& wt : std::vector<std::vector<double>>{{1, 1, 0}, {0, 0.7, 1}, {1, 0.8, 0.9}, {0.5, 1, 0.6}, {0.9, 0.4, 1}}) {
+      const Eigen::VectorXd wv = Eigen::Map<const Eigen::VectorXd>(wt.data(), 3);
+      Mesh truth = w.true_neutral;
+      test::displace(truth, [&](const Eigen::Vector3d& p) { return truth_delta(wv, p - identity_field(p)); });
+      const MeshSurface ts(truth.V, truth.F);
+      std::vector<bool> moves(static_cast<size_t>(truth.num_vertices()));  // where the expression moves the skin
+      for (int v = 0; v < truth.num_vertices(); ++v) moves[static_cast<size_t>(v)] = (truth.V.row(v) - w.true_neutral.V.row(v)).norm() > 0.1;
+      auto rms_off_rim = [&](const RowMatrix3d& X) {
+        double e2 = 0;
+        int n = 0;
+        for (int v = 0; v < X.rows(); ++v)
+          if (!rim[static_cast<size_t>(v)] && moves[static_cast<size_t>(v)]) {
+            e2 += ts.closest(X.row(v).transpose()).squared_distance;
+            ++n;
+          }
+        return std::sqrt(e2 / n);
+      };
+      const double with = rms_off_rim(evaluate(r.rig, rig_plan, wv));
+      const double pure = rms_off_rim(evaluate(r.rig, rig_plan, wv, {false}));
+      std::printf("rule %s weights %.1f %.1f %.1f: surface error %.4f mm, pure sum %.4f\n", to_string(rule).c_str(), wv(0), wv(1), wv(2), with, pure);
+      // Where the skin moves (the template's open border aside): within 4 noise sigmas (the triple,
+      // fitted at activations 0.56-0.72, measures 0.18 mm; the directly captured pair 0.085), and
+      // the correctives take out at least a quarter of the pure sum's miss (measured: 34-78 %).
+      EXPECT_LT(with, 4.0 * kNoise) << to_string(rule);
+      EXPECT_LT(with, 0.75 * pure) << to_string(rule);
+    }
+    for (size_t k = 0; k < 3; ++k) {
+      const int ci = r.rig.corrective_index([&] {
+        std::vector<std::string> m;
+        for (int i : members[k]) m.push_back(names[static_cast<size_t>(i)]);
+        return m;
+      }());
+      ASSERT_GE(ci, 0);
+      const RowMatrix3d& C = r.rig.correctives[static_cast<size_t>(ci)].delta;
+      double e2 = 0, t2 = 0, far = 0, peak_t = 0, peak_f = 0, en2 = 0;
+      int n = 0;
+      for (int v = 0; v < C.rows(); ++v) {
+        if (rim[static_cast<size_t>(v)]) continue;
+        const Eigen::Vector3d p = w.true_neutral.V.row(v).transpose();
+        const Eigen::Vector3d t = corrs[k](p - identity_field(p));
+        const Eigen::Vector3d nv = normals.row(v).transpose();
+        if (t.norm() > peak_t) {
+          peak_t = t.norm();
+          peak_f = C.row(v).dot(t.normalized());
+        }
+        if (t.norm() < 0.05) {
+          far = std::max(far, C.row(v).norm());
+          continue;
+        }
+        e2 += (C.row(v).transpose() - t).squaredNorm();
+        en2 += std::pow(nv.dot(C.row(v).transpose() - t), 2);
+        t2 += t.squaredNorm();
+        ++n;
+      }
+      const double err = std::sqrt(e2 / n), mag = std::sqrt(t2 / n), errn = std::sqrt(en2 / n);
+      std::printf("rule %s corrective %s: delta error %.4f mm RMS where it lives (normal part %.4f; truth %.4f), peak %.3f of %.3f, elsewhere at most %.3f\n", to_string(rule).c_str(),
+                  r.rig.correctives[static_cast<size_t>(ci)].name().c_str(), err, errn, mag, peak_f, peak_t, far);
+      // Printed, not asserted: per vertex, a corrective is only as good as its members' deltas,
+      // whose motion along the skin the scans do not show (0.3 mm here; see docs/fitting.md). What
+      // is asserted of the deltas is their sign and size where they peak.
+      EXPECT_GT(peak_f, 0.6 * peak_t) << to_string(rule) << " " << k;
+      EXPECT_LT(peak_f, 1.6 * peak_t) << to_string(rule) << " " << k;
+    }
+  }
+}
+
 TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
   const World w = make_world();
   const Eigen::Vector3d cC = test::head_surface_point(0.5, 4.5);

@@ -7,7 +7,7 @@ For every capture it splits the face region's vertices by what the scans saw of 
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
 scan, or seen by no scan at all ("never": occluded from the scanner in every capture). For each
 class it prints the rig's point-to-surface error against gt/surfaces (score.py's distance, from the
-rig's vertices). For the neutral it also prints the floor of a smoothness prior: the ground truth
+rig's vertices, and for captures also from the truth's vertices to the rig). For the neutral it also prints the floor of a smoothness prior: the ground truth
 kept where some scan sees it and filled by the bi-Laplacian of the displacement from the
 similarity-aligned template elsewhere; no fitter that fills unseen skin from a smoothness prior
 does better there.
@@ -134,12 +134,15 @@ def main():
         if want and s["name"] not in want:
             continue
         g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
-        d = score.point_to_surface(evaluate(s["activations"]), incident, g, F)
+        V = evaluate(s["activations"])
         c = seen[s["name"]]
         hole = region & ~c & ~never
-        print("%-40s %7.3f %7.3f %7.3f %7.3f   %.2f / %.2f" % (s["name"], rms(d[region]), rms(d[region & c]), rms(d[hole]),
-                                                         rms(d[region & never]), hole.sum() / region.sum(),
-                                                         (region & never).sum() / region.sum()))
+        # score.py's distance is symmetric: from the rig's samples to the truth and back. The second
+        # direction finds truth that the rig does not cover (a feature that slid away from it).
+        for label, d in (("", score.point_to_surface(V, incident, g, F)), ("  truth->rig", score.point_to_surface(g, incident, V, F))):
+            print("%-40s %7.3f %7.3f %7.3f %7.3f   %.2f / %.2f" % (s["name"] + label if not label else label, rms(d[region]),
+                                                             rms(d[region & c]), rms(d[hole]), rms(d[region & never]),
+                                                             hole.sum() / region.sum(), (region & never).sum() / region.sum()))
 
 
 if __name__ == "__main__":

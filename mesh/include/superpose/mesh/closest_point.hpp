@@ -34,8 +34,10 @@ class MeshSurface {
   void update_positions(const RowMatrix3d& V);
 
   // Closest point on the mesh to p; when max_distance > 0, faces farther than it are skipped and
-  // an invalid hit is returned if none is within it.
-  SurfaceHit closest(const Eigen::Vector3d& p, double max_distance = -1.0) const;
+  // an invalid hit is returned if none is within it. `hint_face` (optional, e.g. the face this
+  // query landed on last time) is tested first and bounds the search: the answer is the same as
+  // without it, only found sooner when the hint is close.
+  SurfaceHit closest(const Eigen::Vector3d& p, double max_distance = -1.0, int hint_face = -1) const;
 
   // Closest points for every row of Q in parallel (threads: 0 = all hardware threads).
   std::vector<SurfaceHit> closest_all(const RowMatrix3d& Q, double max_distance = -1.0, int threads = 0) const;

@@ -42,8 +42,12 @@ struct Correspondences {
 
 // Closest points on `scan` for the model positions X (with vertex normals NX); only vertices with
 // active[i] are considered (empty: all). Parallel over vertices, deterministic.
+// `face_hints` (optional, in/out, one per vertex, -1: none): the scan face each vertex found last
+// time, which bounds the next search (an ICP loop moves the model a little per iteration). The
+// result does not depend on the hints, only the time does.
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
-                                     const std::vector<bool>& active, const CorrespondenceOptions& options, int threads = 0);
+                                     const std::vector<bool>& active, const CorrespondenceOptions& options, int threads = 0,
+                                     std::vector<int>* face_hints = nullptr);
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
@@ -64,10 +68,11 @@ struct ScanToModel {
 ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const RowMatrix3d& scan_points,
                                const RowMatrix3d& scan_normals, const Eigen::VectorXd& scan_areas,
                                const std::vector<bool>& usable, const CorrespondenceOptions& options, int threads = 0);
-// The same against a prepared model surface (positions already updated to the model's).
+// The same against a prepared model surface (positions already updated to the model's), with
+// optional per-scan-point model face hints as in find_correspondences.
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
                                const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
-                               const CorrespondenceOptions& options, int threads = 0);
+                               const CorrespondenceOptions& options, int threads = 0, std::vector<int>* face_hints = nullptr);
 
 // A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
 struct PointConstraint {
