@@ -500,9 +500,19 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     else if (!containing[static_cast<size_t>(k)].empty()) coupled.push_back(k);
     else result.muscles[static_cast<size_t>(k)] = {rig.shapes[static_cast<size_t>(k)].name, {}, 0, "no capture", 0, 0, {}};
   }
+  // Largest motions first (least static skin in their captures): they need the most iterations,
+  // and started last they would leave the other threads idle at the end. Each muscle's fit is
+  // independent of the order, so the rig is the same.
+  std::vector<int> schedule = independent;
+  auto motion = [&](int k) {
+    double m = 0;
+    for (size_t c : single[static_cast<size_t>(k)]) m = std::max(m, 1.0 - captures[c].static_fraction);
+    return m;
+  };
+  std::stable_sort(schedule.begin(), schedule.end(), [&](int a, int b) { return motion(a) > motion(b); });
   std::atomic<int> done{0};
-  parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
-    const int k = independent[static_cast<size_t>(j)];
+  parallel_for(static_cast<int>(schedule.size()), o.threads, [&](int j) {
+    const int k = schedule[static_cast<size_t>(j)];
     const FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, true);
     solve_muscle(k, p, true, 1);
     ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " + p.name +
