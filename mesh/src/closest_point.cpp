@@ -1,5 +1,7 @@
 #include "superpose/mesh/closest_point.hpp"
 
+#include <atomic>
+
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/topology.hpp"
@@ -150,6 +152,12 @@ int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& c
 }
 
 void MeshSurface::update_positions(const RowMatrix3d& V) {
+  if (V.rows() != V_.rows()) {  // not the same surface any more
+    id_ = SurfaceId();
+    motion_ = 0.0;
+  } else if (V.rows() > 0) {
+    motion_ += std::sqrt((V - V_).rowwise().squaredNorm().maxCoeff());
+  }
   V_ = V;
   face_normals_ = face_normals(V_, F_);
   vertex_normals_ = superpose::vertex_normals(V_, F_);
@@ -179,44 +187,55 @@ void MeshSurface::refit(int id) {
   m.hi = a.hi.cwiseMax(b.hi);
 }
 
-SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, int hint_face) const {
-  SurfaceHit best;
-  if (nodes_.empty()) return best;
-  double best_d = max_distance > 0 ? max_distance * max_distance : std::numeric_limits<double>::infinity();
-  if (hint_face >= 0 && hint_face < F_.rows()) {
-    // The hint only tightens the bound. Boxes at exactly the bound are still visited and ties go
-    // to the lower face index, so the result is the one the search without a hint finds.
-    Eigen::Vector3d bc;
-    const Eigen::Vector3d q =
-        closest_point_on_triangle(p, V_.row(F_(hint_face, 0)), V_.row(F_(hint_face, 1)), V_.row(F_(hint_face, 2)), &bc);
-    const double d = (p - q).squaredNorm();
-    if (d < best_d) {
-      best_d = d;
-      best.face = hint_face;
-      best.point = q;
-      best.barycentric = bc;
-      best.squared_distance = d;
-    }
+// Tests face f: it becomes `best` when strictly closer than best_d, or as close with a lower index.
+double MeshSurface::try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d) const {
+  Eigen::Vector3d bc;
+  const Eigen::Vector3d q = closest_point_on_triangle(p, V_.row(F_(f, 0)), V_.row(F_(f, 1)), V_.row(F_(f, 2)), &bc);
+  const double d = (p - q).squaredNorm();
+  if (d < best_d || (d == best_d && best.face >= 0 && f < best.face)) {
+    best_d = d;
+    best.face = f;
+    best.point = q;
+    best.barycentric = bc;
+    best.squared_distance = d;
   }
+  return d;
+}
+
+SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, int hint_face) const {
+  const double max2 = max_distance > 0 ? max_distance * max_distance : std::numeric_limits<double>::infinity();
+  return search(p, max2, hint_face, -1.0, nullptr);
+}
+
+// The tree search. The hint only tightens the bound: boxes at exactly the bound are still visited
+// and ties go to the lower face index, so the result is the one the search without a hint finds.
+// With slack >= 0 and `near`, it also collects every face within the current best distance plus
+// the slack (the bound only shrinks, so nothing within the final one is pruned).
+SurfaceHit MeshSurface::search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near) const {
+  SurfaceHit best;
+  double best_d = max2;
+  auto test = [&](int f) { return try_face(p, f, best, best_d); };
+  const bool collect = near != nullptr && slack >= 0;
+  auto bound = [&]() {
+    if (!collect || !std::isfinite(best_d)) return best_d;
+    const double r = std::sqrt(best_d) + slack;
+    return r * r;
+  };
+  if (hint >= 0 && hint < F_.rows()) test(hint);
+  double reach = bound();
+  if (nodes_.empty()) return best;
   int stack[128];
   int top = 0;
   stack[top++] = 0;
   while (top > 0) {
     const Node& n = nodes_[static_cast<size_t>(stack[--top])];
-    if (box_squared_distance(p, n.lo, n.hi) > best_d) continue;
+    if (box_squared_distance(p, n.lo, n.hi) > reach) continue;
     if (n.left < 0) {
       for (int i = n.begin; i < n.end; ++i) {
         const int f = order_[static_cast<size_t>(i)];
-        Eigen::Vector3d bc;
-        const Eigen::Vector3d q = closest_point_on_triangle(p, V_.row(F_(f, 0)), V_.row(F_(f, 1)), V_.row(F_(f, 2)), &bc);
-        const double d = (p - q).squaredNorm();
-        if (d < best_d || (d == best_d && best.face >= 0 && f < best.face)) {
-          best_d = d;
-          best.face = f;
-          best.point = q;
-          best.barycentric = bc;
-          best.squared_distance = d;
-        }
+        const double d = test(f);
+        reach = bound();
+        if (collect && d <= reach) near->add(f, d, reach);
       }
       continue;
     }
@@ -225,11 +244,102 @@ SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, i
     const Node& b = nodes_[static_cast<size_t>(n.right)];
     const double da = box_squared_distance(p, a.lo, a.hi), db = box_squared_distance(p, b.lo, b.hi);
     if (da <= db) {
-      if (db <= best_d) stack[top++] = n.right;
-      if (da <= best_d) stack[top++] = n.left;
+      if (db <= reach) stack[top++] = n.right;
+      if (da <= reach) stack[top++] = n.left;
     } else {
-      if (da <= best_d) stack[top++] = n.left;
-      if (db <= best_d) stack[top++] = n.right;
+      if (da <= reach) stack[top++] = n.left;
+      if (db <= reach) stack[top++] = n.right;
+    }
+  }
+  if (collect) near->reach = reach;
+  return best;
+}
+
+void MeshSurface::NearFaces::add(int f, double d, double reach_now) {
+  if (overflow) return;
+  if (count == kCollect) {  // drop the faces the shrunk reach has left behind
+    int w = 0;
+    for (int k = 0; k < count; ++k)
+      if (dist[k] <= reach_now) {
+        face[w] = face[k];
+        dist[w++] = dist[k];
+      }
+    count = w;
+  }
+  if (count == kCollect) {
+    overflow = true;
+    return;
+  }
+  face[count] = f;
+  dist[count++] = d;
+}
+
+SurfaceId::SurfaceId() {
+  static std::atomic<std::uint64_t> next{1};
+  value_ = next.fetch_add(1, std::memory_order_relaxed);
+}
+
+long long ClosestPointCache::hits() const {
+  long long n = 0;
+  for (const Entry& e : entries_) n += e.hits;
+  return n;
+}
+
+long long ClosestPointCache::misses() const {
+  long long n = 0;
+  for (const Entry& e : entries_) n += e.misses;
+  return n;
+}
+
+void ClosestPointCache::prepare(const MeshSurface& surface, size_t queries) {
+  if (surface_id_ != surface.id() || entries_.size() != queries) {
+    entries_.assign(queries, Entry());
+    surface_id_ = surface.id();
+  }
+}
+
+SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, ClosestPointCache& cache, size_t query) const {
+  ClosestPointCache::Entry& e = cache.entries_[query];
+  const double max2 = max_distance > 0 ? max_distance * max_distance : std::numeric_limits<double>::infinity();
+  if (e.radius >= 0) {
+    // Every face within `radius` of `centre` at the entry's time is listed. A face f with
+    // |p - f| <= d now was within d + |p - centre| + (motion since) of the centre then, so when
+    // that is at most the radius, the listed faces hold every face at least as close as the best
+    // listed one: the best listed face is the closest of all (ties to the lower index as below).
+    const double moved = (p - e.centre).norm() + (motion_ - e.motion);
+    if (moved < e.radius) {
+      SurfaceHit best;
+      double best_d = std::numeric_limits<double>::infinity();
+      for (int k = 0; k < e.count; ++k) try_face(p, e.faces[k], best, best_d);
+      if (best.face >= 0 && std::sqrt(best_d) + moved <= e.radius * (1.0 - 1e-12)) {
+        ++e.hits;
+        e.hint = best.face;
+        if (!(best_d < max2)) return SurfaceHit();  // nothing within max_distance
+        return best;
+      }
+    }
+  }
+  ++e.misses;
+  NearFaces near;
+  const SurfaceHit best = search(p, max2, e.hint, cache.slack_, &near);
+  // The entry: the faces within the final reach (the closest among them). No entry when they do
+  // not fit, or when nothing lies within max_distance.
+  e.radius = -1.0;
+  e.count = 0;
+  if (best.face >= 0) {
+    e.hint = best.face;
+    int count = 0;
+    bool fits = !near.overflow;
+    for (int k = 0; k < near.count && fits; ++k) {
+      if (near.dist[k] > near.reach) continue;
+      if (count == ClosestPointCache::kCapacity) fits = false;
+      else e.faces[count++] = near.face[k];
+    }
+    if (fits && count > 0) {
+      e.count = count;
+      e.centre = p;
+      e.motion = motion_;
+      e.radius = std::sqrt(best.squared_distance) + cache.slack_;
     }
   }
   return best;

@@ -47,7 +47,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   FieldSolver::Workspace workspace;
   workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::unique_ptr<MeshSurface> model;
-  std::vector<int> scan_hints, model_hints;  // last iteration's faces: they bound the next search
+  ClosestPointCache scan_hints(kScanSearchSlackMm), model_hints(kModelSearchSlackMm);  // most searches need no tree descent
   res.stop = "schedule complete";
   for (size_t s = 0; s < stages; ++s) {
     CorrespondenceOptions co = o.correspondences;

@@ -139,7 +139,8 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   std::vector<Correspondences> corr(p.captures.size());
   std::vector<ScanToModel> s2m(p.captures.size());
   // The faces each search landed on last iteration: they bound the next search.
-  std::vector<std::vector<int>> scan_hints(p.captures.size()), model_hints(p.captures.size());
+  std::vector<ClosestPointCache> scan_hints(p.captures.size(), ClosestPointCache(kScanSearchSlackMm)),
+      model_hints(p.captures.size(), ClosestPointCache(kModelSearchSlackMm));
   FieldSolver::Workspace workspace;
   workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());

@@ -23,9 +23,9 @@ double median_of(std::vector<double> v) {
 
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& o, int threads,
-                                     std::vector<int>* face_hints) {
+                                     ClosestPointCache* cache) {
   const int nv = static_cast<int>(X.rows());
-  if (face_hints && face_hints->size() != static_cast<size_t>(nv)) face_hints->assign(static_cast<size_t>(nv), -1);
+  if (cache) scan.prepare_cache(*cache, static_cast<size_t>(nv));
   Correspondences c;
   c.target = X;
   c.weight = Eigen::VectorXd::Zero(nv);
@@ -37,9 +37,8 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
   parallel_for(nv, threads, [&](int i) {
     if (!active.empty() && !active[static_cast<size_t>(i)]) return;
     const Eigen::Vector3d x = X.row(i).transpose();
-    const SurfaceHit h = scan.closest(x, o.max_distance_mm, face_hints ? (*face_hints)[static_cast<size_t>(i)] : -1);
+    const SurfaceHit h = cache ? scan.closest(x, o.max_distance_mm, *cache, static_cast<size_t>(i)) : scan.closest(x, o.max_distance_mm);
     if (!h.valid()) return;
-    if (face_hints) (*face_hints)[static_cast<size_t>(i)] = h.face;
     if (o.reject_border && scan.on_border(h)) return;
     const Eigen::Vector3d sn = scan.normal_at(h);
     const Eigen::Vector3d mn = NX.row(i).transpose();
@@ -94,11 +93,11 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, const RowMatrix3d& NP, const Eigen::VectorXd& areas,
                                const std::vector<bool>& usable, const CorrespondenceOptions& o, int threads,
-                               std::vector<int>* face_hints) {
+                               ClosestPointCache* cache) {
   ScanToModel out;
   const RowMatrix3i& F = model.faces();
   const int np = static_cast<int>(P.rows());
-  if (face_hints && face_hints->size() != static_cast<size_t>(np)) face_hints->assign(static_cast<size_t>(np), -1);
+  if (cache) model.prepare_cache(*cache, static_cast<size_t>(np));
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<SurfaceHit> hits(static_cast<size_t>(np));
   std::vector<double> dots(static_cast<size_t>(np), 0.0), r(static_cast<size_t>(np), 0.0);
@@ -106,9 +105,8 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   parallel_for(np, threads, [&](int i) {
     if (!usable.empty() && !usable[static_cast<size_t>(i)]) return;
     const Eigen::Vector3d p = P.row(i).transpose();
-    const SurfaceHit h = model.closest(p, o.max_distance_mm, face_hints ? (*face_hints)[static_cast<size_t>(i)] : -1);
+    const SurfaceHit h = cache ? model.closest(p, o.max_distance_mm, *cache, static_cast<size_t>(i)) : model.closest(p, o.max_distance_mm);
     if (!h.valid()) return;
-    if (face_hints) (*face_hints)[static_cast<size_t>(i)] = h.face;
     if (o.reject_border && model.on_border(h)) return;
     const Eigen::Vector3d mn = model.normal_at(h);
     dots[static_cast<size_t>(i)] = NP.row(i).squaredNorm() > 0.5 ? mn.dot(NP.row(i).transpose()) : 1.0;

@@ -100,6 +100,90 @@ TEST(ClosestPoint, AHintFaceNeverChangesTheAnswer) {
   EXPECT_GT(helped, 100);  // the exact-hint case was exercised, not skipped by the radius
 }
 
+TEST(ClosestPoint, ACacheGivesExactlyTheTreeSearchAnswerAsQueriesAndSurfaceMove) {
+  // An ICP loop's pattern: queries near a surface move a little (sometimes a lot) between calls,
+  // and the surface itself deforms (update_positions). Every cached answer must be the tree
+  // search's, bit for bit; the cache must also actually answer most queries.
+  // Lengths in units of the head's edge length h (about 10 mm), so that the motions change which
+  // face is closest.
+  Mesh m = test::make_head(20, 36, 3, 0.3);
+  test::add_noise(m, 0.5, 4);
+  const double h = 10.0;
+  MeshSurface surf(m.V, m.F);
+  std::mt19937 rng(57);
+  std::uniform_int_distribution<int> vert(0, static_cast<int>(m.num_vertices()) - 1);
+  std::uniform_real_distribution<double> off(-2.0 * h, 2.0 * h), unit(-1.0, 1.0), coin(0.0, 1.0);
+  const int nq = 600;
+  RowMatrix3d Q(nq, 3);
+  for (int i = 0; i < nq; ++i) Q.row(i) = m.V.row(vert(rng)) + off(rng) * m.N.row(vert(rng)).normalized();
+  RowMatrix3d V = m.V;
+  ClosestPointCache cache(0.25 * h);
+  for (int it = 0; it < 40; ++it) {
+    const double radius = it % 3 == 2 ? 0.8 * h : -1.0;  // some queries then find nothing
+    surf.prepare_cache(cache, static_cast<size_t>(nq));
+    for (int i = 0; i < nq; ++i) {
+      const Eigen::Vector3d p = Q.row(i).transpose();
+      const SurfaceHit plain = surf.closest(p, radius);
+      const SurfaceHit c = surf.closest(p, radius, cache, static_cast<size_t>(i));
+      ASSERT_EQ(c.face, plain.face) << "iteration " << it << " query " << i;
+      if (!plain.valid()) continue;
+      ASSERT_EQ(c.squared_distance, plain.squared_distance);
+      ASSERT_EQ((c.point - plain.point).norm(), 0.0);
+      ASSERT_EQ((c.barycentric - plain.barycentric).norm(), 0.0);
+    }
+    // Queries drift by up to about the cache's margin (a few jump by millimetres, some stay put),
+    // so the validity test is exercised right at its bound.
+    const double steps[] = {0.0, 0.01, 0.05, 0.1, 0.3};
+    for (int i = 0; i < nq; ++i) {
+      const double step = h * (coin(rng) < 0.03 ? 3.0 : steps[i % 5]);
+      Q.row(i) += step * Eigen::RowVector3d(unit(rng), unit(rng), unit(rng)).normalized();
+    }
+    // Every other iteration the surface deforms, by a smooth field plus as much per-vertex jitter
+    // (faces move towards and away from the queries independently).
+    if (it % 2 == 1) {
+      const double amp = h * (it % 4 == 1 ? 0.3 : 0.05);
+      for (int v = 0; v < V.rows(); ++v)
+        V.row(v) += amp * (std::sin(0.07 * V(v, 0) + 0.05 * V(v, 1) + it) * V.row(v).normalized() +
+                           Eigen::RowVector3d(unit(rng), unit(rng), unit(rng)));
+      surf.update_positions(V);
+    }
+  }
+  EXPECT_GT(2 * cache.hits(), cache.misses()) << "hits " << cache.hits() << " misses " << cache.misses();
+  EXPECT_GT(cache.misses(), nq);  // the first call and the jumps went to the tree
+
+  // Ties: a flat grid, integer queries that stay put or move by whole cells.
+  const Mesh g = test::make_grid(8, 8, 1.0);
+  MeshSurface flat(g.V, g.F);
+  ClosestPointCache grid_cache(0.5);
+  std::uniform_int_distribution<int> cell(-1, 8);
+  std::vector<Eigen::Vector3d> P(50);
+  for (auto& p : P) p = Eigen::Vector3d(cell(rng), cell(rng), 0.5);
+  for (int it = 0; it < 6; ++it) {
+    flat.prepare_cache(grid_cache, P.size());
+    for (size_t i = 0; i < P.size(); ++i) {
+      const SurfaceHit plain = flat.closest(P[i]);
+      const SurfaceHit c = flat.closest(P[i], -1.0, grid_cache, i);
+      ASSERT_EQ(c.face, plain.face);
+      ASSERT_EQ(c.squared_distance, plain.squared_distance);
+      if (it % 2 == 1) P[i].x() += 1.0;
+    }
+  }
+
+  // A copy is another surface: a cache filled on a moved copy starts afresh on the original
+  // (sharing the entries would trust the copy's positions).
+  MeshSurface copy = surf;
+  RowMatrix3d W = V;
+  W.col(2).array() += 1.5 * h;
+  copy.update_positions(W);
+  copy.prepare_cache(cache, static_cast<size_t>(nq));
+  for (int i = 0; i < nq; ++i) copy.closest(Q.row(i).transpose(), -1.0, cache, static_cast<size_t>(i));
+  surf.prepare_cache(cache, static_cast<size_t>(nq));
+  for (int i = 0; i < nq; ++i) {
+    const Eigen::Vector3d p = Q.row(i).transpose();
+    ASSERT_EQ(surf.closest(p, -1.0, cache, static_cast<size_t>(i)).face, surf.closest(p).face);
+  }
+}
+
 TEST(ClosestPoint, BorderFacesAreReported) {
   const Mesh g = test::make_grid(6, 6, 1.0);
   const MeshSurface surf(g.V, g.F);

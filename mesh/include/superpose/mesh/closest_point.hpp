@@ -3,6 +3,7 @@
 #include "superpose/mesh/mesh.hpp"
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <vector>
 
 namespace superpose {
@@ -22,6 +23,57 @@ struct SurfaceHit {
   bool valid() const { return face >= 0; }
 };
 
+class MeshSurface;
+
+// Per-query memory for repeated closest-point searches whose queries (or surface) move a little
+// between calls, as in an ICP loop. For each query it keeps every face within a margin (`slack`)
+// of the distance to the closest face, where the query was then. As long as the query plus the
+// surface have moved less than the margin allows, the closest face is provably among those, so a
+// handful of triangle tests replace the tree search; otherwise the tree is searched and the entry
+// rebuilt. The answer is always exactly MeshSurface::closest's (same face, point and distance;
+// ties to the lower face index), only the time differs. One cache per (surface, query set).
+class ClosestPointCache {
+ public:
+  explicit ClosestPointCache(double slack = 0.25) : slack_(slack) {}
+  double slack() const { return slack_; }
+  // Statistics since construction: queries answered from the cache and by a tree search.
+  long long hits() const;
+  long long misses() const;
+  size_t size() const { return entries_.size(); }
+
+ private:
+  friend class MeshSurface;
+  static constexpr int kCapacity = 12;  // candidate faces kept per query (more: not cached)
+  struct Entry {
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    double radius = -1.0;   // every face within it of `centre` (at `motion`) is in `faces`; < 0: none
+    double motion = 0.0;    // the surface's motion odometer when the entry was built
+    int count = 0;
+    int hint = -1;          // the last closest face
+    unsigned hits = 0, misses = 0;
+    int faces[kCapacity];
+  };
+  void prepare(const MeshSurface& surface, size_t queries);
+  double slack_;
+  std::uint64_t surface_id_ = 0;
+  std::vector<Entry> entries_;
+};
+
+// A surface identity for ClosestPointCache: unique per constructed surface; a copy is a new
+// surface (its positions may diverge), a move keeps the identity.
+class SurfaceId {
+ public:
+  SurfaceId();
+  SurfaceId(const SurfaceId&) : SurfaceId() {}
+  SurfaceId(SurfaceId&&) noexcept = default;
+  SurfaceId& operator=(const SurfaceId&) { *this = SurfaceId(); return *this; }
+  SurfaceId& operator=(SurfaceId&&) noexcept = default;
+  std::uint64_t value() const { return value_; }
+
+ private:
+  std::uint64_t value_ = 0;
+};
+
 // Closest-point queries against a fixed triangle mesh. Builds a bounding-volume hierarchy once;
 // queries are exact and thread-safe. Keeps its own copy of positions and faces.
 class MeshSurface {
@@ -32,12 +84,22 @@ class MeshSurface {
   // New positions for the same faces (a deforming model): normals and the hierarchy's boxes are
   // refitted, the topology (borders, tree structure) is kept. Cheaper than rebuilding.
   void update_positions(const RowMatrix3d& V);
+  // Upper bound on how far any point of the surface has moved since construction (the sum over
+  // update_positions calls of the largest vertex move); ClosestPointCache relies on it.
+  double motion() const { return motion_; }
+  // Identifies this surface's topology (new for every constructed surface, kept by update_positions).
+  std::uint64_t id() const { return id_.value(); }
 
   // Closest point on the mesh to p; when max_distance > 0, faces farther than it are skipped and
   // an invalid hit is returned if none is within it. `hint_face` (optional, e.g. the face this
   // query landed on last time) is tested first and bounds the search: the answer is the same as
   // without it, only found sooner when the hint is close.
   SurfaceHit closest(const Eigen::Vector3d& p, double max_distance = -1.0, int hint_face = -1) const;
+  // The same answer, for query number `query` of a repeated search (see ClosestPointCache). Call
+  // prepare_cache first (sizes the cache for this surface, clears it if it was another's); calls
+  // for different queries may then run in parallel.
+  void prepare_cache(ClosestPointCache& cache, size_t queries) const { cache.prepare(*this, queries); }
+  SurfaceHit closest(const Eigen::Vector3d& p, double max_distance, ClosestPointCache& cache, size_t query) const;
 
   // Closest points for every row of Q in parallel (threads: 0 = all hardware threads).
   std::vector<SurfaceHit> closest_all(const RowMatrix3d& Q, double max_distance = -1.0, int threads = 0) const;
@@ -65,6 +127,18 @@ class MeshSurface {
     int left = -1, right = -1;  // children, or -1 for a leaf
     int begin = 0, end = 0;     // leaf range in order_
   };
+  // Faces collected by a search for a ClosestPointCache entry.
+  struct NearFaces {
+    static constexpr int kCollect = 64;
+    int face[kCollect];
+    double dist[kCollect];
+    int count = 0;
+    bool overflow = false;
+    double reach = 0.0;  // squared: every face within it was collected (unless overflow)
+    void add(int f, double d, double reach_now);
+  };
+  SurfaceHit search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near) const;
+  double try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d) const;
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
   void refit(int node);
 
@@ -76,6 +150,8 @@ class MeshSurface {
   std::vector<unsigned char> border_edges_;  // per face: bit k set when edge (k, k+1) is a border edge
   std::vector<int> order_;
   std::vector<Node> nodes_;
+  double motion_ = 0.0;
+  SurfaceId id_;
 };
 
 }  // namespace superpose

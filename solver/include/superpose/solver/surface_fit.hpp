@@ -30,6 +30,14 @@ struct CorrespondenceOptions {
   double point_to_point = 0.1;         // blend towards the closest point (0 = pure point-to-plane)
 };
 
+// Margins of the ICP loops' closest-point caches (ClosestPointCache): they change the time only,
+// never an answer. Measured on ict-dev, muscle stage, thread-seconds of the searches (model ->
+// scan / scan -> model): without caches 13.0 / 13.0; margins 0.1 / 0.1 mm: 3.9 / 9.5; 0.25 / 0.25:
+// 4.4 / 8.4; 0.5 / 0.5: 5.0 / 6.4; 0.15 / 0.5: 3.7 / 6.5; 0.15 / 0.7: 4.2 / 6.7. The scan side
+// only sees the model vertex move; the model side also pays for the model's own motion.
+constexpr double kScanSearchSlackMm = 0.15;
+constexpr double kModelSearchSlackMm = 0.5;
+
 // Per model vertex: where it should go and how much it is trusted.
 struct Correspondences {
   RowMatrix3d target;        // #V by 3 targets t_i
@@ -42,12 +50,12 @@ struct Correspondences {
 
 // Closest points on `scan` for the model positions X (with vertex normals NX); only vertices with
 // active[i] are considered (empty: all). Parallel over vertices, deterministic.
-// `face_hints` (optional, in/out, one per vertex, -1: none): the scan face each vertex found last
-// time, which bounds the next search (an ICP loop moves the model a little per iteration). The
-// result does not depend on the hints, only the time does.
+// `cache` (optional, in/out, one entry per vertex): what each vertex's search found last time (an
+// ICP loop moves the model a little per iteration), so most searches need no tree descent
+// (ClosestPointCache). The result does not depend on it, only the time does.
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& options, int threads = 0,
-                                     std::vector<int>* face_hints = nullptr);
+                                     ClosestPointCache* cache = nullptr);
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
@@ -69,10 +77,11 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
                                const RowMatrix3d& scan_normals, const Eigen::VectorXd& scan_areas,
                                const std::vector<bool>& usable, const CorrespondenceOptions& options, int threads = 0);
 // The same against a prepared model surface (positions already updated to the model's), with
-// optional per-scan-point model face hints as in find_correspondences.
+// an optional per-scan-point cache as in find_correspondences (the model moves between calls;
+// the surface's motion bound keeps the cached answers exact).
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
                                const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
-                               const CorrespondenceOptions& options, int threads = 0, std::vector<int>* face_hints = nullptr);
+                               const CorrespondenceOptions& options, int threads = 0, ClosestPointCache* cache = nullptr);
 
 // A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
 struct PointConstraint {
