@@ -256,7 +256,7 @@ int cmd_align(int argc, char** argv, const Console& con) {
 // ---------------------------------------------------------------------------------------- fit
 int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
-                            {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule"},
+                            {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule", "symmetry"},
                             {"write-aligned", "no-pose-refinement", "no-report", "drop-bad"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
@@ -273,6 +273,9 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   }
   if (!a.has("out")) throw UsageError("fit needs -o OUT");
   const int threads = a.get_int("threads", 0);
+  const double symmetry = a.get_double("symmetry", 0.0);
+  if (!(symmetry >= 0) || !std::isfinite(symmetry))
+    throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   std::vector<std::string> notes;
@@ -308,6 +311,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   solver::RigFitOptions ropt;
   ropt.threads = threads;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
+  ropt.symmetry_weight = symmetry;
   solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
                                             [&](const std::string& s) { con.progress(s); });
   con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
@@ -380,7 +384,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
                                {"landmark_rms_mm", nf.landmark_rms_mm}}},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
-                  {"corrective_sweeps", ropt.corrective_sweeps}, {"pose_refinement", ropt.refine_combination_poses}};
+                  {"corrective_sweeps", ropt.corrective_sweeps}, {"pose_refinement", ropt.refine_combination_poses},
+                  {"symmetry_weight", ropt.symmetry_weight}};
   io::write_rig_files(out.path(), fr.rig, extra);
   json aj;
   aj["convention"] = "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)";

@@ -120,6 +120,8 @@ struct FieldProblem {
   // from where the field moves (muscles: local actions are solved on the part of the face they move).
   std::vector<int> support;
   bool adaptive_support = false;
+  // An extra soft target for the field itself (base zero, coefficient 1), e.g. the symmetry prior.
+  const Correspondences* prior = nullptr;
 };
 
 std::vector<int> mask_to_ids(const std::vector<bool>& m) {
@@ -145,6 +147,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
   const int nv = ctx.neutral.num_vertices();
+  const RowMatrix3d zero_base = p.prior ? RowMatrix3d(RowMatrix3d::Zero(nv, 3)) : RowMatrix3d();
   std::vector<int> support = p.support;
   std::vector<bool> in_support;
   if (!support.empty()) {
@@ -213,6 +216,12 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       }
       wr2 += corr[j].weighted_rms * corr[j].weighted_rms * corr[j].num_valid;
       wsum += corr[j].num_valid;
+    }
+    if (p.prior) {
+      FieldData prior;
+      prior.base = &zero_base;
+      prior.correspondences = p.prior;
+      data.push_back(std::move(prior));
     }
     const auto t_solve = std::chrono::steady_clock::now();
     const double assemble0 = workspace.seconds_assemble, factorise0 = workspace.seconds_factorise;
@@ -336,6 +345,87 @@ double tukey_weight(double r, double c) {
   const double u = r / c;
   if (std::abs(u) >= 1) return 0.0;
   return (1 - u * u) * (1 - u * u);
+}
+
+// The face's mirror: where every vertex's reflection across the mid-sagittal plane lands on the
+// neutral. The plane starts from the neutral scan's left/right marker pairs (names ending in _L
+// and _R) and is refined on the fitted neutral itself (the reflected face fitted back onto it).
+struct MirrorMap {
+  Eigen::Matrix3d reflection = Eigen::Matrix3d::Identity();  // of a displacement
+  std::vector<SurfaceHit> image;                              // per vertex; invalid: none
+  int pairs = 0;
+  double median_mm = 0.0;  // median distance of a reflected vertex from the face
+  bool empty() const { return image.empty(); }
+  // The mirror image of a field: (M D)(v) = R D(image of v), zero where there is no image.
+  RowMatrix3d apply(const RowMatrix3d& D, const RowMatrix3i& F) const {
+    RowMatrix3d out = RowMatrix3d::Zero(D.rows(), 3);
+    for (Eigen::Index v = 0; v < D.rows(); ++v) {
+      const SurfaceHit& h = image[static_cast<size_t>(v)];
+      if (!h.valid()) continue;
+      Eigen::Vector3d d = Eigen::Vector3d::Zero();
+      for (int k = 0; k < 3; ++k) d += h.barycentric(k) * D.row(F(h.face, k)).transpose();
+      out.row(v) = (reflection * d).transpose();
+    }
+    return out;
+  }
+  // The same for a scalar per vertex (interpolated at the image, not reflected).
+  Eigen::VectorXd apply_scalar(const Eigen::VectorXd& f, const RowMatrix3i& F) const {
+    Eigen::VectorXd out = Eigen::VectorXd::Zero(f.size());
+    for (Eigen::Index v = 0; v < f.size(); ++v) {
+      const SurfaceHit& h = image[static_cast<size_t>(v)];
+      if (!h.valid()) continue;
+      for (int k = 0; k < 3; ++k) out(v) += h.barycentric(k) * f(F(h.face, k));
+    }
+    return out;
+  }
+};
+
+MirrorMap mirror_map(const Mesh& neutral, const MarkerSet& markers, double max_mm) {
+  MirrorMap m;
+  Eigen::Vector3d n = Eigen::Vector3d::Zero(), c = Eigen::Vector3d::Zero();
+  for (const auto& [name, left] : markers) {
+    if (name.size() < 3 || name.compare(name.size() - 2, 2, "_L") != 0) continue;
+    const auto right = markers.find(name.substr(0, name.size() - 2) + "_R");
+    if (right == markers.end()) continue;
+    n += left - right->second;
+    c += 0.5 * (left + right->second);
+    ++m.pairs;
+  }
+  if (m.pairs < 2 || n.norm() <= 0) return m;
+  n.normalize();
+  c /= m.pairs;
+  const MeshSurface surface(neutral.V, neutral.F);
+  const int nv = neutral.num_vertices();
+  auto reflect = [&](const Eigen::Vector3d& x) -> Eigen::Vector3d { return x - 2.0 * (x - c).dot(n) * n; };
+  std::vector<SurfaceHit> hits(static_cast<size_t>(nv));
+  for (int round = 0; round < 6; ++round) {
+    parallel_for(nv, 0, [&](int v) { hits[static_cast<size_t>(v)] = surface.closest(reflect(neutral.V.row(v).transpose()), max_mm); });
+    if (round == 5) break;
+    // The plane through the midpoints of each vertex and its image, normal to their differences.
+    Eigen::Vector3d nn = Eigen::Vector3d::Zero(), cc = Eigen::Vector3d::Zero();
+    int count = 0;
+    for (int v = 0; v < nv; ++v) {
+      const SurfaceHit& h = hits[static_cast<size_t>(v)];
+      if (!h.valid()) continue;
+      const Eigen::Vector3d x = neutral.V.row(v).transpose(), d = x - h.point;
+      nn += d.dot(n) >= 0 ? d : Eigen::Vector3d(-d);
+      cc += 0.5 * (x + h.point);
+      ++count;
+    }
+    if (count < 3 || nn.norm() <= 0) break;
+    n = nn.normalized();
+    c = cc / count;
+  }
+  m.reflection = Eigen::Matrix3d::Identity() - 2.0 * n * n.transpose();
+  m.image = std::move(hits);
+  std::vector<double> d;
+  for (const SurfaceHit& h : m.image)
+    if (h.valid()) d.push_back(std::sqrt(h.squared_distance));
+  if (!d.empty()) {
+    std::nth_element(d.begin(), d.begin() + static_cast<std::ptrdiff_t>(d.size() / 2), d.end());
+    m.median_mm = d[d.size() / 2];
+  }
+  return m;
 }
 
 // Refines the fitted neutral with every capture (see RigFitOptions::refine_neutral).
@@ -520,6 +610,67 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
             ": " + result.muscles[static_cast<size_t>(k)].stop + " after " + std::to_string(result.muscles[static_cast<size_t>(k)].iterations) +
             " iterations, " + fmt_mm(result.muscles[static_cast<size_t>(k)].data_rms_mm) + " mm RMS");
   });
+
+  // 1b. Optional left/right symmetry prior for sided pairs (RigFitOptions::symmetry_weight):
+  // each side refitted towards its partner's mirror image (both from the independent fits).
+  if (o.symmetry_weight > 0) {
+    std::vector<std::pair<int, int>> sided;  // (shape, partner)
+    for (int k : independent) {
+      const std::string& name = rig.shapes[static_cast<size_t>(k)].name;
+      if (name.size() < 3 || name.compare(name.size() - 2, 2, "_L") != 0) continue;
+      for (int kk : independent)
+        if (rig.shapes[static_cast<size_t>(kk)].name == name.substr(0, name.size() - 2) + "_R") {
+          sided.push_back({k, kk});
+          sided.push_back({kk, k});
+        }
+    }
+    const MirrorMap mirror = sided.empty() ? MirrorMap() : mirror_map(neutral, neutral_markers, o.symmetry_max_mirror_mm);
+    if (!sided.empty() && mirror.empty()) {
+      ctx.say("[symmetry] skipped: the neutral scan has fewer than two left/right marker pairs (*_L / *_R) to find the face's mirror plane");
+    } else if (!sided.empty()) {
+      std::vector<RowMatrix3d> before(rig.shapes.size());
+      for (const auto& [k, kk] : sided) before[static_cast<size_t>(k)] = rig.shapes[static_cast<size_t>(k)].delta;
+      CorrespondenceOptions co = o.correspondences;
+      co.max_distance_mm = o.final_max_distance_mm;
+      // Where each shape's own captures see the skin (at its current fit).
+      std::vector<Eigen::VectorXd> seen(rig.shapes.size());
+      parallel_for(static_cast<int>(sided.size()), o.threads, [&](int j) {
+        const int k = sided[static_cast<size_t>(j)].first;
+        Eigen::VectorXd m = Eigen::VectorXd::Zero(nv);
+        for (size_t c : single[static_cast<size_t>(k)]) {
+          const RowMatrix3d X = neutral.V + ctx.weights[c](k) * before[static_cast<size_t>(k)];
+          const Correspondences cc = find_correspondences(X, vertex_normals(X, neutral.F), *ctx.surfaces[c], {}, co, 1);
+          for (int v = 0; v < nv; ++v)
+            if (cc.weight(v) > 0) m(v) = 1.0;
+        }
+        seen[static_cast<size_t>(k)] = std::move(m);
+      });
+      parallel_for(static_cast<int>(sided.size()), o.threads, [&](int j) {
+        const int k = sided[static_cast<size_t>(j)].first, kk = sided[static_cast<size_t>(j)].second;
+        // The partner's fit mirrored, trusted only as far as the partner's scans saw it (a
+        // partner's own hole fill carries no information across), and mostly where this shape's
+        // captures do not see the skin.
+        Correspondences prior;
+        prior.target = mirror.apply(before[static_cast<size_t>(kk)], neutral.F);
+        const Eigen::VectorXd partner_seen = mirror.apply_scalar(seen[static_cast<size_t>(kk)], neutral.F);
+        prior.weight = Eigen::VectorXd::Zero(nv);
+        prior.residual = Eigen::VectorXd::Zero(nv);
+        std::vector<bool> where(static_cast<size_t>(nv), false);
+        for (int v = 0; v < nv; ++v) {
+          if (!mirror.image[static_cast<size_t>(v)].valid()) continue;
+          const double trust = partner_seen(v);  // barycentric share of seen vertices at the image
+          prior.weight(v) = o.symmetry_weight * trust * (seen[static_cast<size_t>(k)](v) > 0 ? o.symmetry_seen_share : 1.0);
+          where[static_cast<size_t>(v)] = before[static_cast<size_t>(k)].row(v).norm() > 0 || prior.target.row(v).norm() > o.support_threshold_mm;
+        }
+        FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, false);
+        p.prior = &prior;
+        p.support = mask_to_ids(dilate(where, neutral.F, ctx.rings_for(2.0 * o.muscle_smoothness_mm, 2)));
+        solve_muscle(k, p, false, 1);
+      });
+      ctx.say("[symmetry] " + std::to_string(sided.size() / 2) + " left/right pairs refitted towards each other's mirror image (" +
+              std::to_string(mirror.pairs) + " marker pairs, median mirror distance " + fmt_mm(mirror.median_mm) + " mm)");
+    }
+  }
 
   // 2. Muscles seen only in combinations: coupled through those captures; block Gauss-Seidel.
   for (int sweep = 0; sweep < 3 && !coupled.empty(); ++sweep)

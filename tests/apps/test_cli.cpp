@@ -22,6 +22,13 @@ TEST(Cli, HelpVersionAndUsageErrors) {
   EXPECT_EQ(run("info").code, 2);
   EXPECT_EQ(run("info a b").code, 2);
   EXPECT_EQ(run("info /nonexistent/session.json").code, 4);
+  // A bad option value is refused before any work, naming the option.
+  const std::string demo = std::string(SUPERPOSE_DATASETS) + "/ict-demo/session.json -o /tmp/superpose-cli-never-written";
+  for (const char* bad : {"-1", "abc", "nan"}) {
+    const CmdResult r = run("fit " + demo + " --symmetry " + bad);
+    EXPECT_EQ(r.code, 2) << bad;
+    EXPECT_NE(r.out.find("--symmetry"), std::string::npos) << r.out;
+  }
 }
 
 TEST(Cli, InfoOnTheBundledDemo) {

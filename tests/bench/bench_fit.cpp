@@ -167,6 +167,8 @@ int main(int argc, char** argv) {
   ro.neutral_membrane = get("refine_membrane", ro.neutral_membrane);
   ro.field_membrane = get("field_membrane", ro.field_membrane);
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
+  ro.symmetry_weight = get("symmetry", ro.symmetry_weight);
+  ro.symmetry_seen_share = get("symmetry_seen", ro.symmetry_seen_share);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
   ro.overlap_scale_mm = get("overlap_mm", ro.overlap_scale_mm);
   if (stage == "muscles") ro.corrective_sweeps = 0;

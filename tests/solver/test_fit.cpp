@@ -639,3 +639,94 @@ TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
   for (int k = rep.stiff_iterations + 1; k < static_cast<int>(rep.cost_history.size()); ++k)
     EXPECT_LE(rep.cost_history[static_cast<size_t>(k)], rep.cost_history[static_cast<size_t>(k - 1)] * (1 + 1e-9)) << "iteration " << k;
 }
+
+namespace {
+// A head that is symmetric about the plane y = 0 (phi -> -phi), on make_head's topology.
+Eigen::Vector3d symmetric_point(double theta, double phi) {
+  const double r = 1.0 + 0.06 * std::sin(3 * theta) * std::cos(2 * phi) + 0.04 * std::cos(3 * phi) * std::sin(2 * theta);
+  return {80.0 * r * std::sin(theta) * std::cos(phi), 95.0 * r * std::sin(theta) * std::sin(phi), 110.0 * r * std::cos(theta)};
+}
+Mesh symmetric_head(int rings, int segments, unsigned seed, double jitter) {
+  Mesh m = test::make_head(rings, segments, seed, jitter);
+  for (Eigen::Index v = 0; v < m.V.rows(); ++v) {
+    const double x = m.V(v, 0) / 80.0, y = m.V(v, 1) / 95.0, z = m.V(v, 2) / 110.0;
+    m.V.row(v) = symmetric_point(std::atan2(std::hypot(x, y), z), std::atan2(y, x)).transpose();
+  }
+  compute_normals(m);
+  return m;
+}
+}  // namespace
+
+TEST(FitRig, SymmetryPriorFillsOneSidesHoleFromTheOtherSide) {
+  // A symmetric actor with a sided pair of mirrored actions. The left action's only scan has a
+  // hole over its peak; the right one is fully seen. With the symmetry prior the left shape over
+  // its hole follows the right one's mirror image; where the left scan sees the skin the data
+  // still decide, and the fully seen right side stays where it was.
+  const Eigen::Vector3d left = symmetric_point(1.2, 1.0), right = symmetric_point(1.2, -1.0);
+  auto act_l = [&](const Eigen::Vector3d& p) { return test::bump(p, left, 24.0, 3.0 * left.normalized()); };
+  auto act_r = [&](const Eigen::Vector3d& p) { return test::bump(p, right, 24.0, 3.0 * right.normalized()); };
+  auto scan = [&](const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& f, unsigned seed, bool hole) {
+    Mesh m = symmetric_head(64, 128, seed, 0.3);
+    test::displace(m, f);
+    if (hole) test::cut_hole(m, left + act_l(left), 13.0);
+    test::add_noise(m, kNoise, seed + 100);
+    return m;
+  };
+  const Mesh neutral = symmetric_head(30, 60, 0, 0.0);
+  Scan neutral_scan;
+  neutral_scan.name = "neutral";
+  neutral_scan.mesh = scan([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 1, false);
+  int i = 0;
+  for (auto [th, ph] : {std::pair{0.8, 0.6}, {1.3, 1.2}, {1.0, 2.0}, {1.5, 0.3}}) {
+    neutral_scan.markers["p" + std::to_string(i) + "_L"] = symmetric_point(th, ph);
+    neutral_scan.markers["p" + std::to_string(i++) + "_R"] = symmetric_point(th, -ph);
+  }
+  Session s;
+  s.shapes = {{"AU12_L", "left"}, {"AU12_R", "right"}};
+  std::vector<solver::CaptureData> caps(2);
+  caps[0] = {"AU12_L", {{"AU12_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[0].scan.mesh = scan(act_l, 2, true);
+  caps[1] = {"AU12_R", {{"AU12_R", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[1].scan.mesh = scan(act_r, 3, false);
+  for (auto& c : caps) {
+    c.scan.name = c.name;
+    c.scan.markers = neutral_scan.markers;
+  }
+  // Vertex error of a fitted delta against the truth, over the hole and over the seen skin.
+  auto errors = [&](const RowMatrix3d& D, const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& truth, bool in_hole,
+                    const Eigen::Vector3d& centre) {
+    double s2 = 0;
+    int n = 0;
+    for (int v = 0; v < neutral.num_vertices(); ++v) {
+      const Eigen::Vector3d p = neutral.V.row(v).transpose();
+      const double d = (p - centre).norm();
+      if (in_hole ? d > 11.0 : (d < 15.0 || d > 30.0)) continue;
+      s2 += (D.row(v).transpose() - truth(p)).squaredNorm();
+      ++n;
+    }
+    return std::sqrt(s2 / std::max(n, 1));
+  };
+  double hole[2], seen[2], other[2];
+  std::string said;
+  for (int on = 0; on < 2; ++on) {
+    solver::RigFitOptions o;
+    o.refine_combination_poses = false;
+    o.symmetry_weight = on ? 1.0 : 0.0;
+    std::vector<solver::CaptureData> c = caps;
+    const solver::RigFitResult r = solver::fit_rig(neutral, neutral_scan, s, c, o, [&](const std::string& m) {
+      if (m.find("[symmetry]") != std::string::npos) said = m;
+    });
+    hole[on] = errors(r.rig.shapes[0].delta, act_l, true, left);
+    seen[on] = errors(r.rig.shapes[0].delta, act_l, false, left);
+    other[on] = errors(r.rig.shapes[1].delta, act_r, true, right);  // the right's fit where the left has its hole
+  }
+  std::printf("delta vertex RMS: left over its hole %.3f -> %.3f mm, left seen %.3f -> %.3f, right at the mirror of the hole %.3f -> %.3f\n",
+              hole[0], hole[1], seen[0], seen[1], other[0], other[1]);
+  EXPECT_NE(said.find("1 left/right pairs"), std::string::npos) << said;
+  // Over the hole the left shape is as good as the right one's fit it mirrors (whose own vertex
+  // error, motion along the skin that no scan shows, is the floor), far better than the fill.
+  EXPECT_LT(hole[1], 0.5 * hole[0]);
+  EXPECT_LT(hole[1], other[1] + 2.0 * kNoise);
+  EXPECT_LT(seen[1], seen[0] + kNoise);
+  EXPECT_LT(other[1], other[0] + kNoise);
+}

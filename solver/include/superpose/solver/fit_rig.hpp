@@ -76,6 +76,21 @@ struct RigFitOptions {
   double field_membrane = 0.3;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
+  // Left/right symmetry prior for sided pairs (X_L with X_R, both with captures of their own):
+  // after their independent fits each is refitted with a pull towards its partner's mirror image
+  // (reflected across the face's mid-sagittal plane, found from the neutral scan's *_L / *_R
+  // marker pairs and refined on the fitted neutral). The weight is per unit area against data
+  // weights of up to 1; where the shape's own captures see the skin only symmetry_seen_share of
+  // it acts, so the data decide there and the mirror mostly fills what one side's scans miss.
+  // Only the partner's skin that its own scans saw is mirrored (its hole fills carry nothing across).
+  // 0: off (the default: ict-dev's holes are nearly symmetric, so there is little to transfer).
+  // Measured on ict-dev (score.py all captures mean / worst, singles median, novel mean): off
+  // 0.383 / 1.070, 0.313, 0.376; 1: 0.382 / 1.094, 0.309, 0.378; 3: 0.384 / 1.092, 0.308, 0.381,
+  // for 5-7 s more. On a synthetic pair with a hole over one side's peak (FitRig test) the hole's
+  // delta error falls from 1.75 to 0.52 mm, the partner's own floor there.
+  double symmetry_weight = 0.0;
+  double symmetry_seen_share = 0.1;
+  double symmetry_max_mirror_mm = 3.0;   // vertices whose mirror image is farther from the face get none
   double corrective_smoothness_mm = 1.0;
   double corrective_magnitude_inside = 1e-4;   // prior where all members move
   double corrective_magnitude_outside = 50.0;  // prior where they do not (keeps it at zero there)
