@@ -8,7 +8,6 @@
 
 #include <algorithm>
 #include <limits>
-#include <unordered_map>
 
 namespace superpose {
 
@@ -91,21 +90,9 @@ constexpr int kLeafSize = 4;
 MeshSurface::MeshSurface(const RowMatrix3d& V, const RowMatrix3i& F) : V_(V), F_(F) {
   face_normals_ = face_normals(V_, F_);
   vertex_normals_ = superpose::vertex_normals(V_, F_);
-  border_ = boundary_vertices(static_cast<int>(V_.rows()), F_);
   const int nf = static_cast<int>(F_.rows());
-  {
-    std::unordered_map<long long, int> count;
-    auto key = [](int a, int b) {
-      if (a > b) std::swap(a, b);
-      return (static_cast<long long>(a) << 32) | static_cast<unsigned int>(b);
-    };
-    for (int f = 0; f < nf; ++f)
-      for (int k = 0; k < 3; ++k) ++count[key(F_(f, k), F_(f, (k + 1) % 3))];
-    border_edges_.assign(static_cast<size_t>(nf), 0);
-    for (int f = 0; f < nf; ++f)
-      for (int k = 0; k < 3; ++k)
-        if (count[key(F_(f, k), F_(f, (k + 1) % 3))] == 1) border_edges_[static_cast<size_t>(f)] |= static_cast<unsigned char>(1u << k);
-  }
+  border_edges_ = border_edge_bits(F_);
+  border_ = boundary_vertices(static_cast<int>(V_.rows()), F_, border_edges_);
   order_.resize(static_cast<size_t>(nf));
   std::vector<Eigen::Vector3d> centroids(static_cast<size_t>(nf));
   for (int f = 0; f < nf; ++f) {

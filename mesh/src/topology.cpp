@@ -31,17 +31,37 @@ std::unordered_map<long long, int> edge_face_counts(const RowMatrix3i& F) {
 
 }  // namespace
 
-std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F) {
-  std::vector<bool> on(static_cast<size_t>(num_vertices), false);
-  const auto count = edge_face_counts(F);
+std::vector<unsigned char> border_edge_bits(const RowMatrix3i& F) {
+  // Sorting the (edge, face side) pairs is several times cheaper than hashing every edge (a
+  // scan's search tree is built with this for each capture).
+  const size_t ne = 3 * static_cast<size_t>(F.rows());
+  std::vector<std::pair<long long, int>> e(ne);
   for (Eigen::Index f = 0; f < F.rows(); ++f)
-    for (int k = 0; k < 3; ++k) {
-      const int a = F(f, k), b = F(f, (k + 1) % 3);
-      if (count.at(EdgeKey::make(a, b)) == 1) {
-        on[static_cast<size_t>(a)] = true;
-        on[static_cast<size_t>(b)] = true;
+    for (int k = 0; k < 3; ++k)
+      e[3 * static_cast<size_t>(f) + static_cast<size_t>(k)] = {EdgeKey::make(F(f, k), F(f, (k + 1) % 3)), static_cast<int>(3 * f + k)};
+  std::sort(e.begin(), e.end());
+  std::vector<unsigned char> bits(static_cast<size_t>(F.rows()), 0);
+  for (size_t i = 0; i < ne;) {
+    size_t j = i + 1;
+    while (j < ne && e[j].first == e[i].first) ++j;
+    if (j - i == 1) bits[static_cast<size_t>(e[i].second / 3)] |= static_cast<unsigned char>(1u << (e[i].second % 3));
+    i = j;
+  }
+  return bits;
+}
+
+std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F) {
+  return boundary_vertices(num_vertices, F, border_edge_bits(F));
+}
+
+std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F, const std::vector<unsigned char>& bits) {
+  std::vector<bool> on(static_cast<size_t>(num_vertices), false);
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k)
+      if (bits[static_cast<size_t>(f)] & (1u << k)) {
+        on[static_cast<size_t>(F(f, k))] = true;
+        on[static_cast<size_t>(F(f, (k + 1) % 3))] = true;
       }
-    }
   return on;
 }
 

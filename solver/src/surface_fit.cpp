@@ -200,7 +200,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
 }
 
 void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                           const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b) const {
+                           const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b, Workspace* ws) const {
   const int nv = num_vertices();
   const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
   // Local index of each vertex in the unknowns (-1: held at zero).
@@ -251,22 +251,52 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
         if (it.row() == it.col()) v += diag(it.row());
         it.valueRef() = v;
       }
+  } else if (ws && ws->pattern_support == support && ws->restricted_pattern.rows() == nu) {
+    // The same support as the last restricted assembly: copy values into its pattern.
+    A = ws->restricted_pattern;
+    const double* kv = K_.valuePtr();
+    const double* sv = S_.valuePtr();
+    double* av = A.valuePtr();
+    for (int j = 0; j < nu; ++j) {
+      for (Eigen::Index n = A.outerIndexPtr()[j]; n < A.outerIndexPtr()[j + 1]; ++n) {
+        const Eigen::Index src = ws->restricted_source[static_cast<size_t>(n)];
+        double v = lambda * kv[src] + kappa * sv[src];
+        if (A.innerIndexPtr()[n] == j) v += diag(support[static_cast<size_t>(j)]);
+        av[n] = v;
+      }
+    }
   } else {
     std::vector<Eigen::Triplet<double>> t;
     t.reserve(static_cast<size_t>(nu) * 20);
     const double* kv = K_.valuePtr();
     const double* sv = S_.valuePtr();
+    std::vector<Eigen::Index> source;  // position in K_ of each restricted nonzero, column by column
+    source.reserve(static_cast<size_t>(nu) * 20);
+    bool has_diagonal = true;
     for (int j = 0; j < nu; ++j) {
       const int k = support[static_cast<size_t>(j)];
+      bool diagonal = false;
       for (SparseMatrix::InnerIterator it(K_, k); it; ++it) {
         const int r = local[static_cast<size_t>(it.row())];
         const Eigen::Index n = &it.value() - K_.valuePtr();
-        if (r >= 0) t.emplace_back(r, j, lambda * kv[n] + kappa * sv[n]);
+        if (r >= 0) {
+          t.emplace_back(r, j, lambda * kv[n] + kappa * sv[n]);
+          source.push_back(n);
+          diagonal = diagonal || r == j;
+        }
       }
+      has_diagonal = has_diagonal && diagonal;
       t.emplace_back(j, j, diag(k));
     }
     A.resize(nu, nu);
     A.setFromTriplets(t.begin(), t.end());
+    // Cache the pattern when it is exactly K_'s restricted one (rows stay sorted: `local` keeps
+    // the vertex order, so each column's nonzeros come in K_'s order).
+    if (ws && has_diagonal && static_cast<size_t>(A.nonZeros()) == source.size()) {
+      ws->pattern_support = support;
+      ws->restricted_pattern = A;
+      ws->restricted_source = std::move(source);
+    }
   }
   for (const FieldData& d : data) {
     if (!d.scan_to_model) continue;
@@ -293,7 +323,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
   SparseMatrix A;
   Eigen::MatrixXd b;
-  assemble(data, smoothness_length_mm, magnitude, restricted ? support : std::vector<int>{}, A, b);
+  assemble(data, smoothness_length_mm, magnitude, restricted ? support : std::vector<int>{}, A, b, &ws);
   const auto t_assembled = std::chrono::steady_clock::now();
   ws.seconds_assemble += std::chrono::duration<double>(t_assembled - t_start).count();
   if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();

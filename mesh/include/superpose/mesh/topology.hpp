@@ -11,6 +11,11 @@ namespace superpose {
 // trimmed borders and holes; correspondences that land there are unreliable.
 std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F);
 
+// Per face: bit k set when its edge (k, k+1) is a border edge (used by this face only).
+std::vector<unsigned char> border_edge_bits(const RowMatrix3i& F);
+// boundary_vertices from those bits.
+std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F, const std::vector<unsigned char>& border_bits);
+
 // Grows a vertex mask by `rings` 1-rings.
 std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, int rings);
 

@@ -143,6 +143,11 @@ class FieldSolver {
     // factorisation and the three back-substitutions.
     double seconds_assemble = 0.0;
     double seconds_factorise = 0.0;
+    // The regulariser's pattern restricted to `pattern_support`, with each nonzero's position in
+    // the full pattern: a support held over several solves is assembled by a value copy.
+    std::vector<int> pattern_support;
+    SparseMatrix restricted_pattern;
+    std::vector<Eigen::Index> restricted_source;
   };
   RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                     Workspace& workspace) const;
@@ -158,7 +163,7 @@ class FieldSolver {
  private:
   // The normal equations over the unknowns (the support's vertices, or all when it is empty).
   void assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b) const;
+                const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b, Workspace* ws = nullptr) const;
 
   SparseMatrix K_;          // L^T M^-1 L, stored on the pattern below
   SparseMatrix S_;          // -L (cotangent stiffness), stored on the same pattern
