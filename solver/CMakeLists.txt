@@ -8,7 +8,7 @@ add_library(superpose_solver
 )
 add_library(superpose::solver ALIAS superpose_solver)
 target_include_directories(superpose_solver PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
-# CHOLMOD (SuiteSparse, Debian libsuitesparse-dev, which Ceres depends on too): the supernodal
+# CHOLMOD (SuiteSparse, Debian libsuitesparse-dev, which Ceres depends on too): the sparse
 # Cholesky of the field solves.
 find_path(CHOLMOD_INCLUDE_DIR cholmod.h PATH_SUFFIXES suitesparse REQUIRED)
 find_library(CHOLMOD_LIBRARY cholmod REQUIRED)

@@ -181,7 +181,11 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double m
 }
 
 struct FieldSolver::Workspace::Factor {
-  Eigen::CholmodSupernodalLLT<SparseMatrix> llt;
+  // Simplicial, not supernodal: these systems are banded and small (a support of a few thousand
+  // vertices), where supernodal BLAS calls on tiny blocks cost more than they save. Measured on
+  // ict-dev (factorise + CG + back-substitute, thread-s): supernodal 24.5, simplicial LLT 15.8,
+  // simplicial LDLT 19.0, Eigen SimplicialLLT (AMD) 23.8.
+  Eigen::CholmodSimplicialLLT<SparseMatrix> llt;
 };
 FieldSolver::Workspace::Workspace() = default;
 FieldSolver::Workspace::~Workspace() = default;

@@ -14,10 +14,13 @@
 // robust scale annealed with the smoothing, up to 20 Anderson-accelerated iterations per level,
 // factorisations reused); supports grow from the residuals too and are never empty.
 // 2026-12-14.7: the neutral fit runs up to 10 ICP iterations per stage (was 3).
+// 2026-12-14.8: simplicial instead of supernodal Cholesky for the field solves (the same system,
+// rounded differently: a few iterations more or fewer, scores within 0.004 mm); rig.json records
+// fit.symmetry_weight.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.7";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.8";
 
 }  // namespace superpose::solver

@@ -120,7 +120,7 @@ class FieldSolver {
 
   // A factorisation whose ordering is computed once and reused by later solves of one field
   // (the matrix pattern never changes). Not shared between threads.
-  // The factorisation is CHOLMOD's supernodal Cholesky (SuiteSparse), hidden behind this handle.
+  // The factorisation is CHOLMOD's simplicial Cholesky (SuiteSparse), hidden behind this handle.
   struct Workspace {
     Workspace();
     ~Workspace();
