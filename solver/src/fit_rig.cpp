@@ -380,7 +380,7 @@ struct MirrorMap {
   }
 };
 
-MirrorMap mirror_map(const Mesh& neutral, const MarkerSet& markers, double max_mm) {
+MirrorMap mirror_map(const Mesh& neutral, const MarkerSet& markers, double max_mm, int threads) {
   MirrorMap m;
   Eigen::Vector3d n = Eigen::Vector3d::Zero(), c = Eigen::Vector3d::Zero();
   for (const auto& [name, left] : markers) {
@@ -399,7 +399,7 @@ MirrorMap mirror_map(const Mesh& neutral, const MarkerSet& markers, double max_m
   auto reflect = [&](const Eigen::Vector3d& x) -> Eigen::Vector3d { return x - 2.0 * (x - c).dot(n) * n; };
   std::vector<SurfaceHit> hits(static_cast<size_t>(nv));
   for (int round = 0; round < 6; ++round) {
-    parallel_for(nv, 0, [&](int v) { hits[static_cast<size_t>(v)] = surface.closest(reflect(neutral.V.row(v).transpose()), max_mm); });
+    parallel_for(nv, threads, [&](int v) { hits[static_cast<size_t>(v)] = surface.closest(reflect(neutral.V.row(v).transpose()), max_mm); });
     if (round == 5) break;
     // The plane through the midpoints of each vertex and its image, normal to their differences.
     Eigen::Vector3d nn = Eigen::Vector3d::Zero(), cc = Eigen::Vector3d::Zero();
@@ -624,7 +624,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
           sided.push_back({kk, k});
         }
     }
-    const MirrorMap mirror = sided.empty() ? MirrorMap() : mirror_map(neutral, neutral_markers, o.symmetry_max_mirror_mm);
+    const MirrorMap mirror = sided.empty() ? MirrorMap() : mirror_map(neutral, neutral_markers, o.symmetry_max_mirror_mm, o.threads);
     if (!sided.empty() && mirror.empty()) {
       ctx.say("[symmetry] skipped: the neutral scan has fewer than two left/right marker pairs (*_L / *_R) to find the face's mirror plane");
     } else if (!sided.empty()) {
