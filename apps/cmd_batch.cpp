@@ -14,6 +14,7 @@
 #include "superpose/solver/results_version.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cerrno>
 #include <cctype>
 #include <chrono>
@@ -329,7 +330,7 @@ pid_t spawn(const std::string& binary, const std::vector<std::string>& args, con
 }  // namespace
 
 int cmd_batch(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "jobs", "threads", "template", "template-markers"},
+  const Args a = parse_args(argc, argv, {"out", "jobs", "threads", "template", "template-markers", "symmetry"},
                             {"no-pose-refinement", "force"});
   if (a.positional.empty()) throw UsageError("batch takes one or more SESSIONS_OR_FOLDERS");
   if (!a.has("out")) throw UsageError("batch needs -o OUT_ROOT");
@@ -345,9 +346,18 @@ int cmd_batch(int argc, char** argv, const Console& con) {
   // Options that change a fit's result, with their effective values (defaults included), and the
   // arguments that pass them on. Threads do not change a result: fits are deterministic.
   const bool pose_refinement = !a.flag("no-pose-refinement");
-  const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"}};
+  const double symmetry = a.get_double("symmetry", 0.0);
+  if (!(symmetry >= 0) || !std::isfinite(symmetry))
+    throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
+  char symmetry_text[32];
+  std::snprintf(symmetry_text, sizeof symmetry_text, "%.17g", symmetry);
+  const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"}, {"symmetry_weight", symmetry_text}};
   std::vector<std::string> fit_options;
   if (!pose_refinement) fit_options.push_back("--no-pose-refinement");
+  if (symmetry > 0) {
+    fit_options.push_back("--symmetry");
+    fit_options.push_back(symmetry_text);
+  }
 
   // Resolve each input to a session and a unique actor name; failures here are that actor's failure.
   std::vector<Actor> actors;

@@ -179,6 +179,7 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   // Bad command lines.
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch " + (t / "good").string() + " > /dev/null 2>&1"), 2);  // no -o
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch -o " + out.string() + " > /dev/null 2>&1"), 2);       // no actor
+  EXPECT_EQ(run(batch(" --symmetry -1")), 2);  // bad weight, refused before any fit
   fs::remove_all(t);
 }
 
