@@ -1,12 +1,11 @@
 #include "superpose/mesh/closest_point.hpp"
 
-#include <atomic>
-
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/topology.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <limits>
 
 namespace superpose {

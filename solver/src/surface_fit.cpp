@@ -255,52 +255,40 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
         if (it.row() == it.col()) v += diag(it.row());
         it.valueRef() = v;
       }
-  } else if (ws && ws->pattern_support == support && ws->restricted_pattern.rows() == nu) {
-    // The same support as the last restricted assembly: copy values into its pattern.
-    A = ws->restricted_pattern;
+  } else {
+    // The regulariser's pattern restricted to the support, built once per support and kept in the
+    // workspace (each column's rows stay in K_'s order: `local` keeps the vertex order), then
+    // filled by a value copy as the full pattern is.
+    Workspace scratch;
+    Workspace& w = ws ? *ws : scratch;
+    if (w.pattern_support != support || w.restricted_pattern.rows() != nu) {
+      SparseMatrix P(nu, nu);
+      P.reserve(static_cast<Eigen::Index>(nu) * 20);
+      w.restricted_source.clear();
+      for (int j = 0; j < nu; ++j) {
+        P.startVec(j);
+        for (SparseMatrix::InnerIterator it(K_, support[static_cast<size_t>(j)]); it; ++it) {
+          const int r = local[static_cast<size_t>(it.row())];
+          if (r < 0) continue;
+          P.insertBack(r, j) = 0.0;
+          w.restricted_source.push_back(&it.value() - K_.valuePtr());
+        }
+      }
+      P.finalize();
+      w.restricted_pattern = std::move(P);
+      w.pattern_support = support;
+    }
+    A = w.restricted_pattern;
     const double* kv = K_.valuePtr();
     const double* sv = S_.valuePtr();
     double* av = A.valuePtr();
-    for (int j = 0; j < nu; ++j) {
+    for (int j = 0; j < nu; ++j)
       for (Eigen::Index n = A.outerIndexPtr()[j]; n < A.outerIndexPtr()[j + 1]; ++n) {
-        const Eigen::Index src = ws->restricted_source[static_cast<size_t>(n)];
+        const Eigen::Index src = w.restricted_source[static_cast<size_t>(n)];
         double v = lambda * kv[src] + kappa * sv[src];
         if (A.innerIndexPtr()[n] == j) v += diag(support[static_cast<size_t>(j)]);
         av[n] = v;
       }
-    }
-  } else {
-    std::vector<Eigen::Triplet<double>> t;
-    t.reserve(static_cast<size_t>(nu) * 20);
-    const double* kv = K_.valuePtr();
-    const double* sv = S_.valuePtr();
-    std::vector<Eigen::Index> source;  // position in K_ of each restricted nonzero, column by column
-    source.reserve(static_cast<size_t>(nu) * 20);
-    bool has_diagonal = true;
-    for (int j = 0; j < nu; ++j) {
-      const int k = support[static_cast<size_t>(j)];
-      bool diagonal = false;
-      for (SparseMatrix::InnerIterator it(K_, k); it; ++it) {
-        const int r = local[static_cast<size_t>(it.row())];
-        const Eigen::Index n = &it.value() - K_.valuePtr();
-        if (r >= 0) {
-          t.emplace_back(r, j, lambda * kv[n] + kappa * sv[n]);
-          source.push_back(n);
-          diagonal = diagonal || r == j;
-        }
-      }
-      has_diagonal = has_diagonal && diagonal;
-      t.emplace_back(j, j, diag(k));
-    }
-    A.resize(nu, nu);
-    A.setFromTriplets(t.begin(), t.end());
-    // Cache the pattern when it is exactly K_'s restricted one (rows stay sorted: `local` keeps
-    // the vertex order, so each column's nonzeros come in K_'s order).
-    if (ws && has_diagonal && static_cast<size_t>(A.nonZeros()) == source.size()) {
-      ws->pattern_support = support;
-      ws->restricted_pattern = A;
-      ws->restricted_source = std::move(source);
-    }
   }
   for (const FieldData& d : data) {
     if (!d.scan_to_model) continue;

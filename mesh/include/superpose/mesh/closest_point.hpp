@@ -39,7 +39,6 @@ class ClosestPointCache {
   // Statistics since construction: queries answered from the cache and by a tree search.
   long long hits() const;
   long long misses() const;
-  size_t size() const { return entries_.size(); }
 
  private:
   friend class MeshSurface;
