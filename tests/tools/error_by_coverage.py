@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
 
-usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...]
+usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -11,6 +11,14 @@ rig's vertices, and for captures also from the truth's vertices to the rig). For
 kept where some scan sees it and filled by the bi-Laplacian of the displacement from the
 similarity-aligned template elsewhere; no fitter that fills unseen skin from a smoothness prior
 does better there.
+
+With --regions N it also prints, per capture, the N facial regions (each face-region vertex goes to
+its nearest template landmark; physical mk_* markers are left out) that hold the largest share of
+score.py's squared error, both directions, with the vertex error of the rig there (how far its
+vertices are from where the truth's are: motion along the skin shows here, not in the surface error).
+
+With --correctives it prints every declared corrective's true delta split into its part along the
+true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
 """
 import argparse, importlib.util, json, os, sys
 import numpy as np
@@ -61,6 +69,8 @@ def cotangent_laplacian(V, F):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset"); ap.add_argument("rig"); ap.add_argument("--captures", default="")
+    ap.add_argument("--regions", type=int, default=0)
+    ap.add_argument("--correctives", action="store_true")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -129,6 +139,48 @@ def main():
     sN = seen["neutral"]
     print("%-40s %7.3f %7.3f %7.3f %7.3f" % ("neutral", rms(d[region]), rms(d[region & sN]), rms(d[region & ~sN & ~never]),
                                             rms(d[region & never])))
+    landmarks = {k: v for k, v in json.load(open(os.path.join(D, ses["template"]["markers"]))).items()
+                 if not k.startswith("mk_")}
+    lnames = sorted(landmarks)
+    LP = T[[landmarks[k] for k in lnames]]
+    ridx = np.nonzero(region)[0]
+    nearest = np.argmin(((T[ridx][:, None, :] - LP[None]) ** 2).sum(2), 1) if lnames else np.zeros(len(ridx), int)
+
+    def by_region(V, g, d_rig, d_truth):
+        """The regions with the largest share of the symmetric squared error."""
+        e2 = d_rig[ridx] ** 2 + d_truth[ridx] ** 2
+        ve = np.linalg.norm(V[ridx] - g[ridx], axis=1)
+        rows = []
+        for i, n in enumerate(lnames):
+            m = nearest == i
+            if m.any():
+                rows.append((e2[m].sum() / max(e2.sum(), 1e-30), n, m.sum(), np.sqrt(e2[m].mean() / 2), ve[m].mean()))
+        rows.sort(reverse=True)
+        for share, n, k, r, v in rows[:a.regions]:
+            print("    %-18s %4d vertices  %4.0f %% of the squared error  surface %.3f mm  vertex %.2f mm" % (n, k, 100 * share, r, v))
+
+    if a.correctives:
+        fn = np.cross(gN[F[:, 1]] - gN[F[:, 0]], gN[F[:, 2]] - gN[F[:, 0]])
+        vn = np.zeros_like(gN)
+        for k in range(3):
+            np.add.at(vn, F[:, k], fn)
+        vn /= np.linalg.norm(vn, axis=1)[:, None] + 1e-30
+
+        def vr(X):
+            return float(np.sqrt((np.linalg.norm(X[region], axis=1) ** 2).mean()))
+
+        def normal_part(X):
+            return (X * vn).sum(1)[:, None] * vn
+        print("%-40s %24s %18s %7s %7s" % ("corrective (RMS over the face, mm)", "truth: all normal along", "rig: all normal",
+                                           "error", "normal"))
+        for c in ses["correctives"]:
+            name = "+".join(c)
+            g = load_obj_verts(os.path.join(D, "gt", "correctives", name + ".obj")) - gN
+            r = rC.get(frozenset(c), np.zeros_like(gN))
+            gn, rn = normal_part(g), normal_part(r)
+            print("%-40s %8.3f %7.3f %7.3f %10.3f %7.3f %7.3f %7.3f" % (name, vr(g), vr(gn), vr(g - gn), vr(r), vr(rn), vr(r - g),
+                                                                       vr(rn - gn)))
+
     want = set(filter(None, a.captures.split(",")))
     for s in ses["scans"]:
         if want and s["name"] not in want:
@@ -139,10 +191,13 @@ def main():
         hole = region & ~c & ~never
         # score.py's distance is symmetric: from the rig's samples to the truth and back. The second
         # direction finds truth that the rig does not cover (a feature that slid away from it).
-        for label, d in (("", score.point_to_surface(V, incident, g, F)), ("  truth->rig", score.point_to_surface(g, incident, V, F))):
+        both = (score.point_to_surface(V, incident, g, F), score.point_to_surface(g, incident, V, F))
+        for label, d in zip(("", "  truth->rig"), both):
             print("%-40s %7.3f %7.3f %7.3f %7.3f   %.2f / %.2f" % (s["name"] + label if not label else label, rms(d[region]),
                                                              rms(d[region & c]), rms(d[hole]), rms(d[region & never]),
                                                              hole.sum() / region.sum(), (region & never).sum() / region.sum()))
+        if a.regions > 0:
+            by_region(V, g, *both)
 
 
 if __name__ == "__main__":
