@@ -5,6 +5,7 @@
 #include "superpose/mesh/parallel.hpp"
 
 #include <Eigen/CholmodSupport>
+#include <cholmod.h>
 
 #include <algorithm>
 #include <chrono>
@@ -18,6 +19,14 @@ double median_of(std::vector<double> v) {
   auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
   std::nth_element(v.begin(), mid, v.end());
   return *mid;
+}
+
+// A CHOLMOD view of the lower triangle of a symmetric matrix stored in full (no copy; CHOLMOD
+// only reads it).
+cholmod_sparse lower_view(const SparseMatrix& A) {
+  cholmod_sparse m = Eigen::viewAsCholmod(Eigen::Ref<SparseMatrix>(const_cast<SparseMatrix&>(A)));
+  m.stype = -1;
+  return m;
 }
 }  // namespace
 
@@ -178,14 +187,81 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double m
   };
   K_ = on_pattern(K);
   S_ = on_pattern(S);
+  // The fill-reducing order of the whole pattern, once: nested dissection (METIS through
+  // CHOLMOD), else CHOLMOD's default. A support's factorisation uses the order induced on its
+  // vertices; a separator of the mesh still separates the part of it inside a support, so the
+  // fill stays low without ordering every support afresh (ordering took 200 ms a support with
+  // METIS on the 32k template, AMD gave 30 % more factorisation work there).
+  rank_.assign(static_cast<size_t>(pattern_.rows()), 0);
+  if (pattern_.rows() > 0) {
+    cholmod_common c;
+    cholmod_start(&c);
+    c.print = 0;
+    c.nmethods = 1;
+    c.method[0].ordering = CHOLMOD_METIS;
+    c.postorder = 1;
+    cholmod_sparse m = lower_view(pattern_);
+    cholmod_factor* f = cholmod_analyze(&m, &c);
+    if (!f || c.status != CHOLMOD_OK) {
+      if (f) cholmod_free_factor(&f, &c);
+      c.nmethods = 0;  // CHOLMOD's default choice (AMD, and others when it fills badly)
+      f = cholmod_analyze(&m, &c);
+    }
+    if (!f) {
+      cholmod_finish(&c);
+      throw SolverError("field solve: CHOLMOD could not order the template's system");
+    }
+    const int* perm = static_cast<const int*>(f->Perm);
+    for (int k = 0; k < static_cast<int>(f->n); ++k) rank_[static_cast<size_t>(perm[k])] = k;
+    cholmod_free_factor(&f, &c);
+    cholmod_finish(&c);
+  }
 }
 
+// Simplicial LL' Cholesky with a given fill-reducing order (CHOLMOD). Simplicial, not
+// supernodal: these systems are banded and small (a support of a few thousand vertices), where
+// supernodal BLAS calls on tiny blocks cost more than they save. Measured on ict-dev (factorise +
+// CG + back-substitute, thread-s): supernodal 24.5, simplicial LLT 15.8, simplicial LDLT 19.0,
+// Eigen SimplicialLLT (AMD) 23.8; CHOLMOD's own choice per system (supernodal_switch 40) 20.6
+// against 14.3, and on the 32k template 138.5 against 127.2.
 struct FieldSolver::Workspace::Factor {
-  // Simplicial, not supernodal: these systems are banded and small (a support of a few thousand
-  // vertices), where supernodal BLAS calls on tiny blocks cost more than they save. Measured on
-  // ict-dev (factorise + CG + back-substitute, thread-s): supernodal 24.5, simplicial LLT 15.8,
-  // simplicial LDLT 19.0, Eigen SimplicialLLT (AMD) 23.8.
-  Eigen::CholmodSimplicialLLT<SparseMatrix> llt;
+  cholmod_common common;
+  cholmod_factor* L = nullptr;
+  Factor() {
+    cholmod_start(&common);
+    common.supernodal = CHOLMOD_SIMPLICIAL;
+    common.final_asis = 0;
+    common.final_ll = 1;
+    common.nmethods = 1;
+    common.method[0].ordering = CHOLMOD_GIVEN;
+    common.postorder = 1;
+    common.print = 0;
+  }
+  ~Factor() {
+    if (L) cholmod_free_factor(&L, &common);
+    cholmod_finish(&common);
+  }
+  Factor(const Factor&) = delete;
+  Factor& operator=(const Factor&) = delete;
+  void analyse(const SparseMatrix& A, std::vector<int>& order) {
+    if (L) cholmod_free_factor(&L, &common);
+    cholmod_sparse m = lower_view(A);
+    L = cholmod_analyze_p(&m, order.data(), nullptr, 0, &common);
+    if (!L) throw SolverError("field solve: CHOLMOD could not analyse the system");
+  }
+  bool factorise(const SparseMatrix& A) {
+    cholmod_sparse m = lower_view(A);
+    return cholmod_factorize(&m, L, &common) && common.status == CHOLMOD_OK && L->minor == L->n;
+  }
+  Eigen::MatrixXd solve(const Eigen::MatrixXd& b) {
+    Eigen::MatrixXd in = b;
+    cholmod_dense rhs = Eigen::viewAsCholmod(in);
+    cholmod_dense* x = cholmod_solve(CHOLMOD_A, L, &rhs, &common);
+    if (!x) throw SolverError("field solve: CHOLMOD could not solve the system");
+    Eigen::MatrixXd out = Eigen::Map<Eigen::MatrixXd>(static_cast<double*>(x->x), b.rows(), b.cols());
+    cholmod_free_dense(&x, &common);
+    return out;
+  }
 };
 FieldSolver::Workspace::Workspace() = default;
 FieldSolver::Workspace::~Workspace() = default;
@@ -319,7 +395,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   const auto t_assembled = std::chrono::steady_clock::now();
   ws.seconds_assemble += std::chrono::duration<double>(t_assembled - t_start).count();
   if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();
-  auto& llt = ws.factor->llt;
+  auto& llt = *ws.factor;
   const std::vector<int> key = restricted ? support : std::vector<int>{};
   Eigen::MatrixXd x;
   bool solved = false;
@@ -357,12 +433,16 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   }
   if (!solved) {
     if (!ws.analysed || ws.support != key) {
-      llt.analyzePattern(A);
+      // The unknowns in the order the whole mesh's ordering induces on them.
+      std::vector<int> order(static_cast<size_t>(A.rows()));
+      for (int j = 0; j < static_cast<int>(order.size()); ++j) order[static_cast<size_t>(j)] = j;
+      auto vertex = [&](int j) { return restricted ? support[static_cast<size_t>(j)] : j; };
+      std::sort(order.begin(), order.end(), [&](int a, int b) { return rank_[static_cast<size_t>(vertex(a))] < rank_[static_cast<size_t>(vertex(b))]; });
+      llt.analyse(A, order);
       ws.analysed = true;
       ws.support = key;
     }
-    llt.factorize(A);
-    if (llt.info() != Eigen::Success)
+    if (!llt.factorise(A))
       throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
     x = llt.solve(b);
     ws.factored_smoothness = smoothness_length_mm;

@@ -17,10 +17,12 @@
 // 2026-12-14.8: simplicial instead of supernodal Cholesky for the field solves (the same system,
 // rounded differently: a few iterations more or fewer, scores within 0.004 mm); rig.json records
 // fit.symmetry_weight.
+// 2026-12-14.9: the field solves' fill-reducing order is computed once per template (nested
+// dissection) and induced on every support (rounding only: scores within 0.003 mm).
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.8";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.9";
 
 }  // namespace superpose::solver

@@ -120,7 +120,8 @@ class FieldSolver {
 
   // A factorisation whose ordering is computed once and reused by later solves of one field
   // (the matrix pattern never changes). Not shared between threads.
-  // The factorisation is CHOLMOD's simplicial Cholesky (SuiteSparse), hidden behind this handle.
+  // The factorisation is CHOLMOD's simplicial Cholesky (SuiteSparse), hidden behind this handle,
+  // in the order the solver computed once for the whole mesh (see rank_).
   struct Workspace {
     Workspace();
     ~Workspace();
@@ -139,7 +140,7 @@ class FieldSolver {
     Eigen::MatrixXd last_solution;
     int solves_reused = 0, solves_factorised = 0;
     // Where the solves through this workspace spent their time (seconds, accumulated): the
-    // normal equations assembled, then the ordering (when the support changed), numeric
+    // normal equations assembled, then the symbolic analysis (when the support changed), numeric
     // factorisation and the three back-substitutions.
     double seconds_assemble = 0.0;
     double seconds_factorise = 0.0;
@@ -170,6 +171,9 @@ class FieldSolver {
   double membrane_ = 0.0;
   Eigen::VectorXd mass_;    // lumped vertex areas
   SparseMatrix pattern_;    // K + S + I with explicit entries, the fixed pattern
+  // Fill-reducing order of the whole pattern (nested dissection), computed once: every support's
+  // factorisation uses the order it induces on its vertices instead of ordering afresh.
+  std::vector<int> rank_;   // position of each vertex in that order
 };
 
 // The data term's value for fixed correspondences: sum_c sum_i m_i w_ci |x_ci - t_ci|^2.
