@@ -395,7 +395,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   const auto t_assembled = std::chrono::steady_clock::now();
   ws.seconds_assemble += std::chrono::duration<double>(t_assembled - t_start).count();
   if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();
-  auto& llt = *ws.factor;
+  auto& factor = *ws.factor;
   const std::vector<int> key = restricted ? support : std::vector<int>{};
   Eigen::MatrixXd x;
   bool solved = false;
@@ -407,7 +407,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
     x = ws.last_solution;
     Eigen::MatrixXd r = b - A * x;
     const Eigen::ArrayXd bnorm = b.colwise().norm().transpose().array().max(1e-300);
-    Eigen::MatrixXd z = llt.solve(r);
+    Eigen::MatrixXd z = factor.solve(r);
     Eigen::MatrixXd p = z;
     Eigen::ArrayXd rz = (r.array() * z.array()).colwise().sum().transpose();
     for (int k = 0; k < ws.reuse_max_iterations; ++k) {
@@ -423,7 +423,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
         x.col(c) += alpha * p.col(c);
         r.col(c) -= alpha * Ap.col(c);
       }
-      z = llt.solve(r);
+      z = factor.solve(r);
       const Eigen::ArrayXd rz_new = (r.array() * z.array()).colwise().sum().transpose();
       for (int c = 0; c < 3; ++c) p.col(c) = z.col(c) + (rz(c) > 0 ? rz_new(c) / rz(c) : 0.0) * p.col(c);
       rz = rz_new;
@@ -437,14 +437,14 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
       std::vector<int> order(static_cast<size_t>(A.rows()));
       for (int j = 0; j < static_cast<int>(order.size()); ++j) order[static_cast<size_t>(j)] = j;
       auto vertex = [&](int j) { return restricted ? support[static_cast<size_t>(j)] : j; };
-      std::sort(order.begin(), order.end(), [&](int a, int b) { return rank_[static_cast<size_t>(vertex(a))] < rank_[static_cast<size_t>(vertex(b))]; });
-      llt.analyse(A, order);
+      std::sort(order.begin(), order.end(), [&](int p, int q) { return rank_[static_cast<size_t>(vertex(p))] < rank_[static_cast<size_t>(vertex(q))]; });
+      factor.analyse(A, order);
       ws.analysed = true;
       ws.support = key;
     }
-    if (!llt.factorise(A))
+    if (!factor.factorise(A))
       throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
-    x = llt.solve(b);
+    x = factor.solve(b);
     ws.factored_smoothness = smoothness_length_mm;
     ++ws.solves_factorised;
   }
