@@ -380,12 +380,20 @@ struct MirrorMap {
   }
 };
 
+// The right-hand partner of a left-hand name ("AU12_L" -> "AU12_R", "eye_outer_L" ->
+// "eye_outer_R"); empty for any other name. Shapes and markers share the suffix convention.
+std::string right_partner(const std::string& name) {
+  if (name.size() < 3 || name.compare(name.size() - 2, 2, "_L") != 0) return {};
+  return name.substr(0, name.size() - 2) + "_R";
+}
+
 MirrorMap mirror_map(const Mesh& neutral, const MarkerSet& markers, double max_mm, int threads) {
   MirrorMap m;
   Eigen::Vector3d n = Eigen::Vector3d::Zero(), c = Eigen::Vector3d::Zero();
   for (const auto& [name, left] : markers) {
-    if (name.size() < 3 || name.compare(name.size() - 2, 2, "_L") != 0) continue;
-    const auto right = markers.find(name.substr(0, name.size() - 2) + "_R");
+    const std::string partner = right_partner(name);
+    if (partner.empty()) continue;
+    const auto right = markers.find(partner);
     if (right == markers.end()) continue;
     n += left - right->second;
     c += 0.5 * (left + right->second);
@@ -616,10 +624,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   if (o.symmetry_weight > 0) {
     std::vector<std::pair<int, int>> sided;  // (shape, partner)
     for (int k : independent) {
-      const std::string& name = rig.shapes[static_cast<size_t>(k)].name;
-      if (name.size() < 3 || name.compare(name.size() - 2, 2, "_L") != 0) continue;
+      const std::string partner = right_partner(rig.shapes[static_cast<size_t>(k)].name);
+      if (partner.empty()) continue;
       for (int kk : independent)
-        if (rig.shapes[static_cast<size_t>(kk)].name == name.substr(0, name.size() - 2) + "_R") {
+        if (rig.shapes[static_cast<size_t>(kk)].name == partner) {
           sided.push_back({k, kk});
           sided.push_back({kk, k});
         }

@@ -10,6 +10,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numeric>
 
 namespace superpose::solver {
 
@@ -254,8 +255,8 @@ struct FieldSolver::Workspace::Factor {
     return cholmod_factorize(&m, L, &common) && common.status == CHOLMOD_OK && L->minor == L->n;
   }
   Eigen::MatrixXd solve(const Eigen::MatrixXd& b) {
-    Eigen::MatrixXd in = b;
-    cholmod_dense rhs = Eigen::viewAsCholmod(in);
+    // A view, not a copy (this runs for every CG step); CHOLMOD only reads the right-hand side.
+    cholmod_dense rhs = Eigen::viewAsCholmod(const_cast<Eigen::MatrixXd&>(b));
     cholmod_dense* x = cholmod_solve(CHOLMOD_A, L, &rhs, &common);
     if (!x) throw SolverError("field solve: CHOLMOD could not solve the system");
     Eigen::MatrixXd out = Eigen::Map<Eigen::MatrixXd>(static_cast<double*>(x->x), b.rows(), b.cols());
@@ -435,7 +436,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
     if (!ws.analysed || ws.support != key) {
       // The unknowns in the order the whole mesh's ordering induces on them.
       std::vector<int> order(static_cast<size_t>(A.rows()));
-      for (int j = 0; j < static_cast<int>(order.size()); ++j) order[static_cast<size_t>(j)] = j;
+      std::iota(order.begin(), order.end(), 0);
       auto vertex = [&](int j) { return restricted ? support[static_cast<size_t>(j)] : j; };
       std::sort(order.begin(), order.end(), [&](int p, int q) { return rank_[static_cast<size_t>(vertex(p))] < rank_[static_cast<size_t>(vertex(q))]; });
       factor.analyse(A, order);
