@@ -363,8 +363,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                          {"corrected_rms_mm", c.corrected_rms_mm}, {"coverage", c.coverage}, {"pose_change_mm", c.pose_change_mm}});
   json sugg = json::array();
   for (const auto& s : fr.suggestions) sugg.push_back({{"members", s.members}, {"capture", s.capture}, {"rms_mm", s.rms_mm},
-                                                        {"declared", s.declared}, {"text", s.text}});
-  extra["residuals"] = {{"noise_sigma_mm", fr.noise_sigma_mm}, {"neutral_rms_mm", nf.rms_mm}, {"captures", caps_json}};
+                                                        {"threshold_mm", s.threshold_mm}, {"declared", s.declared}, {"text", s.text}});
+  extra["residuals"] = {{"noise_sigma_mm", fr.noise_sigma_mm}, {"scan_noise_sigma_mm", fr.scan_noise_sigma_mm}, {"neutral_rms_mm", nf.rms_mm}, {"captures", caps_json}};
   extra["interference"] = sugg;
   json flags_json = json::array();
   for (const auto& f : flags) flags_json.push_back({{"capture", f.capture}, {"shape", f.shape}, {"reason", f.reason}});

@@ -812,7 +812,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   co.max_distance_mm = o.final_max_distance_mm;
   result.captures.resize(nc);
   std::vector<Correspondences> final_corr(nc);
-  std::vector<double> sigmas(nc, 0.0);
+  std::vector<double> sigmas(nc, 0.0), scan_sigmas(nc, -1.0);
+  // Per capture and model vertex: how many scan samples determine the model there (each scan
+  // point shared among its closest triangle's vertices by its barycentric weights).
+  std::vector<Eigen::VectorXd> samples(nc);
   parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
     const size_t c = static_cast<size_t>(ci);
     CaptureResidual& r = result.captures[c];
@@ -834,6 +837,17 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     r.corrected_rms_mm = rms_of(final_corr[c]);
     r.coverage = static_cast<double>(final_corr[c].num_valid) / nv;
     sigmas[c] = final_corr[c].robust_sigma;
+    samples[c] = Eigen::VectorXd::Zero(nv);
+    if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
+      const auto& sp = ctx.points[c];
+      const ScanToModel s2m = find_scan_to_model(Xc, neutral.F, sp.P, sp.N, sp.area, {}, co, 1);
+      scan_sigmas[c] = s2m.robust_sigma;
+      const double stride = std::max(1, o.scan_to_model_stride);  // each point stands for this many scan vertices
+      for (const BaryConstraint& k : s2m.constraints)
+        for (int j = 0; j < 3; ++j) samples[c](k.v[j]) += stride * k.b[j];
+    } else {
+      for (int i = 0; i < nv; ++i) samples[c](i) = final_corr[c].weight(i) > 0 ? 1.0 : 0.0;
+    }
     if (ncorr > 0 && r.num_active > 1) {
       RowMatrix3d Xp = neutral.V;
       for (int k = 0; k < ns; ++k) Xp += ctx.weights[c](k) * rig.shapes[static_cast<size_t>(k)].delta;
@@ -846,6 +860,11 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     std::vector<double> s = sigmas;
     std::nth_element(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(s.size() / 2), s.end());
     result.noise_sigma_mm = s.empty() ? 0.0 : s[s.size() / 2];
+    std::vector<double> t;
+    for (double x : scan_sigmas)
+      if (x >= 0) t.push_back(x);
+    std::nth_element(t.begin(), t.begin() + static_cast<std::ptrdiff_t>(t.size() / 2), t.end());
+    result.scan_noise_sigma_mm = t.empty() ? result.noise_sigma_mm : t[t.size() / 2];
   }
   const double threshold = o.suggestion_threshold_sigmas * result.noise_sigma_mm;
   std::set<std::set<std::string>> declared;
@@ -900,6 +919,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         slot.members = ordered;
         slot.capture = captures[c].name;
         slot.rms_mm = rms;
+        slot.threshold_mm = std::max(threshold, o.suggestion_excess_ratio * baseline);
         slot.text = corrective_name(ordered) + ": " + fmt_mm(rms) + " mm RMS interference in capture " + captures[c].name +
                     ", add it as a corrective";
       }
@@ -908,23 +928,55 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   for (auto& [k, s] : best) result.suggestions.push_back(s);
   std::sort(result.suggestions.begin(), result.suggestions.end(),
             [](const auto& a, const auto& b) { return a.rms_mm > b.rms_mm; });
+  // Declared correctives: is the delta distinguishable from zero? A corrective fitted to noise alone
+  // is the noise smoothed by the field's regulariser. With sample density rho (scan points per mm^2,
+  // each weighted by the square of the corrective's activation in its capture), scan noise sigma and
+  // smoothing length l, the bending regulariser's equivalent kernel (response 1 / (1 + l^4 k^4))
+  // averages the noise over an area of 16 l^2, so the null delta's RMS is about
+  // sigma / sqrt(rho * 16 l^2); a template coarser than that averages over half a vertex's area
+  // instead. Below suggestion_threshold_sigmas of those standard errors the scans do not show the
+  // corrective is needed. (Until results version 2026-12-14.10 the delta was compared with 3 sigma
+  // of one model vertex's residual: a bar that ignored how many samples the overlap holds and grew
+  // with the template's density; see docs/fitting.md.)
+  const double sigma_scan = result.scan_noise_sigma_mm;
+  const double l = o.corrective_smoothness_mm;
   for (int k = 0; k < ncorr; ++k) {
     const Corrective& cr = rig.correctives[static_cast<size_t>(k)];
     const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm);
-    double s2 = 0, sa = 0;
+    double s2 = 0, sa = 0, n = 0;
+    int nov = 0;
     for (int i = 0; i < nv; ++i)
       if (ov(i) >= 1.0) {
         s2 += m(i) * cr.delta.row(i).squaredNorm();
         sa += m(i);
+        ++nov;
       }
-    const double rms = sa > 0 ? std::sqrt(s2 / sa) : 0.0;
-    if (rms < threshold) {
+    if (!(sa > 0)) continue;
+    for (size_t c = 0; c < nc; ++c) {
+      if (!captures[c].use) continue;
+      const double a = ctx.plan.activations(ctx.weights[c])(k);
+      if (a == 0.0) continue;
+      for (int i = 0; i < nv; ++i)
+        if (ov(i) >= 1.0) n += a * a * samples[c](i);
+    }
+    if (!(n > 0)) continue;  // no scan sees the overlap: nothing to judge it by
+    const double rho = n / sa;
+    const double averaged = rho * std::max(16.0 * l * l, 0.5 * sa / nov);
+    const double se = sigma_scan / std::sqrt(std::max(averaged, 1.0));
+    const double bar = o.suggestion_threshold_sigmas * se;
+    const double rms = std::sqrt(s2 / sa);
+    if (rms < bar) {
+      char sigmas_text[32];
+      std::snprintf(sigmas_text, sizeof sigmas_text, "%g", o.suggestion_threshold_sigmas);
       InterferenceSuggestion s;
       s.members = cr.members;
       s.declared = true;
       s.rms_mm = rms;
-      s.text = cr.name() + ": declared, but its interference (" + fmt_mm(rms) + " mm RMS over the overlap) is below the noise (" +
-               fmt_mm(threshold) + " mm); it could be dropped";
+      s.threshold_mm = bar;
+      s.text = cr.name() + ": declared, but its delta (" + fmt_mm(rms) + " mm RMS over the overlap) is within " +
+               sigmas_text + " standard errors of zero (" + fmt_mm(bar) + " mm: scan noise " +
+               fmt_mm(sigma_scan) + " mm over " + std::to_string(static_cast<long>(std::lround(n))) +
+               " scan samples); the scans do not show it is needed, it could be dropped";
       result.suggestions.push_back(s);
     }
   }

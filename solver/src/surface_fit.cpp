@@ -157,6 +157,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   }
   out.num_valid = static_cast<int>(out.constraints.size());
   out.weighted_rms = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
+  out.robust_sigma = absr.empty() ? 0.0 : 1.4826 * median_of(absr);
   return out;
 }
 

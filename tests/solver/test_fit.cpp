@@ -59,8 +59,9 @@ struct World {
   Scan neutral;
   Mesh true_neutral;  // the actor in template topology
 };
-World make_world() {
+World make_world(int rings = 30, int segments = 60) {
   World w;
+  w.template_mesh = test::make_head(rings, segments, 0, 0.0);
   // Landmarks: a spread of template vertices, positioned on the actor.
   for (int v = 0; v < w.template_mesh.num_vertices(); v += 97) w.template_markers["lm_" + std::to_string(v)] = v;
   w.true_neutral = w.template_mesh;
@@ -69,6 +70,32 @@ World make_world() {
   w.neutral.mesh = scan_of([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 1, true);
   for (const auto& [n, v] : w.template_markers) w.neutral.markers[n] = w.true_neutral.V.row(v).transpose();
   return w;
+}
+
+// Full-weight captures of the actor, one per (activations, expression, scan seed); each named by
+// its active shapes joined with '+', unposed, with the neutral's markers.
+using Expression = std::function<Eigen::Vector3d(const Eigen::Vector3d&)>;
+struct CaptureSpec {
+  std::vector<std::string> active;
+  Expression expression;
+  unsigned seed;
+};
+std::vector<solver::CaptureData> full_weight_captures(const World& w, const std::vector<CaptureSpec>& specs) {
+  std::vector<solver::CaptureData> caps;
+  for (const CaptureSpec& sp : specs) {
+    solver::CaptureData cd;
+    for (const std::string& a : sp.active) {
+      cd.activations[a] = 1.0;
+      cd.name += (cd.name.empty() ? "" : "+") + a;
+    }
+    cd.pose = RigidTransform::identity();
+    cd.use = true;
+    cd.scan.mesh = scan_of(sp.expression, sp.seed, false);
+    cd.scan.name = cd.name;
+    cd.scan.markers = w.neutral.markers;
+    caps.push_back(std::move(cd));
+  }
+  return caps;
 }
 }  // namespace
 
@@ -277,21 +304,12 @@ TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
   Session s;
   s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
   // Nothing declared: A+B interferes (corrective_ab), A+C does not overlap at all.
-  std::vector<solver::CaptureData> caps(5);
-  caps[0] = {"AU01_L", {{"AU01_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[0].scan.mesh = scan_of(delta_a, 2, false);
-  caps[1] = {"AU02_L", {{"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[1].scan.mesh = scan_of(delta_b, 3, false);
-  caps[2] = {"AU04_L", {{"AU04_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[2].scan.mesh = scan_of(delta_c, 5, false);
-  caps[3] = {"AU01_L+AU02_L", {{"AU01_L", 1.0}, {"AU02_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[3].scan.mesh = scan_of([](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4, false);
-  caps[4] = {"AU02_L+AU04_L", {{"AU02_L", 1.0}, {"AU04_L", 1.0}}, {}, RigidTransform::identity(), true};
-  caps[4].scan.mesh = scan_of([&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_b(p) + delta_c(p); }, 6, false);
-  for (auto& c : caps) {
-    c.scan.name = c.name;
-    c.scan.markers = w.neutral.markers;
-  }
+  std::vector<solver::CaptureData> caps = full_weight_captures(
+      w, {{{"AU01_L"}, delta_a, 2},
+          {{"AU02_L"}, delta_b, 3},
+          {{"AU04_L"}, delta_c, 5},
+          {{"AU01_L", "AU02_L"}, [](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4},
+          {{"AU02_L", "AU04_L"}, [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_b(p) + delta_c(p); }, 6}});
   solver::RigFitOptions o;
   o.refine_neutral = false;
   o.refine_combination_poses = false;
@@ -307,6 +325,59 @@ TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
   if (!found_ab || found_bc)
     for (const auto& sg : r.suggestions) std::printf("suggestion: %s\n", sg.text.c_str());
   for (const auto& c : r.captures) std::printf("capture %s pure %.3f corrected %.3f (noise %.3f)\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, r.noise_sigma_mm);
+}
+
+// Declared correctives are judged against their standard error, not against one point's noise: a
+// small real corrective (peak 0.2 mm, four times the noise; 0.08 mm RMS over the overlap, below
+// the 0.15 mm of three point sigmas) is kept, a declared pair whose capture is the plain sum is
+// reported as not needed, and the null corrective's delta is about the standard error the
+// analysis predicts for it.
+TEST(FitRig, InterferenceAnalysisTellsANeededDeclaredCorrectiveFromOneBelowTheNoise) {
+  // A template as dense as the scans: on the usual 8 mm one the chords between its vertices sit
+  // 0.08 mm inside the curved scan, more than the noise.
+  const World w = make_world(60, 120);
+  const Eigen::Vector3d cD = test::head_surface_point(1.4, 1.1);  // overlaps A, 25 mm away
+  auto delta_d = [&](const Eigen::Vector3d& p) { return test::bump(p, cD, 35.0, 2.0 * cD.normalized()); };
+  const Eigen::Vector3d mAB = 0.5 * (kCentreA + kCentreB);
+  auto small_ab = [&](const Eigen::Vector3d& p) { return test::bump(p, mAB, 18.0, -0.2 * mAB.normalized()); };
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "d"}};
+  s.correctives = {{"AU01_L", "AU02_L"}, {"AU01_L", "AU04_L"}};
+  std::vector<solver::CaptureData> caps = full_weight_captures(
+      w, {{{"AU01_L"}, delta_a, 2},
+          {{"AU02_L"}, delta_b, 3},
+          {{"AU04_L"}, delta_d, 5},
+          {{"AU01_L", "AU02_L"}, [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + small_ab(p); }, 4},
+          {{"AU01_L", "AU04_L"}, [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_d(p); }, 6}});
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  o.refine_combination_poses = false;
+  // The fixture's scans are sparse (15 mm^2 a point): at the default 1 mm smoothing a kernel holds
+  // about one sample, and the standard error is one point's noise. At 3 mm it holds about ten.
+  o.corrective_smoothness_mm = 3.0;
+  const solver::RigFitResult r = solver::fit_rig(w.true_neutral, w.neutral, s, caps, o);
+  for (const auto& sg : r.suggestions) std::printf("suggestion: %s\n", sg.text.c_str());
+  // The scans' noise is measured on the scan's side: the fixture's 0.05 mm per axis is 0.05 mm
+  // along the normal.
+  EXPECT_NEAR(r.scan_noise_sigma_mm, kNoise, 0.3 * kNoise);
+  const solver::InterferenceSuggestion* ab = nullptr;
+  const solver::InterferenceSuggestion* ad = nullptr;
+  for (const auto& sg : r.suggestions) {
+    if (!sg.declared) continue;
+    const std::set<std::string> m(sg.members.begin(), sg.members.end());
+    if (m == std::set<std::string>{"AU01_L", "AU02_L"}) ab = &sg;
+    if (m == std::set<std::string>{"AU01_L", "AU04_L"}) ad = &sg;
+  }
+  EXPECT_EQ(ab, nullptr) << "the 0.2 mm corrective was called unnecessary";
+  ASSERT_NE(ad, nullptr) << "the plain-sum pair was not reported as unnecessary";
+  // The null corrective is noise smoothed by the regulariser: its delta is of the order of the
+  // standard error the analysis predicts (threshold / 3), neither far below nor above it.
+  const double se = ad->threshold_mm / o.suggestion_threshold_sigmas;
+  std::printf("null corrective: delta %.4f mm RMS, predicted standard error %.4f mm\n", ad->rms_mm, se);
+  EXPECT_GT(ad->rms_mm, 0.5 * se);
+  EXPECT_LT(ad->rms_mm, 2.8 * se);  // measured 2.1 (the null also takes up some of the members' misfit)
+  // The bar counts the samples: well below three sigmas of one point.
+  EXPECT_LT(ad->threshold_mm, 0.5 * o.suggestion_threshold_sigmas * kNoise);
 }
 
 // A field restricted to a support is the full solve where the field lives, and exactly zero

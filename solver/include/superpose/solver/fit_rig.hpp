@@ -114,7 +114,10 @@ struct RigFitOptions {
   double repose_max_static_fraction = 0.25;
   bool refine_single_poses = false;      // re-pose single-action captures against their fit
   AlignOptions pose;                     // ICP used for the pose refinement
-  double suggestion_threshold_sigmas = 3.0;  // interference above this many noise sigmas is reported ...
+  // Undeclared combinations: the misfit over the members' overlap above this many residual sigmas
+  // is interference ... Declared correctives: a delta within this many standard errors of zero
+  // (the scans' noise averaged over the samples that determine it) is reported as not needed.
+  double suggestion_threshold_sigmas = 3.0;
   double suggestion_excess_ratio = 1.5;      // ... and above this multiple of the capture's misfit where
                                              // only some of the members move (else it is the fit's error)
   int threads = 0;
@@ -153,7 +156,8 @@ struct CaptureResidual {
 struct InterferenceSuggestion {
   std::vector<std::string> members;
   std::string capture;
-  double rms_mm = 0.0;            // residual over the members' overlap region
+  double rms_mm = 0.0;            // residual over the members' overlap region (declared: the delta's RMS there)
+  double threshold_mm = 0.0;      // what it was judged against
   bool declared = false;          // a declared corrective (then: below the noise, could be dropped)
   std::string text;
 };
@@ -165,7 +169,13 @@ struct RigFitResult {
   std::vector<FieldReport> correctives;
   std::vector<CaptureResidual> captures;
   std::vector<InterferenceSuggestion> suggestions;
-  double noise_sigma_mm = 0.0;    // robust scan noise estimate used for the thresholds
+  // Robust spread of the final fit's residuals at the model's vertices (median over captures): the
+  // noise of the interference analysis's misfits, and the scale of check_identity. It depends on the
+  // template's density (a coarse model follows the noise at its own vertices less than a dense one).
+  double noise_sigma_mm = 0.0;
+  // The scans' own noise: robust spread of every scan point's distance to the fitted model surface
+  // (median over captures; density-independent). The declared correctives' standard errors use it.
+  double scan_noise_sigma_mm = 0.0;
 };
 
 using FitProgress = std::function<void(const std::string&)>;

@@ -70,6 +70,8 @@ struct ScanToModel {
   std::vector<BaryConstraint> constraints;
   double weighted_rms = 0.0;
   int num_valid = 0;
+  double robust_sigma = 0.0;  // robust scale of the point-to-plane residuals (mm): the scan's noise
+                              // where the model fits, whatever the template's density
 };
 // `scan_points` are scan vertices in the model's frame with their normals and areas; `usable`
 // marks those not on or next to the scan's border (empty: all).
