@@ -330,8 +330,8 @@ pid_t spawn(const std::string& binary, const std::vector<std::string>& args, con
 }  // namespace
 
 int cmd_batch(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "jobs", "threads", "template", "template-markers", "symmetry"},
-                            {"no-pose-refinement", "force"});
+  const Args a = parse_args(argc, argv, {"out", "jobs", "threads", "template", "template-markers", "symmetry", "corrective-sweeps"},
+                            {"no-pose-refinement", "force", "joint-refinement"});
   if (a.positional.empty()) throw UsageError("batch takes one or more SESSIONS_OR_FOLDERS");
   if (!a.has("out")) throw UsageError("batch needs -o OUT_ROOT");
   const int jobs = std::max(1, a.get_int("jobs", 1));
@@ -351,13 +351,22 @@ int cmd_batch(int argc, char** argv, const Console& con) {
     throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
   char symmetry_text[32];
   std::snprintf(symmetry_text, sizeof symmetry_text, "%.17g", symmetry);
-  const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"}, {"symmetry_weight", symmetry_text}};
+  const CorrectiveSweeps sweeps = corrective_sweeps_from(a);
+  const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"},
+                                       {"symmetry_weight", symmetry_text},
+                                       {"corrective_sweeps", std::to_string(sweeps.sweeps)},
+                                       {"joint_refinement", sweeps.joint ? "on" : "off"}};
   std::vector<std::string> fit_options;
   if (!pose_refinement) fit_options.push_back("--no-pose-refinement");
   if (symmetry > 0) {
     fit_options.push_back("--symmetry");
     fit_options.push_back(symmetry_text);
   }
+  if (sweeps.sweeps != 1) {
+    fit_options.push_back("--corrective-sweeps");
+    fit_options.push_back(std::to_string(sweeps.sweeps));
+  }
+  if (sweeps.joint) fit_options.push_back("--joint-refinement");
 
   // Resolve each input to a session and a unique actor name; failures here are that actor's failure.
   std::vector<Actor> actors;

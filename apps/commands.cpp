@@ -253,11 +253,27 @@ int cmd_align(int argc, char** argv, const Console& con) {
   return kOk;
 }
 
+CorrectiveSweeps corrective_sweeps_from(const Args& a) {
+  CorrectiveSweeps c;
+  c.joint = a.flag("joint-refinement");
+  if (a.has("corrective-sweeps")) {
+    const std::string v = a.get("corrective-sweeps");
+    c.sweeps = a.get_int("corrective-sweeps", 1);
+    if (c.sweeps < 1) throw UsageError("--corrective-sweeps: expected 1 or more sweeps, got " + v);
+    if (c.joint && c.sweeps < 2)
+      throw UsageError("--joint-refinement refits the muscles in the sweeps after the first: it needs --corrective-sweeps 2 or more, got " + v);
+  } else if (c.joint) {
+    c.sweeps = 2;
+  }
+  return c;
+}
+
 // ---------------------------------------------------------------------------------------- fit
 int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
-                            {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule", "symmetry"},
-                            {"write-aligned", "no-pose-refinement", "no-report", "drop-bad"});
+                            {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule", "symmetry",
+                             "corrective-sweeps"},
+                            {"write-aligned", "no-pose-refinement", "no-report", "drop-bad", "joint-refinement"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
   {
@@ -276,6 +292,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   const double symmetry = a.get_double("symmetry", 0.0);
   if (!(symmetry >= 0) || !std::isfinite(symmetry))
     throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
+  const CorrectiveSweeps sweeps = corrective_sweeps_from(a);
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   std::vector<std::string> notes;
@@ -312,6 +329,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   ropt.threads = threads;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
   ropt.symmetry_weight = symmetry;
+  ropt.corrective_sweeps = sweeps.sweeps;
+  ropt.joint_refinement = sweeps.joint;
   solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
                                             [&](const std::string& s) { con.progress(s); });
   con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
@@ -384,7 +403,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
                                {"landmark_rms_mm", nf.landmark_rms_mm}}},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
-                  {"corrective_sweeps", ropt.corrective_sweeps}, {"pose_refinement", ropt.refine_combination_poses},
+                  {"corrective_sweeps", ropt.corrective_sweeps}, {"joint_refinement", ropt.joint_refinement},
+                  {"pose_refinement", ropt.refine_combination_poses},
                   {"symmetry_weight", ropt.symmetry_weight}};
   io::write_rig_files(out.path(), fr.rig, extra);
   json aj;

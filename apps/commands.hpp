@@ -26,6 +26,14 @@ int cmd_init(int argc, char** argv, const Console& con);
 // For `fit FOLDER`: a folder with a session.json gives it; a folder of scans gets a session built by
 // init (written to .<OUT>.init/ beside the output, notes say what was assumed); anything else is returned as is.
 std::string session_from_folder_if_needed(const std::string& arg, const Args& args, std::vector<std::string>& notes);
+// `--corrective-sweeps N` (1 or more; default 1) and `--joint-refinement` (muscles re-solved with
+// the correctives in the sweeps after the first; alone it means two sweeps), as fit and batch take
+// them. A bad value is a UsageError naming the option.
+struct CorrectiveSweeps {
+  int sweeps = 1;
+  bool joint = false;
+};
+CorrectiveSweeps corrective_sweeps_from(const Args& a);
 // apps/cmd_batch.cpp: many actors, one child process each, summary.csv/html, unchanged ones skipped
 int cmd_batch(int argc, char** argv, const Console& con);
 // apps/cmd_view.cpp: the rig viewer (apps/viewer), served on 127.0.0.1 or written with --out

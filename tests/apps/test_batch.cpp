@@ -122,6 +122,8 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
     const std::string rec = superpose::io::read_file((out / "good" / ".superpose-input-hash").string());
     EXPECT_NE(rec.find("\nresults_version\t"), std::string::npos) << rec;
     EXPECT_NE(rec.find("\noption pose_refinement\ton\n"), std::string::npos) << rec;
+    EXPECT_NE(rec.find("\noption corrective_sweeps\t1\n"), std::string::npos) << rec;
+    EXPECT_NE(rec.find("\noption joint_refinement\toff\n"), std::string::npos) << rec;
     EXPECT_NE(rec.find("\nscan AU01_L markers\t.json "), std::string::npos) << rec;
   }
   EXPECT_FALSE(fs::exists(out / "broken" / "rig.json"));
@@ -180,6 +182,7 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch " + (t / "good").string() + " > /dev/null 2>&1"), 2);  // no -o
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch -o " + out.string() + " > /dev/null 2>&1"), 2);       // no actor
   EXPECT_EQ(run(batch(" --symmetry -1")), 2);  // bad weight, refused before any fit
+  EXPECT_EQ(run(batch(" --corrective-sweeps 0")), 2);
   fs::remove_all(t);
 }
 

@@ -29,6 +29,15 @@ TEST(Cli, HelpVersionAndUsageErrors) {
     EXPECT_EQ(r.code, 2) << bad;
     EXPECT_NE(r.out.find("--symmetry"), std::string::npos) << r.out;
   }
+  for (const char* bad : {"0", "-2", "abc", "1.5"}) {
+    const CmdResult r = run("fit " + demo + " --corrective-sweeps " + bad);
+    EXPECT_EQ(r.code, 2) << bad;
+    EXPECT_NE(r.out.find("--corrective-sweeps"), std::string::npos) << r.out;
+  }
+  // Joint refinement happens in the sweeps after the first: one sweep cannot hold it.
+  const CmdResult j = run("fit " + demo + " --joint-refinement --corrective-sweeps 1");
+  EXPECT_EQ(j.code, 2);
+  EXPECT_NE(j.out.find("--joint-refinement"), std::string::npos) << j.out;
 }
 
 TEST(Cli, InfoOnTheBundledDemo) {

@@ -515,3 +515,25 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   EXPECT_TRUE(clean_json["activation_flags"].empty()) << clean_json["activation_flags"].dump();
   fs::remove_all(d);
 }
+
+// Not a fault, but it needs the suite's clean fit to compare with: --joint-refinement (two sweeps in
+// which the muscles are refitted with the correctives) reaches the solver, moves the shapes, and
+// rig.json records it; the default fit records one sweep without it.
+TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
+  const std::string d = test::temp_dir("faults-joint");
+  const Proc r = run("fit " + clean() + "/session.json --out " + d + "/rig --joint-refinement" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  const json joint = io::read_json(d + "/rig/rig.json")["fit"];
+  const json plain = io::read_json(clean_rig() + "/rig.json")["fit"];
+  EXPECT_EQ(joint.value("corrective_sweeps", 0), 2);
+  EXPECT_TRUE(joint.value("joint_refinement", false));
+  EXPECT_EQ(plain.value("corrective_sweeps", 0), 1);
+  EXPECT_FALSE(plain.value("joint_refinement", true));
+  // The muscles were refitted from the combination too, so they moved (0.54 mm RMS per vertex,
+  // mostly along the skin; whether that is better is measured on ict-dev, docs/fitting.md). A
+  // flag that never reached the solver leaves them bit-identical: fits are deterministic.
+  const double moved = target_difference_mm(clean_rig(), d + "/rig", "shapes/AU01_L.obj");
+  EXPECT_GT(moved, 1e-3);
+  std::printf("joint refinement moved AU01_L by %.4f mm RMS\n", moved);
+  fs::remove_all(d);
+}

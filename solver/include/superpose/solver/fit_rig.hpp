@@ -106,7 +106,13 @@ struct RigFitOptions {
   // 0.3 mm noise 0.574 / 1.392 with 2, 0.578 / 1.413 with 1; one sweep takes about a third less
   // field-fit time, so it is the default.
   int corrective_sweeps = 1;
-  bool joint_refinement = false;         // re-solve muscles from all captures in the sweeps too
+  // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
+  // capture that contains them (correctives fixed), alternating with the correctives. Off: on
+  // ict-dev (score.py all captures mean / worst, novel, corrective deltas; rig stage) one sweep
+  // measures 0.384 / 1.063, 0.378, 0.602 (18 s); two sweeps 0.380 / 1.047, 0.380, 0.609 (21 s);
+  // two sweeps joint 0.387 / 1.037, 0.387, 0.601 (32 s); three joint 0.389 / 1.021, 0.384, 0.600
+  // (50 s): the combinations' misfit (motion along the skin) leaks into the muscles.
+  bool joint_refinement = false;
   bool refine_combination_poses = true;  // re-pose combination captures against the model ...
   // ... but only those whose alignment found less than this share of the scan static: where the
   // static region is large, the alignment's pose is better than one fitted against the muscles'
