@@ -20,7 +20,8 @@
 // 2026-12-14.9: the field solves' fill-reducing order is computed once per template (nested
 // dissection) and induced on every support (rounding only: scores within 0.003 mm).
 // 2026-12-14.10: declared correctives judged against their standard error (scan-side noise over
-// the overlap's samples); rig.json records residuals.scan_noise_sigma_mm and interference[].threshold_mm.
+// the overlap's samples); rig.json records residuals.scan_noise_sigma_mm, interference[].threshold_mm
+// and fit.joint_refinement.
 #pragma once
 
 namespace superpose::solver {
