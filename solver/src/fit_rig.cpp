@@ -122,6 +122,8 @@ struct FieldProblem {
   bool adaptive_support = false;
   // An extra soft target for the field itself (base zero, coefficient 1), e.g. the symmetry prior.
   const Correspondences* prior = nullptr;
+  // The membrane term relative to the locally rotated neutral (FieldSolver::rotated_membrane_rhs).
+  bool rotation_aware = false;
 };
 
 std::vector<int> mask_to_ids(const std::vector<bool>& m) {
@@ -225,7 +227,11 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     }
     const auto t_solve = std::chrono::steady_clock::now();
     const double assemble0 = workspace.seconds_assemble, factorise0 = workspace.seconds_factorise;
-    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace, support);
+    // The rotation-aware membrane's local step: rotations from the field as it stands.
+    FieldSolver::Rotations rotations;
+    RowMatrix3d rotation_rhs;
+    if (p.rotation_aware) rotation_rhs = ctx.solver.rotated_membrane_rhs(D, smooth, &rotations);
+    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace, support, p.rotation_aware ? &rotation_rhs : nullptr);
     rep.seconds_solve += seconds_since(t_solve);
     rep.seconds_assemble += workspace.seconds_assemble - assemble0;
     rep.seconds_factorise += workspace.seconds_factorise - factorise0;
@@ -272,7 +278,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     rep.iterations = ++done_iterations;
     if (it < stiff) rep.stiff_iterations = rep.iterations;
     rep.data_rms_mm = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
-    rep.regulariser = ctx.solver.regulariser(Dn, smooth, p.magnitude);
+    rep.regulariser = ctx.solver.regulariser(Dn, smooth, p.magnitude, p.rotation_aware ? &rotations : nullptr);
     rep.cost_history.push_back(data_energy(ctx.solver, data, Dn) + rep.regulariser);
     // Anderson acceleration of the stiff phase's fixed-point iteration D <- G(D) (one ICP step):
     // sliding skin converges linearly and slowly; a combination of the last few steps that
@@ -581,6 +587,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     }
     p.magnitude = muscle_mu;
     p.adaptive_support = true;
+    p.rotation_aware = o.rotation_aware_membrane;
     p.final_smoothness = o.muscle_smoothness_mm;
     p.initial_smoothness = stiff ? o.initial_smoothness_mm : o.muscle_smoothness_mm;
     p.initial_max_distance = stiff ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;

@@ -5,6 +5,7 @@
 #include "superpose/mesh/parallel.hpp"
 
 #include <Eigen/CholmodSupport>
+#include <Eigen/Eigenvalues>
 #include <cholmod.h>
 
 #include <algorithm>
@@ -169,6 +170,9 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double m
   Eigen::VectorXd inv(mass_.size());
   for (Eigen::Index i = 0; i < mass_.size(); ++i) inv(i) = 1.0 / std::max(mass_(i), 1e-6 * mean_area);
   const SparseMatrix K = SparseMatrix(L.transpose() * inv.asDiagonal() * L);
+  L_ = L;
+  rest_ = rest;
+  LP_ = L_ * rest_;
   const SparseMatrix S = SparseMatrix(-L);
   SparseMatrix I(K.rows(), K.cols());
   I.setIdentity();
@@ -282,7 +286,8 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
 }
 
 void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                           const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b, Workspace* ws) const {
+                           const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b, Workspace* ws,
+                           const RowMatrix3d* regulariser_rhs) const {
   const int nv = num_vertices();
   const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
   // Local index of each vertex in the unknowns (-1: held at zero).
@@ -320,6 +325,7 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
       }
   }
   for (int i = 0; i < nv; ++i) diag(i) += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i);
+  if (regulariser_rhs) rhs += *regulariser_rhs;
   // Assemble lambda K + kappa S + diag (+ the scan-to-model couplings) over the unknowns.
   const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
   if (!restricted) {
@@ -387,13 +393,13 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
 }
 
 RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                               Workspace& ws, const std::vector<int>& support) const {
+                               Workspace& ws, const std::vector<int>& support, const RowMatrix3d* regulariser_rhs) const {
   const auto t_start = std::chrono::steady_clock::now();
   const int nv = num_vertices();
   const bool restricted = !support.empty() && static_cast<int>(support.size()) < nv;
   SparseMatrix A;
   Eigen::MatrixXd b;
-  assemble(data, smoothness_length_mm, magnitude, restricted ? support : std::vector<int>{}, A, b, &ws);
+  assemble(data, smoothness_length_mm, magnitude, restricted ? support : std::vector<int>{}, A, b, &ws, regulariser_rhs);
   const auto t_assembled = std::chrono::steady_clock::now();
   ws.seconds_assemble += std::chrono::duration<double>(t_assembled - t_start).count();
   if (!ws.factor) ws.factor = std::make_unique<Workspace::Factor>();
@@ -461,14 +467,96 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
   return out;
 }
 
-double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const {
+namespace {
+// The rotation nearest to C (maximising trace(R^T C), as Kabsch's with the reflection fixed):
+// R = sum_k u_k v_k^T over C^T C = V diag(lambda) V^T, u_k = C v_k / sqrt(lambda_k), and the
+// smallest direction's u completed by a cross product (a one-ring's edges are nearly coplanar, so C
+// is close to rank 2 and that direction carries no information of its own). The eigen
+// decomposition of a 3x3 in closed form is an order of magnitude faster than a Jacobi SVD, which
+// took a third of the field fits' solve time.
+Eigen::Matrix3d nearest_rotation(const Eigen::Matrix3d& C) {
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+  es.computeDirect(C.transpose() * C);
+  const Eigen::Vector3d lambda = es.eigenvalues();  // ascending
+  if (!(lambda(1) > 1e-12 * std::max(lambda(2), 1e-300)) || !lambda.allFinite()) return Eigen::Matrix3d::Identity();
+  const Eigen::Vector3d v1 = es.eigenvectors().col(1).normalized(), v2 = es.eigenvectors().col(2).normalized();
+  const Eigen::Vector3d v0 = v1.cross(v2);
+  const Eigen::Vector3d u2 = (C * v2).normalized(), u1raw = C * v1;
+  const Eigen::Vector3d u1 = (u1raw - u1raw.dot(u2) * u2).normalized();
+  const Eigen::Vector3d u0 = u1.cross(u2);
+  const Eigen::Matrix3d R = u0 * v0.transpose() + u1 * v1.transpose() + u2 * v2.transpose();
+  return R.allFinite() ? R : Eigen::Matrix3d::Identity();
+}
+}  // namespace
+
+RowMatrix3d FieldSolver::rotated_membrane_rhs(const RowMatrix3d& D, double smoothness_length_mm, Rotations* rotations) const {
+  const int nv = num_vertices();
+  RowMatrix3d out = RowMatrix3d::Zero(nv, 3);
+  std::vector<Eigen::Matrix3d> R(static_cast<size_t>(nv), Eigen::Matrix3d::Identity());
+  std::vector<char> turned(static_cast<size_t>(nv), 0);
+  const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
+  // Local step: each vertex's rotation from its rest one-ring to the deformed one (weights |w_ij|:
+  // the cotangent weights of obtuse triangles are negative). A one-ring that did not move keeps I.
+  for (int i = 0; i < nv; ++i) {
+    bool moved = D.row(i).squaredNorm() > 0;
+    for (SparseMatrix::InnerIterator it(L_, i); it && !moved; ++it) moved = D.row(it.row()).squaredNorm() > 0;
+    if (!moved) continue;
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    for (SparseMatrix::InnerIterator it(L_, i); it; ++it) {
+      const Eigen::Index j = it.row();
+      if (j == i) continue;
+      const Eigen::RowVector3d e = rest_.row(i) - rest_.row(j);
+      C += std::abs(it.value()) * (e + D.row(i) - D.row(j)).transpose() * e;
+    }
+    R[static_cast<size_t>(i)] = nearest_rotation(C);
+    turned[static_cast<size_t>(i)] = 1;
+  }
+  // Global step's right-hand side: the half-gradient of the term is
+  //   (S D)_k - sum_j w_kj ((R_k + R_j)/2 - I)(p_k - p_j)
+  //   = (S D)_k + 1/2 (R_k - I)(L P)_k - 1/2 sum_j w_kj (R_j - I)(p_k - p_j)
+  // ((L P)_k = sum_j w_kj (p_j - p_k)); the right-hand side gets the negated rotation terms.
+  if (kappa > 0) {
+    for (int k = 0; k < nv; ++k) {
+      // Only a turned vertex or a turned neighbour contributes (a vertex next to a turned one is
+      // itself turned unless its ring has no motion at all, so the test is cheap).
+      bool any = turned[static_cast<size_t>(k)] != 0;
+      for (SparseMatrix::InnerIterator it(L_, k); it && !any; ++it) any = turned[static_cast<size_t>(it.row())] != 0;
+      if (!any) continue;
+      const Eigen::Matrix3d& Rk = R[static_cast<size_t>(k)];
+      Eigen::Vector3d acc = -0.5 * (Rk * LP_.row(k).transpose() - LP_.row(k).transpose());
+      for (SparseMatrix::InnerIterator it(L_, k); it; ++it) {
+        const Eigen::Index j = it.row();
+        if (j == k || !turned[static_cast<size_t>(j)]) continue;
+        const Eigen::Vector3d e = (rest_.row(k) - rest_.row(j)).transpose();
+        acc += 0.5 * it.value() * (R[static_cast<size_t>(j)] * e - e);
+      }
+      out.row(k) = kappa * acc.transpose();
+    }
+  }
+  if (rotations) rotations->R = std::move(R);
+  return out;
+}
+
+double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                                const Rotations* rotations) const {
   const double lambda = std::pow(smoothness_length_mm, 4);
+  const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
+  const bool rotated = rotations && rotations->R.size() == static_cast<size_t>(num_vertices());
   double e = 0;
   for (int k = 0; k < 3; ++k) {
     const Eigen::VectorXd d = D.col(k);
     e += lambda * d.dot(K_ * d);
-    if (membrane_ > 0) e += membrane_ * smoothness_length_mm * smoothness_length_mm * d.dot(S_ * d);
+    if (kappa > 0 && !rotated) e += kappa * d.dot(S_ * d);
   }
+  if (kappa > 0 && rotated)
+    for (int i = 0; i < num_vertices(); ++i)
+      for (SparseMatrix::InnerIterator it(L_, i); it; ++it) {
+        const Eigen::Index j = it.row();
+        if (j == i) continue;
+        const Eigen::RowVector3d e_ij = rest_.row(i) - rest_.row(j);
+        const Eigen::RowVector3d a = D.row(i) - D.row(j) - ((rotations->R[static_cast<size_t>(i)] - Eigen::Matrix3d::Identity()) * e_ij.transpose()).transpose();
+        e += 0.5 * kappa * it.value() * a.squaredNorm();
+      }
   for (int i = 0; i < num_vertices(); ++i)
     e += (magnitude.size() == 1 ? magnitude(0) : magnitude(i)) * mass_(i) * D.row(i).squaredNorm();
   return e;

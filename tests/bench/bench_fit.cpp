@@ -166,6 +166,7 @@ int main(int argc, char** argv) {
   ro.neutral_smoothness_mm = get("neutral_refine_mm", ro.neutral_smoothness_mm);
   ro.neutral_membrane = get("refine_membrane", ro.neutral_membrane);
   ro.field_membrane = get("field_membrane", ro.field_membrane);
+  ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
   ro.symmetry_weight = get("symmetry", ro.symmetry_weight);
   ro.symmetry_seen_share = get("symmetry_seen", ro.symmetry_seen_share);

@@ -563,6 +563,77 @@ TEST(FieldSolver, NormalEquationsMinimiseTheStatedEnergyAsCeresDoes) {
 // The membrane term fills a hole with a field bounded by its rim (a harmonic fill), where the
 // bending term alone continues the rim's slopes into the hole and overshoots. Data: a ridge
 // z = -|x| with a hole over its crest; the rim stands at -h on both sides.
+// The rotation-aware membrane (FieldSolver::rotated_membrane_rhs): a field that turns the surface as
+// a whole costs no membrane energy (the plain membrane charges it), the local step finds that
+// turn at every vertex, and a solve with the rotations' right-hand side minimises the stated
+// energy: data + bending + the rotated membrane + magnitude, with those rotations held.
+TEST(FieldSolver, RotationAwareMembraneCostsNothingForATurnAndItsSolveMinimisesItsEnergy) {
+  Mesh grid = test::make_grid(9, 8, 3.0);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int v = 0; v < grid.num_vertices(); ++v) grid.V(v, 2) += 0.4 * g(rng);  // not flat
+  const int nv = grid.num_vertices();
+  const solver::FieldSolver fs(grid.V, grid.F, 0.7);
+  const double l = 2.0;
+  const Eigen::VectorXd zero_mu = Eigen::VectorXd::Zero(1);
+  auto bending = [&](const RowMatrix3d& D) {
+    double e = 0;
+    for (int k = 0; k < 3; ++k) e += std::pow(l, 4) * D.col(k).dot(fs.bilaplacian() * D.col(k));
+    return e;
+  };
+  // 1. A turn by 25 degrees about a tilted axis through the grid's centre, and a shift.
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(25.0 * M_PI / 180.0, Eigen::Vector3d(0.3, -0.5, 0.8).normalized()).toRotationMatrix();
+  const Eigen::RowVector3d centre = grid.V.colwise().mean();
+  RowMatrix3d turn(nv, 3);
+  for (int v = 0; v < nv; ++v)
+    turn.row(v) = ((R - Eigen::Matrix3d::Identity()) * (grid.V.row(v) - centre).transpose()).transpose() + Eigen::RowVector3d(1.0, -2.0, 0.5);
+  solver::FieldSolver::Rotations rot;
+  fs.rotated_membrane_rhs(turn, l, &rot);
+  ASSERT_EQ(rot.R.size(), static_cast<size_t>(nv));
+  double worst_rotation = 0;
+  for (const auto& Ri : rot.R) worst_rotation = std::max(worst_rotation, (Ri - R).norm());
+  EXPECT_LT(worst_rotation, 1e-9);
+  const double plain = fs.regulariser(turn, l, zero_mu) - bending(turn);
+  const double rotated = fs.regulariser(turn, l, zero_mu, &rot) - bending(turn);
+  EXPECT_GT(plain, 1.0);
+  EXPECT_LT(std::abs(rotated), 1e-9 * plain);
+  // 2. With rotations from some field held, the solve is the minimum of the stated energy.
+  RowMatrix3d D0(nv, 3);
+  for (int v = 0; v < nv; ++v)
+    D0.row(v) = 0.3 * turn.row(v) + Eigen::RowVector3d(std::sin(grid.V(v, 0) / 7.0), 0.0, std::cos(grid.V(v, 1) / 5.0));
+  solver::FieldSolver::Rotations held;
+  const RowMatrix3d rhs = fs.rotated_membrane_rhs(D0, l, &held);
+  solver::Correspondences corr;
+  corr.target = grid.V;
+  corr.weight.resize(nv);
+  corr.residual = Eigen::VectorXd::Zero(nv);
+  for (int v = 0; v < nv; ++v) {
+    corr.target.row(v) += D0.row(v) + 0.5 * Eigen::RowVector3d(g(rng), g(rng), g(rng));
+    corr.weight(v) = u(rng) < 0.3 ? 0.0 : u(rng);  // a part unseen: the regulariser decides there
+  }
+  const RowMatrix3d base = grid.V;
+  const std::vector<solver::FieldData> data = {{1.0, &base, &corr, nullptr, {}}};
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-3);
+  solver::FieldSolver::Workspace ws;
+  const RowMatrix3d D = fs.solve(data, l, mu, ws, {}, &rhs);
+  auto energy = [&](const RowMatrix3d& X) { return solver::data_energy(fs, data, X) + fs.regulariser(X, l, mu, &held); };
+  const double e0 = energy(D);
+  for (int trial = 0; trial < 5; ++trial) {
+    RowMatrix3d dir(nv, 3);
+    for (int v = 0; v < nv; ++v) dir.row(v) = Eigen::RowVector3d(g(rng), g(rng), g(rng));
+    const double eps = 1e-4;
+    const double ep = energy(D + eps * dir), em = energy(D - eps * dir);
+    // The directional derivative vanishes at the minimum (relative to the curvature along dir).
+    const double slope = (ep - em) / (2 * eps), curvature = (ep + em - 2 * e0) / (eps * eps);
+    EXPECT_GT(curvature, 0.0);
+    EXPECT_LT(std::abs(slope), 1e-5 * curvature) << "trial " << trial;
+  }
+  // And the plain solve (no rotations) is not that minimum: the rotations changed the answer.
+  const RowMatrix3d Dplain = fs.solve(data, l, mu);
+  EXPECT_GT((Dplain - D).norm(), 1e-3 * D.norm());
+}
+
 TEST(FieldSolver, MembraneFillsAHoleWithinItsRimWhereBendingOvershoots) {
   const Mesh grid = test::make_grid(41, 21, 1.0);
   const int nv = grid.num_vertices();

@@ -74,6 +74,18 @@ struct RigFitOptions {
   // of a capture are filled within their rim's motion instead of continuing its slope. Measured on
   // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm.
   double field_membrane = 0.3;
+  // The muscles' membrane term relative to the locally rotated neutral (as-rigid-as-possible:
+  // FieldSolver::rotated_membrane_rhs): a muscle's field pays for stretching the skin, not for
+  // turning it, so skin the scans do not see turns with the skin around it. Off by default: better
+  // on ict-dev, not on its copy with 0.3 mm noise (the held-out session has twice ict-dev's noise).
+  // Measured (score.py: all captures mean / worst, novel mean, singles median / worst):
+  //   ict-dev        off 0.384 / 1.063, 0.378, 0.313 / 0.542   on 0.371 / 1.177, 0.344, 0.307 / 0.596
+  //   0.3 mm noise   off 0.435 / 1.183, 0.405, 0.338 / 0.570   on 0.446 / 1.230, 0.408, 0.340 / 0.681
+  // (rotations held below 3 mm of smoothing: 0.436 / 1.252, 0.393, 0.329 / 0.709 with the noise).
+  // The bending term relative to the rotated neutral too measured worse (AU09 fitted alone 0.534
+  // -> 0.615 mm, against 0.429 with the membrane alone); so did the correctives' membrane relative
+  // to their rotated members (no change: 0.371 / 1.172) and the neutral fit's (0.228 -> 0.230).
+  bool rotation_aware_membrane = false;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
   // Left/right symmetry prior for sided pairs (X_L with X_R, both with captures of their own):

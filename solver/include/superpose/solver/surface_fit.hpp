@@ -158,18 +158,39 @@ class FieldSolver {
   // so a field that lives on part of the face costs a factorisation of that part only. The
   // workspace re-analyses the pattern when the support changes. Empty support: the whole mesh.
   RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                    Workspace& workspace, const std::vector<int>& support) const;
+                    Workspace& workspace, const std::vector<int>& support, const RowMatrix3d* regulariser_rhs = nullptr) const;
 
-  // The regulariser's value for a field: lambda D^T K D + sum mu_i m_i |D_i|^2.
-  double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude) const;
+  // The rotation-aware membrane (as-rigid-as-possible). For a field D on the rest shape P, each
+  // vertex's rotation R_i takes its rest one-ring to the deformed one (P + D, Procrustes), and the
+  // membrane term becomes
+  //   membrane l^2 * 1/2 sum_i sum_j w_ij |d_i - d_j - (R_i - I)(p_i - p_j)|^2
+  // instead of membrane l^2 D^T S D (R = I): a patch that turns with its neighbours costs nothing,
+  // only stretch does. Skin no scan sees (inside the lips, under the nose) then turns with the seen
+  // skin around it instead of being shifted. The matrix is the same (S); the rotations add a
+  // right-hand side, so a solve with it is the global step and recomputing the rotations from its
+  // result the local step. Returns that right-hand side (pass it to solve()); `rotations` (optional)
+  // receives R for regulariser(). Vertices whose whole one-ring has D = 0 keep R = I.
+  struct Rotations {
+    std::vector<Eigen::Matrix3d> R;
+  };
+  RowMatrix3d rotated_membrane_rhs(const RowMatrix3d& D, double smoothness_length_mm, Rotations* rotations = nullptr) const;
+
+  // The regulariser's value for a field: lambda D^T K D + membrane term + sum mu_i m_i |D_i|^2; with
+  // `rotations`, the membrane term is the rotation-aware one above.
+  double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
+                     const Rotations* rotations = nullptr) const;
 
  private:
   // The normal equations over the unknowns (the support's vertices, or all when it is empty).
   void assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
-                const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b, Workspace* ws = nullptr) const;
+                const std::vector<int>& support, SparseMatrix& A, Eigen::MatrixXd& b, Workspace* ws = nullptr,
+                const RowMatrix3d* regulariser_rhs = nullptr) const;
 
   SparseMatrix K_;          // L^T M^-1 L, stored on the pattern below
   SparseMatrix S_;          // -L (cotangent stiffness), stored on the same pattern
+  SparseMatrix L_;          // the cotangent Laplacian itself and the rest shape (rotated_membrane_rhs)
+  RowMatrix3d rest_;
+  RowMatrix3d LP_;          // L rest_
   double membrane_ = 0.0;
   Eigen::VectorXd mass_;    // lumped vertex areas
   SparseMatrix pattern_;    // K + S + I with explicit entries, the fixed pattern
