@@ -81,7 +81,8 @@ struct RigFitOptions {
   // Measured (score.py: all captures mean / worst, novel mean, singles median / worst):
   //   ict-dev        off 0.384 / 1.063, 0.378, 0.313 / 0.542   on 0.371 / 1.177, 0.344, 0.307 / 0.596
   //   0.3 mm noise   off 0.435 / 1.183, 0.405, 0.338 / 0.570   on 0.446 / 1.230, 0.408, 0.340 / 0.681
-  // (rotations held below 3 mm of smoothing: 0.436 / 1.252, 0.393, 0.329 / 0.709 with the noise).
+  // (rotations held below 3 mm of smoothing: 0.436 / 1.252, 0.393, 0.329 / 0.709 with the noise;
+  // from the field diffused over 3 mm: 0.443 / 1.242, 0.404, 0.337 / 0.686).
   // The bending term relative to the rotated neutral too measured worse (AU09 fitted alone 0.534
   // -> 0.615 mm, against 0.429 with the membrane alone); so did the correctives' membrane relative
   // to their rotated members (no change: 0.371 / 1.172) and the neutral fit's (0.228 -> 0.230).
