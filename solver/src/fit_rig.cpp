@@ -864,14 +864,16 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     }
   });
   {
-    std::vector<double> s = sigmas;
-    std::nth_element(s.begin(), s.begin() + static_cast<std::ptrdiff_t>(s.size() / 2), s.end());
-    result.noise_sigma_mm = s.empty() ? 0.0 : s[s.size() / 2];
-    std::vector<double> t;
+    auto upper_median = [](std::vector<double> v, double fallback) {
+      if (v.empty()) return fallback;
+      std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+      return v[v.size() / 2];
+    };
+    result.noise_sigma_mm = upper_median(sigmas, 0.0);
+    std::vector<double> measured;  // captures whose scan points were paired (-1: none)
     for (double x : scan_sigmas)
-      if (x >= 0) t.push_back(x);
-    std::nth_element(t.begin(), t.begin() + static_cast<std::ptrdiff_t>(t.size() / 2), t.end());
-    result.scan_noise_sigma_mm = t.empty() ? result.noise_sigma_mm : t[t.size() / 2];
+      if (x >= 0) measured.push_back(x);
+    result.scan_noise_sigma_mm = upper_median(measured, result.noise_sigma_mm);
   }
   const double threshold = o.suggestion_threshold_sigmas * result.noise_sigma_mm;
   std::set<std::set<std::string>> declared;
@@ -947,6 +949,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   // with the template's density; see docs/fitting.md.)
   const double sigma_scan = result.scan_noise_sigma_mm;
   const double l = o.corrective_smoothness_mm;
+  std::vector<Eigen::VectorXd> activations(nc);  // every corrective's activation in each capture
+  for (size_t c = 0; c < nc; ++c) activations[c] = ctx.plan.activations(ctx.weights[c]);
   for (int k = 0; k < ncorr; ++k) {
     const Corrective& cr = rig.correctives[static_cast<size_t>(k)];
     const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm);
@@ -961,7 +965,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     if (!(sa > 0)) continue;
     for (size_t c = 0; c < nc; ++c) {
       if (!captures[c].use) continue;
-      const double a = ctx.plan.activations(ctx.weights[c])(k);
+      const double a = activations[c](k);
       if (a == 0.0) continue;
       for (int i = 0; i < nv; ++i)
         if (ov(i) >= 1.0) n += a * a * samples[c](i);

@@ -493,8 +493,12 @@ RowMatrix3d FieldSolver::rotated_membrane_rhs(const RowMatrix3d& D, double smoot
   const int nv = num_vertices();
   RowMatrix3d out = RowMatrix3d::Zero(nv, 3);
   std::vector<Eigen::Matrix3d> R(static_cast<size_t>(nv), Eigen::Matrix3d::Identity());
-  std::vector<char> turned(static_cast<size_t>(nv), 0);
   const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
+  if (!(kappa > 0)) {  // no membrane term: nothing for the rotations to act on
+    if (rotations) rotations->R = std::move(R);
+    return out;
+  }
+  std::vector<char> turned(static_cast<size_t>(nv), 0);
   // Local step: each vertex's rotation from its rest one-ring to the deformed one (weights |w_ij|:
   // the cotangent weights of obtuse triangles are negative). A one-ring that did not move keeps I.
   for (int i = 0; i < nv; ++i) {
@@ -515,7 +519,7 @@ RowMatrix3d FieldSolver::rotated_membrane_rhs(const RowMatrix3d& D, double smoot
   //   (S D)_k - sum_j w_kj ((R_k + R_j)/2 - I)(p_k - p_j)
   //   = (S D)_k + 1/2 (R_k - I)(L P)_k - 1/2 sum_j w_kj (R_j - I)(p_k - p_j)
   // ((L P)_k = sum_j w_kj (p_j - p_k)); the right-hand side gets the negated rotation terms.
-  if (kappa > 0) {
+  {
     for (int k = 0; k < nv; ++k) {
       // Only a turned vertex or a turned neighbour contributes (a vertex next to a turned one is
       // itself turned unless its ring has no motion at all, so the test is cheap).
