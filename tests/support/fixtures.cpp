@@ -2,13 +2,20 @@
 
 #include "superpose/mesh/geometry.hpp"
 
+#include <gtest/gtest.h>
+#include <unistd.h>
+
 #include <algorithm>
-#include <cmath>
-#include <filesystem>
 #include <array>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <numeric>
-#include <unistd.h>
+#include <string>
+#include <system_error>
+#include <vector>
 
 namespace superpose::test {
 
@@ -185,12 +192,43 @@ Eigen::Vector3d bump(const Eigen::Vector3d& p, const Eigen::Vector3d& c, double 
   return t * t * dir;
 }
 
+namespace {
+
+// The directories temp_dir() made in this process. They are removed when the process exits if
+// every test passed, so a test run does not leave its rigs and sessions behind in /tmp (a
+// validate test alone writes 85 MB); a failed run keeps them for inspection and says where, and
+// SUPERPOSE_KEEP_TEST_DIRS=1 keeps them always.
+struct TempDirs {
+  std::vector<std::filesystem::path> made;
+  ~TempDirs() {
+    if (made.empty()) return;
+    const char* keep = std::getenv("SUPERPOSE_KEEP_TEST_DIRS");
+    const bool failed = ::testing::UnitTest::GetInstance()->Failed();
+    if (failed || (keep != nullptr && std::string(keep) != "0")) {
+      if (failed) std::fprintf(stderr, "test directories kept for inspection: %s ...\n", made.front().string().c_str());
+      return;
+    }
+    for (const auto& p : made) {
+      std::error_code ec;
+      std::filesystem::remove_all(p, ec);  // best effort: a test's own leftovers must not fail the run
+    }
+  }
+};
+
+TempDirs& temp_dirs() {
+  static TempDirs dirs;
+  return dirs;
+}
+
+}  // namespace
+
 std::string temp_dir(const std::string& tag) {
   static int counter = 0;
   const auto p = std::filesystem::temp_directory_path() /
                  ("superpose-test-" + tag + "-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
   std::filesystem::remove_all(p);
   std::filesystem::create_directories(p);
+  temp_dirs().made.push_back(p);
   return p.string();
 }
 
