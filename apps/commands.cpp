@@ -131,6 +131,7 @@ json alignment_json(const solver::AlignmentResult& r) {
   return {{"scan_to_neutral", m},
           {"marker_transform", mk},
           {"rms_mm", r.rms_mm},
+          {"noise_mm", r.noise_mm},
           {"inlier_fraction", r.inlier_fraction},
           {"iterations", r.iterations},
           {"stop", solver::to_string(r.stop)},

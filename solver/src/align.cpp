@@ -1,4 +1,5 @@
 #include "superpose/solver/align.hpp"
+#include "robust_stats.hpp"
 
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
@@ -67,20 +68,8 @@ RigidTransform umeyama(const std::vector<Eigen::Vector3d>& src, const std::vecto
 }
 
 namespace {
-double tukey(double r, double c) {
-  if (!(c > 0)) return 0.0;
-  const double u = r / c;
-  if (std::abs(u) >= 1.0) return 0.0;
-  const double t = 1.0 - u * u;
-  return t * t;
-}
-
-double median(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-  std::nth_element(v.begin(), mid, v.end());
-  return *mid;
-}
+using detail::median_of;
+using detail::tukey_weight;
 
 Eigen::Matrix3d skew(const Eigen::Vector3d& v) {
   Eigen::Matrix3d m;
@@ -152,10 +141,10 @@ RigidTransform align_markers(const MarkerSet& scan, const MarkerSet& neutral, co
   for (int it = 0; it < options.robust_iterations && src.size() >= 4; ++it) {
     std::vector<double> res(src.size());
     for (size_t i = 0; i < src.size(); ++i) res[i] = (T.apply(src[i]) - dst[i]).norm();
-    const double c = std::max(options.robust_scale_floor_mm, 3.0 * 1.4826 * median(res));
+    const double c = std::max(options.robust_scale_floor_mm, 3.0 * 1.4826 * median_of(res));
     int kept = 0;
     for (size_t i = 0; i < src.size(); ++i) {
-      w[i] = std::max(tukey(res[i], c), 1e-3);
+      w[i] = std::max(tukey_weight(res[i], c), 1e-3);
       kept += w[i] > 0.1 ? 1 : 0;
     }
     if (kept < 3) break;
@@ -249,6 +238,7 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
   Eigen::Matrix<double, 6, 6> H_final = Eigen::Matrix<double, 6, 6>::Zero();
   Eigen::Vector3d c_final = Eigen::Vector3d::Zero();
   double rms = 0, inlier_fraction = 0;
+  double noise = 0;  // the residuals' robust spread about their neighbourhood means: the scans' noise
   std::vector<double> marker_w(msrc.size(), 0.0), marker_r(msrc.size(), 0.0);
   RowMatrix3d last_samples;
   Eigen::VectorXd last_weights;
@@ -281,6 +271,7 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
     std::vector<int> corr;
     std::vector<double> d2;
     std::vector<double> r(static_cast<size_t>(ns)), s(static_cast<size_t>(ns)), w(static_cast<size_t>(ns));
+    std::vector<int> nmean(static_cast<size_t>(ns), 1);  // how many residuals each neighbourhood mean averages
     std::vector<char> valid(static_cast<size_t>(ns));
     for (int it = 0; it < io.level_iterations[level]; ++it) {
       ++total_iterations;
@@ -292,7 +283,7 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
         for (int i = 0; i < ns; ++i)
           if (corr[static_cast<size_t>(i)] >= 0 && d2[static_cast<size_t>(i)] < io.max_distance_mm * io.max_distance_mm)
             dots.push_back(NX.row(i).dot(tm.N.row(corr[static_cast<size_t>(i)])));
-        if (!dots.empty() && median(dots) < 0) {
+        if (!dots.empty() && median_of(dots) < 0) {
           sign = -1.0;
           res.normals_flipped = true;
         }
@@ -328,10 +319,12 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
           }
         }
         s[static_cast<size_t>(i)] = cnt > 0 ? sum / cnt : r[static_cast<size_t>(i)];
+        nmean[static_cast<size_t>(i)] = std::max(cnt, 1);
         if (std::abs(s[static_cast<size_t>(i)]) < window) absr.push_back(std::abs(r[static_cast<size_t>(i)] - s[static_cast<size_t>(i)]));
       }
       // Robust noise scale from the points in the current static window.
-      const double sigma = std::max(1e-4, 1.4826 * median(absr));
+      const double sigma = std::max(1e-4, 1.4826 * median_of(absr));
+      noise = sigma;
       const double c_point = std::max(io.point_scale_factor * sigma, 1e-3);
       const double sigma2 = sigma * sigma;
       // Normal equations around the centroid of the weighted points (conditioning).
@@ -340,7 +333,8 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
       for (int i = 0; i < ns; ++i) {
         w[static_cast<size_t>(i)] = 0;
         if (!valid[static_cast<size_t>(i)]) continue;
-        const double wi = tukey(r[static_cast<size_t>(i)] - s[static_cast<size_t>(i)], c_point) * tukey(s[static_cast<size_t>(i)], window);
+        const double wi = tukey_weight(r[static_cast<size_t>(i)] - s[static_cast<size_t>(i)], c_point) *
+                          tukey_weight(s[static_cast<size_t>(i)], std::max(window, io.window_noise_factor * sigma / std::sqrt(static_cast<double>(nmean[static_cast<size_t>(i)]))));
         w[static_cast<size_t>(i)] = wi;
         c += wi * X.row(i).transpose();
         wsum += wi;
@@ -371,11 +365,11 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
       if (io.use_markers && msrc.size() >= 3) {
         std::vector<double> mres(msrc.size());
         for (size_t m = 0; m < msrc.size(); ++m) mres[m] = (T.apply(msrc[m]) - mdst[m]).norm();
-        const double msigma = std::max(io.marker_sigma_floor_mm, 1.4826 * median(mres) / std::sqrt(3.0));
+        const double msigma = std::max(io.marker_sigma_floor_mm, 1.4826 * median_of(mres) / std::sqrt(3.0));
         for (size_t m = 0; m < msrc.size(); ++m) {
           const Eigen::Vector3d xm = T.apply(msrc[m]);
           const Eigen::Vector3d e = xm - mdst[m];
-          const double wm = tukey(mres[m], 4.0 * msigma);
+          const double wm = tukey_weight(mres[m], 4.0 * msigma);
           marker_w[m] = wm;
           marker_r[m] = mres[m];
           if (wm <= 0) continue;
@@ -422,6 +416,7 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
   }
   res.rms_mm = rms;
   res.inlier_fraction = inlier_fraction;
+  res.noise_mm = noise;
   res.sample_points = last_samples;
   res.sample_weights = last_weights;
   res.marker_weights = marker_w;
@@ -458,8 +453,9 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
       std::snprintf(buf, sizeof buf, "too few inliers (%.0f %% of the sampled surface is consistent with the neutral)", 100 * res.inlier_fraction);
       res.flags.push_back(buf);
     }
-    if (res.rms_mm > io.flag_max_rms_mm) {
-      std::snprintf(buf, sizeof buf, "residual too high (%.3f mm RMS on the static region)", res.rms_mm);
+    if (res.rms_mm > std::max(io.flag_max_rms_mm, io.flag_rms_noise_ratio * res.noise_mm)) {
+      std::snprintf(buf, sizeof buf, "residual too high (%.3f mm RMS on the static region, %.1f times the scans' noise there)",
+                    res.rms_mm, res.rms_mm / std::max(res.noise_mm, 1e-6));
       res.flags.push_back(buf);
     }
     if (res.marker_shift_mm > io.flag_max_marker_shift_mm) {
@@ -489,6 +485,24 @@ std::vector<AlignmentResult> align_scans(const std::vector<Scan>& scans, const S
       progress(d, static_cast<int>(scans.size()), scans[static_cast<size_t>(i)].name);
     }
   });
+  // A capture whose static skin scatters about the neutral far more than the others' does (the
+  // same scanner, the same noise): fine-grained misfit the coherent-motion window cannot take for
+  // motion, e.g. another person's skin texture, a deformed or badly merged scan.
+  std::vector<double> noise;
+  for (const auto& r : out)
+    if (r.stop != IcpStop::too_few_correspondences && r.noise_mm > 0) noise.push_back(r.noise_mm);
+  if (noise.size() >= 3 && options.icp.flag_noise_ratio > 0) {
+    const double typical = median_of(noise);
+    for (auto& r : out)
+      if (r.stop != IcpStop::too_few_correspondences && r.noise_mm > options.icp.flag_noise_ratio * typical) {
+        char buf[256];
+        std::snprintf(buf, sizeof buf,
+                      "its static skin scatters %.3f mm about the neutral, %.1f times the other captures' median (%.3f mm): "
+                      "a different surface (another person, a deformed or badly merged scan)?",
+                      r.noise_mm, r.noise_mm / typical, typical);
+        r.flags.push_back(buf);
+      }
+  }
   return out;
 }
 

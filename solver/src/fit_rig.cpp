@@ -1,4 +1,5 @@
 #include "superpose/solver/fit_rig.hpp"
+#include "robust_stats.hpp"
 
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
@@ -347,11 +348,8 @@ Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale) {
   return o;
 }
 
-double tukey_weight(double r, double c) {
-  const double u = r / c;
-  if (std::abs(u) >= 1) return 0.0;
-  return (1 - u * u) * (1 - u * u);
-}
+using detail::median_of;
+using detail::tukey_weight;
 
 // The face's mirror: where every vertex's reflection across the mid-sagittal plane lands on the
 // neutral. The plane starts from the neutral scan's left/right marker pairs (names ending in _L
@@ -864,11 +862,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     }
   });
   {
-    auto upper_median = [](std::vector<double> v, double fallback) {
-      if (v.empty()) return fallback;
-      std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
-      return v[v.size() / 2];
-    };
+    auto upper_median = [](const std::vector<double>& v, double fallback) { return v.empty() ? fallback : median_of(v); };
     result.noise_sigma_mm = upper_median(sigmas, 0.0);
     std::vector<double> measured;  // captures whose scan points were paired (-1: none)
     for (double x : scan_sigmas)

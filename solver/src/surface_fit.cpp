@@ -1,4 +1,5 @@
 #include "superpose/solver/surface_fit.hpp"
+#include "robust_stats.hpp"
 
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
@@ -16,12 +17,7 @@
 namespace superpose::solver {
 
 namespace {
-double median_of(std::vector<double> v) {
-  if (v.empty()) return 0.0;
-  auto mid = v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2);
-  std::nth_element(v.begin(), mid, v.end());
-  return *mid;
-}
+using detail::median_of;
 
 // A CHOLMOD view of the lower triangle of a symmetric matrix stored in full (no copy; CHOLMOD
 // only reads it).

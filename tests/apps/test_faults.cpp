@@ -323,6 +323,32 @@ TEST_F(Faults, MarkersMissingSwappedDuplicatedOrOffDoNotMoveThePose) {
 
 // ---------------------------------------------------------------------------------------------- captures
 
+TEST_F(Faults, AScanFarNoisierThanTheOthersIsFlaggedAndTheCleanOnesAreNot) {
+  // alignment.json carries each capture's noise as the alignment sees it; one scan with 0.4 mm of
+  // extra noise scatters several times the others' and is flagged, the rest are not.
+  const json clean_j = io::read_json(clean() + "/align/alignment.json");
+  for (const auto& [name, a] : clean_j["scans"].items()) {
+    const double noise = a["noise_mm"], rms = a["rms_mm"];
+    EXPECT_GT(noise, 0.5 * rms) << name;
+    EXPECT_LT(noise, 1.5 * rms) << name;
+    EXPECT_TRUE(a["flags"].empty()) << name << ": " << a["flags"].dump();
+  }
+  const std::string d = test::make_small_session("faults-noisier");
+  Mesh m = read_scan(d, "AU01_R");
+  test::add_noise(m, 0.4, 5);
+  write_scan(d, "AU01_R", m);
+  const Proc r = run("align " + d + "/session.json --out " + d + "/align --threads 2", d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "AU01_R")) << r.err;
+  const json j = io::read_json(d + "/align/alignment.json");
+  for (const auto& [name, a] : j["scans"].items()) {
+    bool scatters = false;
+    for (const auto& f : a["flags"]) scatters = scatters || f.get<std::string>().find("static skin scatters") != std::string::npos;
+    EXPECT_EQ(scatters, name == "AU01_R") << name << ": noise " << a["noise_mm"] << ", " << a["flags"].dump();
+  }
+  fs::remove_all(d);
+}
+
 TEST_F(Faults, ScanThatDoesNotOverlapTheNeutralIsRefused) {
   const std::string d = test::make_small_session("faults-overlap");
   Mesh m = read_scan(d, "AU01_R");

@@ -6,6 +6,7 @@
 #include "superpose/solver/align.hpp"
 
 #include <algorithm>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 
@@ -30,6 +31,7 @@ int main(int argc, char** argv) {
   // Per scan on one core (the per-scan figure), then all scans on all cores (the wall figure).
   solver::AlignOptions opt;
   opt.threads = threads;
+  if (const char* f = std::getenv("SUPERPOSE_BENCH_WINDOW_NOISE_FACTOR")) opt.icp.window_noise_factor = std::atof(f);  // A/B runs
   bench::Timer tt;
   const solver::AlignmentTarget target(d.neutral.mesh, d.neutral.markers, opt.icp.border_rings);
   const double t_target = tt.seconds();
@@ -46,9 +48,12 @@ int main(int argc, char** argv) {
   const auto par = solver::align_scans(d.scans, d.neutral, opt);
   const double t_parallel = tall.seconds();
 
-  std::printf("%-36s %6s %8s %8s %8s %6s %5s %8s %8s  %s\n", "capture", "verts", "icp_mm", "mk_mm", "unc_mm", "inl", "it",
+  std::printf("%-36s %6s %8s %8s %8s %8s %6s %5s %8s %8s  %s\n", "capture", "verts", "icp_mm", "nose_mm", "mk_mm", "unc_mm", "inl", "it",
               "rms", "time_s", "flags");
-  std::vector<double> err, merr;
+  // The error under the nose (within 12 mm of the template's subnasale landmark, where present): the
+  // farthest skin from the static cap, which a turn moves most.
+  const auto sub = d.template_markers.find("subnasale");
+  std::vector<double> err, merr, nerr;
   for (size_t i = 0; i < d.scans.size(); ++i) {
     const auto& sc = d.scans[i];
     const RigidTransform gt = bench::read_gt_rigid(ds + "/gt/rigid/" + sc.name + ".json");
@@ -59,13 +64,23 @@ int main(int argc, char** argv) {
     const RowMatrix3d Q = gt.inverse().apply(P);
     const double e = transform_difference(res[i].scan_to_neutral, gt, Q).mean;
     const double em = transform_difference(res[i].marker_transform, gt, Q).mean;
+    double en = 0;
+    if (sub != d.template_markers.end()) {
+      std::vector<Eigen::Index> near;
+      for (Eigen::Index k = 0; k < P.rows(); ++k)
+        if ((P.row(k) - surf.V.row(sub->second)).norm() < 12.0) near.push_back(k);
+      RowMatrix3d Qn(static_cast<Eigen::Index>(near.size()), 3);
+      for (size_t k = 0; k < near.size(); ++k) Qn.row(static_cast<Eigen::Index>(k)) = Q.row(near[k]);
+      if (!near.empty()) en = transform_difference(res[i].scan_to_neutral, gt, Qn).mean;
+    }
+    nerr.push_back(en);
     const double ep = transform_difference(par[i].scan_to_neutral, res[i].scan_to_neutral, Q).max;
     if (ep > 1e-12) std::printf("  (parallel result differs by %.3g mm)\n", ep);
     err.push_back(e);
     merr.push_back(em);
     std::string flags;
     for (const auto& f : res[i].flags) flags += "[" + f + "] ";
-    std::printf("%-36s %6d %8.4f %8.4f %8.4f %6.2f %5d %8.4f %8.3f  %s\n", sc.name.c_str(), sc.mesh.num_vertices(), e, em,
+    std::printf("%-36s %6d %8.4f %8.4f %8.4f %8.4f %6.2f %5d %8.4f %8.3f  %s\n", sc.name.c_str(), sc.mesh.num_vertices(), e, en, em,
                 res[i].uncertainty_mm, res[i].inlier_fraction, res[i].iterations, res[i].rms_mm, per_scan[i], flags.c_str());
   }
   auto pct = [](std::vector<double> v, double p) {
@@ -75,6 +90,7 @@ int main(int argc, char** argv) {
     return i + 1 < v.size() ? v[i] + (x - static_cast<double>(i)) * (v[i + 1] - v[i]) : v.back();
   };
   std::printf("\nICP     error (mm): median %.4f  p90 %.4f  worst %.4f\n", pct(err, 0.5), pct(err, 0.9), pct(err, 1.0));
+  std::printf("nose    error (mm): median %.4f  p90 %.4f  worst %.4f   (ICP, within 12 mm of the subnasale)\n", pct(nerr, 0.5), pct(nerr, 0.9), pct(nerr, 1.0));
   std::printf("markers error (mm): median %.4f  p90 %.4f  worst %.4f\n", pct(merr, 0.5), pct(merr, 0.9), pct(merr, 1.0));
   double mx = 0;
   for (double t : per_scan) mx = std::max(mx, t);

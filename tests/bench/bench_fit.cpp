@@ -71,6 +71,7 @@ int main(int argc, char** argv) {
   const double t_unavoidable = t_read + t.seconds();
   t.reset();
   solver::AlignOptions ao;
+  ao.icp.window_noise_factor = get("align_wnf", ao.icp.window_noise_factor);
   const auto al = solver::align_scans(d.scans, d.neutral, ao);
   const double t_align = t.seconds();
   t.reset();
@@ -138,6 +139,8 @@ int main(int argc, char** argv) {
   }
   if (stage == "neutral") return 0;
   std::vector<solver::CaptureData> caps = solver::make_captures(d.scans, al);
+  if (get("gt_pose", 0) != 0)  // diagnostic: the true poses instead of the alignment's
+    for (auto& c : caps) c.pose = bench::read_gt_rigid(ds + "/gt/rigid/" + c.name + ".json");
   solver::RigFitOptions ro;
   ro.muscle_smoothness_mm = get("muscle_mm", ro.muscle_smoothness_mm);
   ro.corrective_smoothness_mm = get("corrective_mm", ro.corrective_smoothness_mm);
@@ -165,6 +168,8 @@ int main(int argc, char** argv) {
   ro.refine_neutral = get("refine_neutral", 1) != 0;
   ro.neutral_smoothness_mm = get("neutral_refine_mm", ro.neutral_smoothness_mm);
   ro.neutral_membrane = get("refine_membrane", ro.neutral_membrane);
+  if (set.count("nwin_hole")) ro.neutral_window_schedule_mm[0] = get("nwin_hole", 0.3);
+  if (set.count("nwin")) for (size_t i = 1; i < ro.neutral_window_schedule_mm.size(); ++i) ro.neutral_window_schedule_mm[i] = get("nwin", 0.2);
   ro.field_membrane = get("field_membrane", ro.field_membrane);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);

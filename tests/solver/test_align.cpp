@@ -163,3 +163,50 @@ TEST(Align, BadMarkersAreErrorsNamingTheScan) {
   const solver::AlignmentTarget t2(fx.neutral.mesh, ncol.markers, 2);
   EXPECT_THROW(solver::align_scan(collinear, t2), InvalidInputError);
 }
+
+TEST(Align, PoseErrorScalesWithTheNoiseNotFaster) {
+  // The static-skin window is a fixed width in mm; unless it is floored by the noise of the
+  // neighbourhood means it weighs the noise itself, and static skin loses its weight as the noise
+  // grows. ICP's pose error over a fixed sample should grow in proportion to the noise.
+  double err[3] = {0, 0, 0};
+  const double noise[3] = {0.15, 0.3, 0.45};
+  for (int n = 0; n < 3; ++n) {
+    for (unsigned seed : {21u, 22u, 23u}) {
+      const Fixture fx = make_fixture(seed, noise[n], true, 0, 0, false);
+      const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+      err[n] += error_over_face(fx, solver::align_scan(fx.moved, target).scan_to_neutral) / 3.0;
+    }
+  }
+  // Measured: 0.036, 0.058, 0.064 mm; with window_noise_factor = 0 (the window alone) 0.034,
+  // 0.060, 0.125 mm, faster than the noise.
+  EXPECT_LT(err[0], 0.05);
+  EXPECT_LT(err[2], 0.1);
+  EXPECT_LT(err[2], (noise[2] / noise[0]) * err[0]) << err[0] << " at " << noise[0] << " mm noise";
+}
+
+TEST(Align, ANoisySessionIsNotFlaggedButAMismatchedCaptureIs) {
+  // 0.45 mm noise on both scans puts the static residual above the absolute 0.5 mm bar; the flag
+  // must follow the scans' own noise, and still catch a capture whose static skin disagrees.
+  const Fixture noisy = make_fixture(31, 0.45, true, 0, 0, false);
+  const solver::AlignmentTarget target(noisy.neutral.mesh, noisy.neutral.markers, 2);
+  const auto r = solver::align_scan(noisy.moved, target);
+  EXPECT_GT(r.rms_mm, 0.5);
+  EXPECT_NEAR(r.rms_mm / r.noise_mm, 1.0, 0.3);
+  for (const auto& f : r.flags) EXPECT_EQ(f.find("residual too high"), std::string::npos) << f;
+  EXPECT_LT(error_over_face(noisy, r.scan_to_neutral), 0.1);
+
+  // Among captures of the same session, one whose surface is rippled by 1.5 mm at a 12 mm
+  // wavelength (finer than the coherent-motion window's neighbourhoods, so it reads as noise).
+  std::vector<Scan> scans;
+  for (unsigned seed : {41u, 42u, 43u, 44u}) scans.push_back(make_fixture(seed, 0.15, true, 0, 0, false).moved);
+  test::displace(scans[2].mesh, [](const Eigen::Vector3d& p) {
+    return Eigen::Vector3d(0, 0, 1.5 * std::sin(p.x() * 2 * M_PI / 12.0) * std::sin(p.y() * 2 * M_PI / 12.0));
+  });
+  const Fixture base = make_fixture(41, 0.15, true, 0, 0, false);
+  const auto all = solver::align_scans(scans, base.neutral, {});
+  for (size_t i = 0; i < all.size(); ++i) {
+    bool flagged = false;
+    for (const auto& f : all[i].flags) flagged = flagged || f.find("scatters") != std::string::npos;
+    EXPECT_EQ(flagged, i == 2) << "capture " << i << ": noise " << all[i].noise_mm;
+  }
+}

@@ -51,13 +51,23 @@ struct IcpOptions {
   double initial_window_mm = 2.0;
   double final_window_mm = 0.12;
   double anneal = 0.75;                 // window shrink factor per iteration
+  // ... but never below this many standard errors of the neighbourhood mean (the robust sigma of
+  // the residuals over sqrt of the residuals it averages): the default is Tukey's constant for 95 %
+  // efficiency under Gaussian noise. Without it the 0.12 mm window weighs the scans' own noise:
+  // with 0.3 mm noise it took nearly all weight off static skin (ict-dev with 0.3 mm noise, pose
+  // error vs gt/rigid median / p90: 0.176 / 0.432 mm without it, 0.080 / 0.166 with it; ict-dev
+  // itself 0.043 / 0.122 -> 0.038 / 0.111).
+  double window_noise_factor = 4.685;
   // Markers: used alongside the surface, weighted by their consistency with it (moving skin
   // markers drop out); they matter where the static surface constrains the pose weakly.
   bool use_markers = true;
   double marker_sigma_floor_mm = 0.1;
   // Flags.
   double flag_min_inlier_fraction = 0.15;
-  double flag_max_rms_mm = 0.5;
+  double flag_max_rms_mm = 0.5;           // ... or this many times the scans' own noise, whichever is larger
+  double flag_rms_noise_ratio = 2.0;       // (a noisy session is not a misaligned capture; about 1 when fine)
+  double flag_noise_ratio = 1.5;           // align_scans: a capture whose noise_mm is this many times the
+                                           // session's median (0: off)
   double flag_max_marker_shift_mm = 3.0;   // ICP moved the face this far from the marker alignment
   double flag_uncertainty_mm = 0.05;       // 1-sigma pose uncertainty over the face
 };
@@ -78,6 +88,7 @@ struct AlignmentResult {
   RigidTransform scan_to_neutral;        // p_neutral = M p_scan
   RigidTransform marker_transform;       // from the markers alone
   double rms_mm = 0.0;                   // weighted point-to-plane RMS over inliers
+  double noise_mm = 0.0;                 // robust spread of the residuals about their neighbourhood means (the scans' noise)
   double inlier_fraction = 0.0;          // share of sampled scan points kept with weight > 0.5
   int iterations = 0;
   IcpStop stop = IcpStop::markers_only;

@@ -22,10 +22,14 @@
 // 2026-12-14.10: declared correctives judged against their standard error (scan-side noise over
 // the overlap's samples); rig.json records residuals.scan_noise_sigma_mm, interference[].threshold_mm
 // and fit.joint_refinement.
+// 2026-12-14.11: the alignment's static-skin window is floored by the standard error of the
+// neighbourhood mean it judges (IcpOptions::window_noise_factor): every pose and so every fitted
+// vertex changes (ict-dev pose error median 0.043 -> 0.036 mm; with 0.3 mm noise 0.176 -> 0.078).
+// align_scans flags a capture whose static skin scatters 1.5 times the session's median.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.10";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.11";
 
 }  // namespace superpose::solver
