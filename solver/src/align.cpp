@@ -333,8 +333,10 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
       for (int i = 0; i < ns; ++i) {
         w[static_cast<size_t>(i)] = 0;
         if (!valid[static_cast<size_t>(i)]) continue;
+        // The static window, never narrower than the noise of this point's neighbourhood mean.
+        const double se = sigma / std::sqrt(static_cast<double>(nmean[static_cast<size_t>(i)]));
         const double wi = tukey_weight(r[static_cast<size_t>(i)] - s[static_cast<size_t>(i)], c_point) *
-                          tukey_weight(s[static_cast<size_t>(i)], std::max(window, io.window_noise_factor * sigma / std::sqrt(static_cast<double>(nmean[static_cast<size_t>(i)]))));
+                          tukey_weight(s[static_cast<size_t>(i)], std::max(window, io.window_noise_factor * se));
         w[static_cast<size_t>(i)] = wi;
         c += wi * X.row(i).transpose();
         wsum += wi;
