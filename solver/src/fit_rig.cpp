@@ -61,6 +61,58 @@ struct Context {
     std::vector<int> nearest_vertex;  // the neutral's vertex nearest to each point (local supports)
   };
   std::vector<ScanPoints> points;
+  // Which template skin the scans reach (RigFitOptions::ignore_unobserved): beyond a field's scans
+  // the stiff levels' wide search would pair a vertex with some other part of a scan (ict-dev:
+  // AU01_L moved a patch at the back of the head by 9 mm, 10 mm from any skin its scan reaches).
+  std::vector<char> seen_neutral;            // per vertex: within reach of the neutral scan (empty: off)
+  std::vector<std::vector<char>> seen_by;    // per capture, per vertex: within reach of its scan
+  std::vector<int> border_loop;              // per vertex: its border loop's id, -1 off the border
+  int outer_loop = -1;                       // the longest loop: the template's outer border
+  std::unique_ptr<VertexAdjacency> adjacency;
+  struct SkinMask {
+    std::vector<bool> observed;  // gets data (empty: every vertex)
+    std::vector<bool> outside;   // beyond the scans at the outer border: held at zero (empty: none)
+  };
+  // Where a field fitted to `caps` may take data: everywhere but the skin beyond the reach of the
+  // neutral scan and of those captures that is connected to the template's outer border (its
+  // longest border loop) through such skin: the back of the head and the neck past the scans'
+  // trimmed borders. That skin gets no data and a magnitude prior that holds it at zero. Holes
+  // enclosed by seen skin keep their data (a capture may see them once the skin has moved), and so
+  // do the eye and mouth openings' insides: leaving them out too measured worse (ict-dev captures
+  // mean 0.391 against 0.388, novel 0.388 against 0.381).
+  SkinMask skin_mask(const std::vector<size_t>& caps) const {
+    SkinMask m;
+    if (seen_neutral.empty()) return m;
+    const size_t nv = seen_neutral.size();
+    std::vector<char> seen = seen_neutral;
+    for (size_t c : caps)
+      for (size_t v = 0; v < nv; ++v) seen[v] = seen[v] || seen_by[c][v];
+    std::vector<char> out(nv, 0);
+    std::vector<int> stack;
+    for (size_t v = 0; v < nv; ++v)
+      if (border_loop[v] == outer_loop && !seen[v]) {
+        out[v] = 1;
+        stack.push_back(static_cast<int>(v));
+      }
+    while (!stack.empty()) {
+      const int x = stack.back();
+      stack.pop_back();
+      for (int k = adjacency->offsets[static_cast<size_t>(x)]; k < adjacency->offsets[static_cast<size_t>(x) + 1]; ++k) {
+        const int u = adjacency->neighbours[static_cast<size_t>(k)];
+        if (!seen[static_cast<size_t>(u)] && !out[static_cast<size_t>(u)]) {
+          out[static_cast<size_t>(u)] = 1;
+          stack.push_back(u);
+        }
+      }
+    }
+    m.observed.resize(nv);
+    m.outside.resize(nv);
+    for (size_t v = 0; v < nv; ++v) {
+      m.outside[v] = out[v] != 0;
+      m.observed[v] = !m.outside[v];
+    }
+    return m;
+  }
   void build_points(size_t c) {
     Mesh m = captures[c].scan.mesh;
     transform_mesh(m, captures[c].pose);
@@ -136,6 +188,14 @@ std::vector<int> mask_to_ids(const std::vector<bool>& m) {
 
 // Non-rigid ICP for one field with the others fixed.
 FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
+  const Context::SkinMask skin = ctx.skin_mask(p.captures);
+  Eigen::VectorXd magnitude = p.magnitude;
+  if (!skin.outside.empty()) {
+    const Eigen::Index n = static_cast<Eigen::Index>(skin.outside.size());
+    if (magnitude.size() == 1) magnitude = Eigen::VectorXd::Constant(n, magnitude(0));
+    for (Eigen::Index v = 0; v < n; ++v)
+      if (skin.outside[static_cast<size_t>(v)]) magnitude(v) = std::max(magnitude(v), ctx.o.outside_magnitude);
+  }
   const RigFitOptions& o = ctx.o;
   FieldReport rep;
   rep.name = p.name;
@@ -193,10 +253,17 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
                                      : std::max(o.final_max_distance_mm, p.initial_max_distance * std::pow(0.5, it - stiff));
     std::vector<FieldData> data(p.captures.size());
     double wr2 = 0, wsum = 0;
+    // The vertices that get data: the support's, where some scan can see the skin.
+    std::vector<bool> active = in_support;
+    if (!skin.observed.empty()) {
+      if (active.empty()) active = skin.observed;
+      else
+        for (int v = 0; v < nv; ++v) active[static_cast<size_t>(v)] = active[static_cast<size_t>(v)] && skin.observed[static_cast<size_t>(v)];
+    }
     for (size_t j = 0; j < p.captures.size(); ++j) {
       const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
       auto t0 = std::chrono::steady_clock::now();
-      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], in_support, co, threads, &scan_hints[j]);
+      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j]);
       rep.seconds_closest += seconds_since(t0);
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
@@ -209,11 +276,21 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
         // With a local support only the scan points near it can pull (the rest would pull
         // vertices whose field is held at zero).
         std::vector<bool> usable;
-        if (!in_support.empty()) {
+        if (!active.empty()) {
           usable.resize(sp.nearest_vertex.size());
-          for (size_t q = 0; q < usable.size(); ++q) usable[q] = in_support[static_cast<size_t>(sp.nearest_vertex[q])];
+          for (size_t q = 0; q < usable.size(); ++q) usable[q] = active[static_cast<size_t>(sp.nearest_vertex[q])];
         }
         s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j]);
+        if (!skin.observed.empty()) {  // nor may a scan point pull such skin through the triangle it lands on
+          auto& cs = s2m[j].constraints;
+          cs.erase(std::remove_if(cs.begin(), cs.end(),
+                                  [&](const BaryConstraint& c) {
+                                    return !skin.observed[static_cast<size_t>(c.v[0])] || !skin.observed[static_cast<size_t>(c.v[1])] ||
+                                           !skin.observed[static_cast<size_t>(c.v[2])];
+                                  }),
+                   cs.end());
+          s2m[j].num_valid = static_cast<int>(cs.size());
+        }
         data[j].scan_to_model = &s2m[j];
         rep.seconds_scan_to_model += seconds_since(t0);
       }
@@ -232,7 +309,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     FieldSolver::Rotations rotations;
     RowMatrix3d rotation_rhs;
     if (p.rotation_aware) rotation_rhs = ctx.solver.rotated_membrane_rhs(D, smooth, &rotations);
-    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, p.magnitude, workspace, support, p.rotation_aware ? &rotation_rhs : nullptr);
+    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, magnitude, workspace, support, p.rotation_aware ? &rotation_rhs : nullptr);
     rep.seconds_solve += seconds_since(t_solve);
     rep.seconds_assemble += workspace.seconds_assemble - assemble0;
     rep.seconds_factorise += workspace.seconds_factorise - factorise0;
@@ -279,7 +356,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     rep.iterations = ++done_iterations;
     if (it < stiff) rep.stiff_iterations = rep.iterations;
     rep.data_rms_mm = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
-    rep.regulariser = ctx.solver.regulariser(Dn, smooth, p.magnitude, p.rotation_aware ? &rotations : nullptr);
+    rep.regulariser = ctx.solver.regulariser(Dn, smooth, magnitude, p.rotation_aware ? &rotations : nullptr);
     rep.cost_history.push_back(data_energy(ctx.solver, data, Dn) + rep.regulariser);
     // Anderson acceleration of the stiff phase's fixed-point iteration D <- G(D) (one ICP step):
     // sliding skin converges linearly and slowly; a combination of the last few steps that
@@ -552,6 +629,46 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   ctx.points.resize(nc);
   if (o.scan_to_model)
     parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_points(static_cast<size_t>(c)); });
+  if (o.ignore_unobserved && nc > 0) {
+    // Within reach: within the final correspondence distance of the scan (posed), from the neutral.
+    CorrespondenceOptions near = o.correspondences;
+    near.max_distance_mm = o.final_max_distance_mm;
+    near.reject_border = false;
+    const RowMatrix3d NX = vertex_normals(neutral.V, neutral.F);
+    auto reach = [&](const MeshSurface& surface, int threads) {
+      const Correspondences c = find_correspondences(neutral.V, NX, surface, {}, near, threads);
+      std::vector<char> r(static_cast<size_t>(nv), 0);
+      for (int v = 0; v < nv; ++v) r[static_cast<size_t>(v)] = c.weight(v) > 0 ? 1 : 0;
+      return r;
+    };
+    ctx.seen_neutral = reach(MeshSurface(neutral_scan.mesh.V, neutral_scan.mesh.F), o.threads);
+    ctx.seen_by.resize(nc);
+    parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.seen_by[static_cast<size_t>(c)] = reach(*ctx.surfaces[static_cast<size_t>(c)], 1); });
+    ctx.adjacency = std::make_unique<VertexAdjacency>(vertex_adjacency(nv, neutral.F));
+    const std::vector<bool> border = boundary_vertices(nv, neutral.F);
+    ctx.border_loop.assign(static_cast<size_t>(nv), -1);
+    std::vector<int> loop_size, stack;
+    for (int v = 0; v < nv; ++v) {
+      if (!border[static_cast<size_t>(v)] || ctx.border_loop[static_cast<size_t>(v)] >= 0) continue;
+      const int id = static_cast<int>(loop_size.size());
+      loop_size.push_back(0);
+      ctx.border_loop[static_cast<size_t>(v)] = id;
+      stack.assign(1, v);
+      while (!stack.empty()) {
+        const int x = stack.back();
+        stack.pop_back();
+        ++loop_size.back();
+        for (int k = ctx.adjacency->offsets[static_cast<size_t>(x)]; k < ctx.adjacency->offsets[static_cast<size_t>(x) + 1]; ++k) {
+          const int u = ctx.adjacency->neighbours[static_cast<size_t>(k)];
+          if (border[static_cast<size_t>(u)] && ctx.border_loop[static_cast<size_t>(u)] < 0) {
+            ctx.border_loop[static_cast<size_t>(u)] = id;
+            stack.push_back(u);
+          }
+        }
+      }
+    }
+    if (!loop_size.empty()) ctx.outer_loop = static_cast<int>(std::max_element(loop_size.begin(), loop_size.end()) - loop_size.begin());
+  }
   ctx.plan = rig.plan();
   ctx.weights.resize(nc);
   for (size_t c = 0; c < nc; ++c) ctx.weights[c] = rig.weights(captures[c].activations);

@@ -872,3 +872,53 @@ TEST(FitRig, SymmetryPriorFillsOneSidesHoleFromTheOtherSide) {
   EXPECT_LT(seen[1], seen[0] + kNoise);
   EXPECT_LT(other[1], other[0] + kNoise);
 }
+
+TEST(FitRig, SkinBeyondTheScansAtTheOuterBorderStaysStillWhereAStraySheetWouldPullIt) {
+  // The scans stop short of the template's outer border (everything below z = -20 mm is trimmed,
+  // the template reaches z = -40), and the capture's scan also holds a stray sheet 8 mm outside the
+  // trimmed skin (a collar, a shoulder): within the stiff levels' 20 mm search of the template's
+  // border, and nowhere near the action, which moves the crown side of the head.
+  const World w = make_world();
+  auto trim = [](Mesh m) {
+    test::remove_faces_where(m, [](const Eigen::Vector3d& p) { return p.z() < -20.0; });
+    return m;
+  };
+  Scan neutral = w.neutral;
+  neutral.mesh = trim(neutral.mesh);
+  Mesh capture = trim(scan_of(delta_a, 2, false));
+  Mesh sheet = scan_of([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 5, false);
+  test::remove_faces_where(sheet, [](const Eigen::Vector3d& p) { return !(p.z() < -22.0 && p.x() > 20.0); });
+  test::displace(sheet, [](const Eigen::Vector3d& p) { return Eigen::Vector3d(8.0 * Eigen::Vector3d(p.x(), p.y(), 0).normalized()); });
+  {
+    const Eigen::Index nv = capture.V.rows(), nf = capture.F.rows();
+    capture.V.conservativeResize(nv + sheet.V.rows(), 3);
+    capture.V.bottomRows(sheet.V.rows()) = sheet.V;
+    capture.F.conservativeResize(nf + sheet.F.rows(), 3);
+    capture.F.bottomRows(sheet.F.rows()) = sheet.F.array() + static_cast<int>(nv);
+    compute_normals(capture);
+  }
+  Session s;
+  s.shapes = {{"AU01_L", "a"}};
+  std::vector<solver::CaptureData> caps(1);
+  caps[0] = {"AU01_L", {{"AU01_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[0].scan.mesh = capture;
+  caps[0].scan.name = "AU01_L";
+  caps[0].scan.markers = w.neutral.markers;
+  auto worst_below = [&](const solver::RigFitResult& r, double z) {
+    double worst = 0;
+    for (int v = 0; v < w.true_neutral.num_vertices(); ++v)
+      if (w.true_neutral.V(v, 2) < z && w.true_neutral.V(v, 0) > 20.0) worst = std::max(worst, r.rig.shapes[0].delta.row(v).norm());
+    return worst;
+  };
+  solver::RigFitOptions o;
+  const solver::RigFitResult on = solver::fit_rig(w.true_neutral, neutral, s, caps, o);
+  o.ignore_unobserved = false;
+  const solver::RigFitResult off = solver::fit_rig(w.true_neutral, neutral, s, caps, o);
+  // The action itself (2.5 mm at its centre) is recovered either way; below the scans it is zero.
+  Mesh truth = w.true_neutral;
+  test::displace(truth, [&](const Eigen::Vector3d& p) { return delta_a(p - identity_field(p)); });
+  EXPECT_LT(surface_rms(evaluate(on.rig, caps[0].activations), truth), 0.5) << "the capture with the option";
+  const double below_on = worst_below(on, -25.0), below_off = worst_below(off, -25.0);
+  EXPECT_LT(below_on, 0.2);
+  EXPECT_GT(below_off, 1.0);  // what the stray sheet does without it (measured: 0.000 mm with, 7.98 without)
+}

@@ -112,6 +112,16 @@ struct RigFitOptions {
   // moves by more than support_threshold_mm plus a margin of twice the smoothing length; a
   // corrective only where its members overlap. Elsewhere the field is exactly zero.
   bool local_support = true;
+  // Template skin beyond a field's scans at the outer border (farther than final_max_distance_mm
+  // from the neutral scan and from each of the field's captures, and connected to the template's
+  // outer border through such skin: the back of the head and the neck past the scans' trimmed
+  // borders) gets no data in the muscle and corrective fits and is held at zero by a magnitude
+  // prior of outside_magnitude. Without it the stiff levels' 20 mm search paired such skin with
+  // another part of the scan: on ict-dev AU01_L moved a patch at the back of the head by 8.9 mm,
+  // AU23 by 2.5, AU20_R by 1.3 (0.33, 0.39, 0.48 mm with it); score.py, which looks at the face
+  // only, measured captures mean 0.386 -> 0.388, worst 1.080 -> 1.062, novel 0.376 -> 0.381.
+  bool ignore_unobserved = true;
+  double outside_magnitude = 50.0;  // per unit area, as corrective_magnitude_outside
   double support_threshold_mm = 0.05;
   double convergence_mm = 2e-3;          // stop when no vertex moves more than this
   // 1: staged only; more: block-coordinate refinement over all captures. Measured (score.py, all

@@ -26,10 +26,12 @@
 // neighbourhood mean it judges (IcpOptions::window_noise_factor): every pose and so every fitted
 // vertex changes (ict-dev pose error median 0.043 -> 0.036 mm; with 0.3 mm noise 0.176 -> 0.078).
 // align_scans flags a capture whose static skin scatters 1.5 times the session's median.
+// 2026-12-14.12: template skin beyond a field's scans at the outer border gets no data and is held
+// at zero (RigFitOptions::ignore_unobserved): ict-dev AU01_L no longer moves the back of the head.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.11";
+inline constexpr const char* kFitResultsVersion = "2026-12-14.12";
 
 }  // namespace superpose::solver
