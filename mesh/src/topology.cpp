@@ -80,6 +80,68 @@ std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, in
   return cur;
 }
 
+std::vector<bool> longest_border_loop(int num_vertices, const RowMatrix3i& F) {
+  const auto count = edge_face_counts(F);
+  std::vector<std::vector<int>> next(static_cast<size_t>(num_vertices));  // border-edge neighbours
+  for (const auto& [key, n] : count) {
+    if (n != 1) continue;
+    const int a = static_cast<int>(key >> 32), b = static_cast<int>(key & 0xffffffffLL);
+    next[static_cast<size_t>(a)].push_back(b);
+    next[static_cast<size_t>(b)].push_back(a);
+  }
+  std::vector<int> loop(static_cast<size_t>(num_vertices), -1), stack;
+  int best = -1;
+  size_t best_size = 0;
+  for (int v = 0, id = 0; v < num_vertices; ++v) {
+    if (next[static_cast<size_t>(v)].empty() || loop[static_cast<size_t>(v)] >= 0) continue;
+    size_t size = 0;
+    loop[static_cast<size_t>(v)] = id;
+    stack.assign(1, v);
+    while (!stack.empty()) {
+      const int x = stack.back();
+      stack.pop_back();
+      ++size;
+      for (int u : next[static_cast<size_t>(x)])
+        if (loop[static_cast<size_t>(u)] < 0) {
+          loop[static_cast<size_t>(u)] = id;
+          stack.push_back(u);
+        }
+    }
+    if (size > best_size) {  // ties: the first loop found (lowest vertex index), deterministic
+      best_size = size;
+      best = id;
+    }
+    ++id;
+  }
+  std::vector<bool> out(static_cast<size_t>(num_vertices), false);
+  for (int v = 0; v < num_vertices; ++v) out[static_cast<size_t>(v)] = best >= 0 && loop[static_cast<size_t>(v)] == best;
+  return out;
+}
+
+std::vector<bool> flood_fill(const std::vector<bool>& seeds, const std::vector<bool>& allowed, const RowMatrix3i& F) {
+  const int nv = static_cast<int>(allowed.size());
+  const VertexAdjacency adj = vertex_adjacency(nv, F);
+  std::vector<bool> out(static_cast<size_t>(nv), false);
+  std::vector<int> stack;
+  for (int v = 0; v < nv; ++v)
+    if (seeds[static_cast<size_t>(v)] && allowed[static_cast<size_t>(v)]) {
+      out[static_cast<size_t>(v)] = true;
+      stack.push_back(v);
+    }
+  while (!stack.empty()) {
+    const int x = stack.back();
+    stack.pop_back();
+    for (int k = adj.offsets[static_cast<size_t>(x)]; k < adj.offsets[static_cast<size_t>(x) + 1]; ++k) {
+      const int u = adj.neighbours[static_cast<size_t>(k)];
+      if (allowed[static_cast<size_t>(u)] && !out[static_cast<size_t>(u)]) {
+        out[static_cast<size_t>(u)] = true;
+        stack.push_back(u);
+      }
+    }
+  }
+  return out;
+}
+
 std::string TopologyReport::summary() const {
   std::ostringstream s;
   s << num_boundary_loops << " border loops, " << num_non_manifold_edges << " non-manifold edges, "

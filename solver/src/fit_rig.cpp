@@ -66,9 +66,7 @@ struct Context {
   // AU01_L moved a patch at the back of the head by 9 mm, 10 mm from any skin its scan reaches).
   std::vector<char> seen_neutral;            // per vertex: within reach of the neutral scan (empty: off)
   std::vector<std::vector<char>> seen_by;    // per capture, per vertex: within reach of its scan
-  std::vector<int> border_loop;              // per vertex: its border loop's id, -1 off the border
-  int outer_loop = -1;                       // the longest loop: the template's outer border
-  std::unique_ptr<VertexAdjacency> adjacency;
+  std::vector<bool> outer_border;            // the template's longest border loop
   struct SkinMask {
     std::vector<bool> observed;  // gets data (empty: every vertex)
     std::vector<bool> outside;   // beyond the scans at the outer border: held at zero (empty: none)
@@ -84,33 +82,15 @@ struct Context {
     SkinMask m;
     if (seen_neutral.empty()) return m;
     const size_t nv = seen_neutral.size();
-    std::vector<char> seen = seen_neutral;
-    for (size_t c : caps)
-      for (size_t v = 0; v < nv; ++v) seen[v] = seen[v] || seen_by[c][v];
-    std::vector<char> out(nv, 0);
-    std::vector<int> stack;
-    for (size_t v = 0; v < nv; ++v)
-      if (border_loop[v] == outer_loop && !seen[v]) {
-        out[v] = 1;
-        stack.push_back(static_cast<int>(v));
-      }
-    while (!stack.empty()) {
-      const int x = stack.back();
-      stack.pop_back();
-      for (int k = adjacency->offsets[static_cast<size_t>(x)]; k < adjacency->offsets[static_cast<size_t>(x) + 1]; ++k) {
-        const int u = adjacency->neighbours[static_cast<size_t>(k)];
-        if (!seen[static_cast<size_t>(u)] && !out[static_cast<size_t>(u)]) {
-          out[static_cast<size_t>(u)] = 1;
-          stack.push_back(u);
-        }
-      }
-    }
-    m.observed.resize(nv);
-    m.outside.resize(nv);
+    std::vector<bool> unseen(nv);
     for (size_t v = 0; v < nv; ++v) {
-      m.outside[v] = out[v] != 0;
-      m.observed[v] = !m.outside[v];
+      bool seen = seen_neutral[v] != 0;
+      for (size_t c : caps) seen = seen || seen_by[c][v] != 0;
+      unseen[v] = !seen;
     }
+    m.outside = flood_fill(outer_border, unseen, neutral.F);
+    m.observed.resize(nv);
+    for (size_t v = 0; v < nv; ++v) m.observed[v] = !m.outside[v];
     return m;
   }
   void build_points(size_t c) {
@@ -644,30 +624,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     ctx.seen_neutral = reach(MeshSurface(neutral_scan.mesh.V, neutral_scan.mesh.F), o.threads);
     ctx.seen_by.resize(nc);
     parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.seen_by[static_cast<size_t>(c)] = reach(*ctx.surfaces[static_cast<size_t>(c)], 1); });
-    ctx.adjacency = std::make_unique<VertexAdjacency>(vertex_adjacency(nv, neutral.F));
-    const std::vector<bool> border = boundary_vertices(nv, neutral.F);
-    ctx.border_loop.assign(static_cast<size_t>(nv), -1);
-    std::vector<int> loop_size, stack;
-    for (int v = 0; v < nv; ++v) {
-      if (!border[static_cast<size_t>(v)] || ctx.border_loop[static_cast<size_t>(v)] >= 0) continue;
-      const int id = static_cast<int>(loop_size.size());
-      loop_size.push_back(0);
-      ctx.border_loop[static_cast<size_t>(v)] = id;
-      stack.assign(1, v);
-      while (!stack.empty()) {
-        const int x = stack.back();
-        stack.pop_back();
-        ++loop_size.back();
-        for (int k = ctx.adjacency->offsets[static_cast<size_t>(x)]; k < ctx.adjacency->offsets[static_cast<size_t>(x) + 1]; ++k) {
-          const int u = ctx.adjacency->neighbours[static_cast<size_t>(k)];
-          if (border[static_cast<size_t>(u)] && ctx.border_loop[static_cast<size_t>(u)] < 0) {
-            ctx.border_loop[static_cast<size_t>(u)] = id;
-            stack.push_back(u);
-          }
-        }
-      }
-    }
-    if (!loop_size.empty()) ctx.outer_loop = static_cast<int>(std::max_element(loop_size.begin(), loop_size.end()) - loop_size.begin());
+    ctx.outer_border = longest_border_loop(nv, neutral.F);
   }
   ctx.plan = rig.plan();
   ctx.weights.resize(nc);

@@ -64,6 +64,32 @@ TEST(Topology, GridBorderAndHoleAreFound) {
   EXPECT_TRUE(r.manifold());
 }
 
+TEST(Topology, LongestBorderLoopIsTheOuterBorderAndFloodFillStopsAtTheAllowedSet) {
+  Mesh g = test::make_grid(10, 10, 1.0);
+  test::cut_hole(g, Eigen::Vector3d(4.5, 4.5, 0), 1.0);  // an inner loop of 10 vertices
+  const int nv = g.num_vertices();
+  const auto outer = longest_border_loop(nv, g.F);
+  const auto border = boundary_vertices(nv, g.F);
+  EXPECT_EQ(std::count(outer.begin(), outer.end(), true), 36);
+  EXPECT_EQ(std::count(border.begin(), border.end(), true), 46);
+  for (int v = 0; v < nv; ++v) EXPECT_TRUE(!outer[static_cast<size_t>(v)] || border[static_cast<size_t>(v)]) << v;
+  EXPECT_FALSE(outer[44]);  // a corner of the hole (grid vertex x 4, y 4)
+  // From the left column, through the left three columns only.
+  std::vector<bool> seeds(static_cast<size_t>(nv), false), allowed(static_cast<size_t>(nv), false);
+  for (int v = 0; v < nv; ++v) {
+    const double x = g.V(v, 0);
+    seeds[static_cast<size_t>(v)] = x < 0.5 && g.V(v, 1) < 0.5;  // one seed, the corner
+    allowed[static_cast<size_t>(v)] = x < 2.5;
+  }
+  const auto filled = flood_fill(seeds, allowed, g.F);
+  EXPECT_EQ(std::count(filled.begin(), filled.end(), true), 30);
+  EXPECT_EQ(filled, allowed);
+  seeds.assign(static_cast<size_t>(nv), false);
+  seeds[99] = true;  // outside the allowed set: nothing
+  const auto none = flood_fill(seeds, allowed, g.F);
+  EXPECT_EQ(std::count(none.begin(), none.end(), true), 0);
+}
+
 TEST(Topology, NonManifoldDuplicateAndDegenerateFacesAreCounted) {
   Mesh m = test::make_grid(3, 3, 1.0);
   // A third face on edge (0,1): a fin.

@@ -19,6 +19,15 @@ std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F, cons
 // Grows a vertex mask by `rings` 1-rings.
 std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, int rings);
 
+// #V flags: the vertices of the longest border loop (most border edges), found by following
+// border edges; for a face or head mesh its outer border, the other loops being its openings and
+// holes. All false when the mesh has no border.
+std::vector<bool> longest_border_loop(int num_vertices, const RowMatrix3i& F);
+
+// The vertices reachable from `seeds` through edges between vertices of `allowed` (a seed outside
+// `allowed` does not count).
+std::vector<bool> flood_fill(const std::vector<bool>& seeds, const std::vector<bool>& allowed, const RowMatrix3i& F);
+
 // What a topology check found. The template must be clean; scans may have some of it.
 struct TopologyReport {
   int num_boundary_loops = 0;           // closed border loops (outer border plus holes)
