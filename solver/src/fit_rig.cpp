@@ -243,7 +243,12 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     for (size_t j = 0; j < p.captures.size(); ++j) {
       const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
       auto t0 = std::chrono::steady_clock::now();
-      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j]);
+      if (o.scan_to_model || co.reciprocal_ratio > 0) {
+        if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
+        else model_surface[j]->update_positions(X);
+      }
+      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j],
+                                     model_surface[j].get());
       rep.seconds_closest += seconds_since(t0);
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
@@ -251,8 +256,6 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       if (o.scan_to_model) {
         const auto& sp = ctx.points[p.captures[j]];
         t0 = std::chrono::steady_clock::now();
-        if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
-        else model_surface[j]->update_positions(X);
         // With a local support only the scan points near it can pull (the rest would pull
         // vertices whose field is held at zero).
         std::vector<bool> usable;
@@ -507,6 +510,9 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
   RowMatrix3d D = RowMatrix3d::Zero(nv, 3);
   CorrespondenceOptions co = o.correspondences;
   co.max_distance_mm = o.final_max_distance_mm;
+  // No reciprocity test here: every capture sees the same skin the neutral scan does, and the
+  // refinement's windows already keep out what moved (measured with it: 0.177 -> 0.180 mm).
+  co.reciprocal_ratio = 0.0;
   std::vector<size_t> used;
   for (size_t c = 0; c < captures.size(); ++c)
     if (captures[c].use) used.push_back(c);
@@ -515,9 +521,11 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
     const RowMatrix3d X = neutral.V + D;
     const RowMatrix3d NX = vertex_normals(X, neutral.F);
     std::vector<Correspondences> corr(used.size() + 1);
-    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads);
+    std::unique_ptr<MeshSurface> model;
+    if (co.reciprocal_ratio > 0) model = std::make_unique<MeshSurface>(X, neutral.F);
+    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads, nullptr, model.get());
     parallel_for(static_cast<int>(used.size()), o.threads, [&](int j) {
-      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1);
+      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1, nullptr, model.get());
       // Coherent residual over a few rings: motion of the skin, not noise.
       Eigen::VectorXd s = c.residual, cnt = (c.weight.array() > 0).cast<double>().matrix();
       for (int ring = 0; ring < o.neutral_neighbourhood_rings; ++ring) {

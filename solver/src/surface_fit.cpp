@@ -30,7 +30,7 @@ cholmod_sparse lower_view(const SparseMatrix& A) {
 
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& o, int threads,
-                                     ClosestPointCache* cache) {
+                                     ClosestPointCache* cache, const MeshSurface* model) {
   const int nv = static_cast<int>(X.rows());
   if (cache) scan.prepare_cache(*cache, static_cast<size_t>(nv));
   Correspondences c;
@@ -47,6 +47,13 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     const SurfaceHit h = cache ? scan.closest(x, o.max_distance_mm, *cache, static_cast<size_t>(i)) : scan.closest(x, o.max_distance_mm);
     if (!h.valid()) return;
     if (o.reject_border && scan.on_border(h)) return;
+    // A model point within ratio * len of the scan point lies within (1 + ratio) * len of the
+    // vertex, so short pairs cannot fail the test and need no search.
+    if (model && o.reciprocal_ratio > 0 && (1.0 + o.reciprocal_ratio) * (1.0 + o.reciprocal_ratio) * h.squared_distance >
+                                               o.reciprocal_gap_mm * o.reciprocal_gap_mm) {
+      const SurfaceHit back = model->closest(h.point, o.reciprocal_ratio * std::sqrt(h.squared_distance));
+      if (back.valid() && (back.point - x).norm() > o.reciprocal_gap_mm) return;
+    }
     const Eigen::Vector3d sn = scan.normal_at(h);
     const Eigen::Vector3d mn = NX.row(i).transpose();
     dots[static_cast<size_t>(i)] = mn.squaredNorm() > 0.5 ? sn.dot(mn) : 1.0;

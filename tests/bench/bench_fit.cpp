@@ -84,6 +84,8 @@ int main(int argc, char** argv) {
   no.correspondences.max_normal_angle_deg = get("angle", no.correspondences.max_normal_angle_deg);
   if (set.count("maxd")) for (auto& x : no.max_distance_schedule_mm) x = std::max(x, get("maxd", 3));
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
+  no.correspondences.reciprocal_ratio = get("recip", no.correspondences.reciprocal_ratio);
+  no.correspondences.reciprocal_gap_mm = get("recip_gap", no.correspondences.reciprocal_gap_mm);
   no.scan_to_model = get("s2m", 1) != 0;
   no.membrane = get("neutral_membrane", no.membrane);
   no.iterations_per_stage = static_cast<int>(get("neutral_iters", no.iterations_per_stage));
@@ -155,6 +157,8 @@ int main(int argc, char** argv) {
   ro.stiff_robust_fraction = get("robust_frac", ro.stiff_robust_fraction);
   ro.anderson_max_coefficient = get("aa_max", ro.anderson_max_coefficient);
   ro.correspondences.point_to_point = get("rig_p2p", ro.correspondences.point_to_point);
+  ro.correspondences.reciprocal_ratio = get("rig_recip", ro.correspondences.reciprocal_ratio);
+  ro.correspondences.reciprocal_gap_mm = get("rig_recip_gap", ro.correspondences.reciprocal_gap_mm);
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
   ro.refine_combination_poses = get("pose", 1) != 0;

@@ -922,3 +922,110 @@ TEST(FitRig, SkinBeyondTheScansAtTheOuterBorderStaysStillWhereAStraySheetWouldPu
   EXPECT_LT(below_on, 0.2);
   EXPECT_GT(below_off, 1.0);  // what the stray sheet does without it (measured: 0.000 mm with, 7.98 without)
 }
+
+TEST(FitRig, SkinUnderAnotherSheetIsNotPulledOntoTheScanOfThatSheet) {
+  // The template holds a second sheet 2 mm under its outer skin and facing the same way (as the
+  // skin inside an eye corner or under the nose lies behind the skin the scanner sees). No scan
+  // sees it, and the action moves skin about 40 mm from it, within the reach of the field's
+  // support; its closest scan points are the outer skin's, within every search distance and with
+  // agreeing normals. The reciprocity test rejects those pairs: the model's own outer skin is much
+  // closer to them than the hidden vertex is.
+  const World w = make_world();
+  Mesh neutral_mesh = w.true_neutral;
+  const Eigen::Vector3d centre = test::head_surface_point(1.2, 1.85);
+  const int nv0 = neutral_mesh.num_vertices();
+  {
+    const RowMatrix3d N = vertex_normals(neutral_mesh.V, neutral_mesh.F);
+    std::vector<int> copy(static_cast<size_t>(nv0), -1);
+    std::vector<Eigen::Vector3d> added;
+    std::vector<Eigen::Vector3i> faces;
+    for (Eigen::Index f = 0; f < neutral_mesh.F.rows(); ++f) {
+      bool inside = true;
+      for (int k = 0; k < 3; ++k) inside = inside && (neutral_mesh.V.row(neutral_mesh.F(f, k)).transpose() - centre).norm() < 14.0;
+      if (!inside) continue;
+      Eigen::Vector3i nf;
+      for (int k = 0; k < 3; ++k) {
+        const int v = neutral_mesh.F(f, k);
+        if (copy[static_cast<size_t>(v)] < 0) {
+          copy[static_cast<size_t>(v)] = nv0 + static_cast<int>(added.size());
+          added.push_back(neutral_mesh.V.row(v).transpose() - 2.0 * N.row(v).transpose());
+        }
+        nf(k) = copy[static_cast<size_t>(v)];
+      }
+      faces.push_back(nf);
+    }
+    ASSERT_GT(added.size(), 8u);
+    neutral_mesh.V.conservativeResize(nv0 + static_cast<Eigen::Index>(added.size()), 3);
+    for (size_t i = 0; i < added.size(); ++i) neutral_mesh.V.row(nv0 + static_cast<Eigen::Index>(i)) = added[i].transpose();
+    const Eigen::Index nf0 = neutral_mesh.F.rows();
+    neutral_mesh.F.conservativeResize(nf0 + static_cast<Eigen::Index>(faces.size()), 3);
+    for (size_t i = 0; i < faces.size(); ++i) neutral_mesh.F.row(nf0 + static_cast<Eigen::Index>(i)) = faces[i].transpose();
+    compute_normals(neutral_mesh);
+  }
+  Session s;
+  s.shapes = {{"AU01_L", "a"}};
+  std::vector<solver::CaptureData> caps = full_weight_captures(w, {{{"AU01_L"}, delta_a, 2}});
+  auto hidden_motion = [&](const solver::RigFitResult& r) {
+    double worst = 0;
+    for (int v = nv0; v < neutral_mesh.num_vertices(); ++v) worst = std::max(worst, r.rig.shapes[0].delta.row(v).norm());
+    return worst;
+  };
+  solver::RigFitOptions o;
+  // The neutral is given exactly. (Refined, the sheet would be pulled onto the outer scan: being
+  // disconnected, nothing in the regulariser holds it where it is, unlike the template's skin.)
+  o.refine_neutral = false;
+  const solver::RigFitResult on = solver::fit_rig(neutral_mesh, w.neutral, s, caps, o);
+  o.correspondences.reciprocal_ratio = 0.0;
+  const solver::RigFitResult off = solver::fit_rig(neutral_mesh, w.neutral, s, caps, o);
+  Mesh truth = w.true_neutral;
+  test::displace(truth, [&](const Eigen::Vector3d& p) { return delta_a(p - identity_field(p)); });
+  const RowMatrix3d outer_on = evaluate(on.rig, caps[0].activations).topRows(nv0);
+  EXPECT_LT(surface_rms(outer_on, truth), 0.5) << "the action is recovered with the test on";
+  const double with = hidden_motion(on), without = hidden_motion(off);
+  std::printf("hidden sheet (%d vertices, %.0f mm from the action's centre): largest motion %.3f mm with the reciprocity test, %.3f without\n",
+              neutral_mesh.num_vertices() - nv0, (centre - kCentreA).norm(), with, without);
+  EXPECT_LT(with, 0.2);
+  EXPECT_GT(without, 1.0);  // what the outer skin's scan does to it without the test
+}
+
+TEST(Correspondences, ReciprocityRejectsOnlyPairsWhoseScanPointBelongsToAnotherSheet) {
+  // A curved sheet (a sphere cap of radius 40 mm) and a scan 3 mm outside it: every vertex's pair
+  // is its own, however long, and must survive the test. A second sheet 2 mm under the first (same
+  // orientation) against a scan of the first must lose exactly that sheet's pairs: the model's own
+  // outer sheet lies far closer to their scan points than they do.
+  Mesh outer = test::make_sphere(40.0, 4);
+  test::remove_faces_where(outer, [](const Eigen::Vector3d& p) { return p.z() < 20.0; });
+  auto scan_at = [](double radius) {
+    Mesh scan = test::make_sphere(radius, 5);
+    test::remove_faces_where(scan, [](const Eigen::Vector3d& p) { return p.z() < 10.0; });
+    test::add_noise(scan, kNoise, 3);
+    compute_normals(scan);
+    return scan;
+  };
+  const Mesh far_scan = scan_at(43.0), scan = scan_at(40.0);
+  solver::CorrespondenceOptions co;
+  co.max_distance_mm = 20.0;
+  co.reject_border = false;
+  co.reciprocal_ratio = 0.5;
+  auto accepted = [&](const Mesh& model, const Mesh& s, int from, int to) {
+    const MeshSurface model_surface(model.V, model.F), scan_surface(s.V, s.F);
+    const auto c = solver::find_correspondences(model.V, vertex_normals(model.V, model.F), scan_surface, {}, co, 1, nullptr, &model_surface);
+    int n = 0;
+    for (int v = from; v < to; ++v) n += c.weight(v) > 0 ? 1 : 0;
+    return n;
+  };
+  const int nv = outer.num_vertices();
+  EXPECT_EQ(accepted(outer, far_scan, 0, nv), nv) << "a single sheet keeps every pair, 3 mm long";
+  Mesh two = outer;
+  {
+    const RowMatrix3d N = vertex_normals(outer.V, outer.F);
+    two.V.conservativeResize(2 * nv, 3);
+    two.V.bottomRows(nv) = outer.V - 2.0 * N;
+    two.F.conservativeResize(2 * outer.F.rows(), 3);
+    two.F.bottomRows(outer.F.rows()) = outer.F.array() + nv;
+  }
+  EXPECT_EQ(accepted(two, scan, 0, nv), nv) << "the outer sheet keeps its pairs";
+  EXPECT_EQ(accepted(two, scan, nv, 2 * nv), 0) << "the hidden sheet's pairs are the outer sheet's scan";
+  co.reciprocal_ratio = 0.0;
+  EXPECT_EQ(accepted(two, scan, nv, 2 * nv), nv) << "without the test they are all taken";
+}

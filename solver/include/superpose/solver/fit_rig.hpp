@@ -27,8 +27,24 @@ struct CaptureData {
 // The fit's view of loaded scans: each with the pose of its alignment (same order).
 std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment);
 
+// The fields' pairing: the shared defaults with the reciprocity test on (CorrespondenceOptions).
+// Without it, skin no scan sees pairs with the scan of skin in front of it whenever the search
+// reaches that far (the stiff levels search 20 mm) and the field carries it there: on ict-dev AU17
+// (a chin raiser) moved 143 vertices at the left eye's outer corner by up to 2.4 mm, AU01_R 139
+// vertices at the temple, AU12_R a patch by 1.9 mm; with it none moves more than 0.5 mm farther
+// than 25 mm from its action, and score.py's captures mean 0.388 -> 0.384, novel 0.381 -> 0.374 mm
+// (ratio 0.3 / 0.7: 0.385 / 0.380 and 0.385 / 0.379; gap 0.5 / 2 mm: 0.385 / 0.381 and 0.388 /
+// 0.384, and at 2 mm the temple motion stays). The neutral's fit and refinement keep it off:
+// there it measured worse (0.177 -> 0.180 mm).
+inline CorrespondenceOptions field_correspondence_defaults() {
+  CorrespondenceOptions c;
+  c.reciprocal_ratio = 0.5;
+  c.reciprocal_gap_mm = 1.0;
+  return c;
+}
+
 struct RigFitOptions {
-  CorrespondenceOptions correspondences;
+  CorrespondenceOptions correspondences = field_correspondence_defaults();
   // Neutral refinement from every capture: where a capture did not move, its scan is another view
   // of the neutral (holes of the neutral scan filled, noise averaged). A capture's data counts at
   // a vertex only while its neighbourhood-mean residual stays inside an annealed window (skin that

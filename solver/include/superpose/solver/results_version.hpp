@@ -28,10 +28,12 @@
 // align_scans flags a capture whose static skin scatters 1.5 times the session's median.
 // 2026-12-14.12: template skin beyond a field's scans at the outer border gets no data and is held
 // at zero (RigFitOptions::ignore_unobserved): ict-dev AU01_L no longer moves the back of the head.
+// 2026-12-15.1: the fields' model -> scan pairs pass a reciprocity test (CorrespondenceOptions::
+// reciprocal_ratio): skin no scan sees is not pulled onto the scan of the skin in front of it.
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-14.12";
+inline constexpr const char* kFitResultsVersion = "2026-12-15.1";
 
 }  // namespace superpose::solver

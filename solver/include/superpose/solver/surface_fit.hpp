@@ -28,6 +28,12 @@ struct CorrespondenceOptions {
   double robust_scale_factor = 2.5;    // Cauchy weight scale in robust sigmas of the residual
   double min_robust_scale_mm = 0.05;
   double point_to_point = 0.1;         // blend towards the closest point (0 = pure point-to-plane)
+  // Reciprocity (model -> scan pairs, when find_correspondences is given the model's surface): a
+  // pair whose scan point lies closer than `reciprocal_ratio` times the pair's length to a part of
+  // the model more than `reciprocal_gap_mm` away from the vertex is rejected: the scan point is
+  // another sheet's (the outer lip seen from the inner lip, the nose from under it). 0: off.
+  double reciprocal_ratio = 0.0;
+  double reciprocal_gap_mm = 1.0;
 };
 
 // Margins of the ICP loops' closest-point caches (ClosestPointCache): they change the time only,
@@ -55,7 +61,7 @@ struct Correspondences {
 // (ClosestPointCache). The result does not depend on it, only the time does.
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& options, int threads = 0,
-                                     ClosestPointCache* cache = nullptr);
+                                     ClosestPointCache* cache = nullptr, const MeshSurface* model = nullptr);
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
