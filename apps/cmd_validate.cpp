@@ -5,6 +5,7 @@
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/mesh/errors.hpp"
+#include "superpose/solver/consistency.hpp"
 #include "superpose/solver/fit_rig.hpp"
 
 #include <algorithm>
@@ -125,6 +126,16 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   st.thresholds = th;
   st.threads = threads;
   st.interference_suggestions = suggestions_from(rig_json);
+  // Shapes that move skin apart from their own action: judged on the rig as it is (also one
+  // edited by hand since the fit).
+  double scan_noise = 0.0;  // the fit's estimate (rig.json residuals), when the rig has one
+  if (rig_json.contains("residuals") && rig_json["residuals"].is_object() && rig_json["residuals"].contains("scan_noise_sigma_mm") &&
+      rig_json["residuals"]["scan_noise_sigma_mm"].is_number())
+    scan_noise = rig_json["residuals"]["scan_noise_sigma_mm"].get<double>();
+  for (const auto& f : solver::check_stray_motion(rig, data.template_markers, scan_noise)) {
+    con.warn("shape " + f.shape + ": " + f.reason);
+    st.notes.push_back("shape " + f.shape + ": " + f.reason);
+  }
   st.options = {{"max_distance_mm", vo.max_distance_mm},
                 {"coverage_mm", vo.coverage_mm},
                 {"max_normal_angle_deg", vo.max_normal_angle_deg},

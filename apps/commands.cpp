@@ -389,6 +389,15 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   json flags_json = json::array();
   for (const auto& f : flags) flags_json.push_back({{"capture", f.capture}, {"shape", f.shape}, {"reason", f.reason}});
   extra["activation_flags"] = flags_json;
+  // Shapes that move skin apart from their own action (after any refit: these judge the rig written).
+  json stray_json = json::array();
+  const std::vector<solver::StrayMotionFlag> stray = solver::check_stray_motion(fr.rig, d.template_markers, fr.scan_noise_sigma_mm);
+  for (const auto& f : stray) {
+    con.warn("shape " + f.shape + ": " + f.reason);
+    stray_json.push_back({{"shape", f.shape}, {"motion_mm", f.motion_mm}, {"distance_mm", f.distance_mm}, {"vertices", f.vertices},
+                          {"where", f.where}, {"main_region", f.main_region}, {"reason", f.reason}});
+  }
+  extra["stray_motion_flags"] = stray_json;
   json identity_json = json::array();
   for (const auto& f : identity) {
     json e = {{"capture", f.capture}, {"file", mesh_file(f.capture)}, {"static_regions", f.measure.static_regions},
@@ -444,6 +453,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     st.thresholds.max_rms_mm = a.get_double("max-rms", 0.0);
     st.thresholds.max_p95_mm = a.get_double("max-p95", 0.0);
     for (const auto& sg : fr.suggestions) st.interference_suggestions.push_back(sg.text);
+    for (const auto& f : stray) st.notes.push_back("shape " + f.shape + ": " + f.reason);
     io::make_directories(out.path() + "/report");
     violations = write_validation_report(out.path() + "/report", d, fr.rig, vr, st);
     con.progress("[validate] report written at " + fmt("%.1f", elapsed()) + " s");

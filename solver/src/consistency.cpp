@@ -114,6 +114,119 @@ std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMark
   return flags;
 }
 
+std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMarkers& markers, double scan_noise_sigma_mm,
+                                                const StrayMotionOptions& o) {
+  std::vector<StrayMotionFlag> flags;
+  const Mesh& neutral = rig.neutral;
+  const int nv = neutral.num_vertices();
+  if (nv == 0) return flags;
+  double far = o.far_mm, mirror_tolerance = -1.0;
+  Eigen::Vector3d mid = Eigen::Vector3d::Zero(), left = Eigen::Vector3d::UnitX();
+  if (markers.count("eye_outer_L") && markers.count("eye_outer_R")) {
+    const int l = markers.at("eye_outer_L"), r = markers.at("eye_outer_R");
+    if (l >= 0 && r >= 0 && l < nv && r < nv) {
+      const Eigen::Vector3d pl = neutral.V.row(l).transpose(), pr = neutral.V.row(r).transpose();
+      const double eye = (pl - pr).norm();
+      if (eye > 0) {
+        far = o.far_eye_distances * eye;
+        mirror_tolerance = o.mirror_eye_distances * eye;
+        mid = 0.5 * (pl + pr);
+        left = (pl - pr) / eye;
+      }
+    }
+  }
+  std::vector<int> region;
+  try {
+    region = face_regions(neutral, markers);
+  } catch (const std::exception&) {
+    region.clear();
+  }
+  auto region_name = [&](int v) {
+    if (region.empty()) return std::string("face");
+    const int r = region[static_cast<size_t>(v)];
+    return r < 0 ? std::string("outside the face") : to_string(static_cast<FaceRegion>(r));
+  };
+  const VertexAdjacency adj = vertex_adjacency(nv, neutral.F);
+  for (const Shape& s : rig.shapes) {
+    const Eigen::VectorXd d = s.delta.rowwise().norm();
+    if (d.size() != nv) continue;
+    Eigen::Index peak = 0;
+    const double peak_mm = d.maxCoeff(&peak);
+    const double high = std::max({o.min_motion_mm, o.motion_share * peak_mm, o.noise_sigmas * std::max(0.0, scan_noise_sigma_mm)});
+    const double t = std::min(high, std::max(o.connect_min_mm, o.connect_share * peak_mm));
+    if (!(peak_mm > high)) continue;
+    // Connected patches of moving skin.
+    std::vector<int> label(static_cast<size_t>(nv), -1);
+    std::vector<std::vector<int>> patches;
+    for (int v0 = 0; v0 < nv; ++v0) {
+      if (label[static_cast<size_t>(v0)] >= 0 || !(d(v0) > t)) continue;
+      const int id = static_cast<int>(patches.size());
+      patches.emplace_back();
+      std::vector<int> stack = {v0};
+      label[static_cast<size_t>(v0)] = id;
+      while (!stack.empty()) {
+        const int v = stack.back();
+        stack.pop_back();
+        patches.back().push_back(v);
+        for (int k = adj.offsets[static_cast<size_t>(v)]; k < adj.offsets[static_cast<size_t>(v) + 1]; ++k) {
+          const int u = adj.neighbours[static_cast<size_t>(k)];
+          if (label[static_cast<size_t>(u)] < 0 && d(u) > t) {
+            label[static_cast<size_t>(u)] = id;
+            stack.push_back(u);
+          }
+        }
+      }
+    }
+    const int main_patch = label[static_cast<size_t>(peak)];
+    const std::vector<int>& main = patches[static_cast<size_t>(main_patch)];
+    RowMatrix3d main_points(static_cast<Eigen::Index>(main.size()), 3);
+    for (size_t i = 0; i < main.size(); ++i) main_points.row(static_cast<Eigen::Index>(i)) = neutral.V.row(main[i]);
+    const KdTree tree(main_points);
+    const auto parsed = parse_shape_name(s.name);
+    const bool unsided = !parsed || parsed->side == Side::none;
+    StrayMotionFlag best;
+    for (size_t pi = 0; pi < patches.size(); ++pi) {
+      if (static_cast<int>(pi) == main_patch) continue;
+      double nearest2 = std::numeric_limits<double>::infinity(), mirror2 = std::numeric_limits<double>::infinity();
+      int top = patches[pi].front(), above = 0;
+      for (int v : patches[pi]) {
+        if (d(v) > high) ++above;
+        const Eigen::Vector3d p = neutral.V.row(v).transpose();
+        double e2 = 0;
+        tree.nearest(p, &e2);
+        nearest2 = std::min(nearest2, e2);
+        if (unsided && mirror_tolerance > 0) {
+          tree.nearest(p - 2.0 * (p - mid).dot(left) * left, &e2);
+          mirror2 = std::min(mirror2, e2);
+        }
+        if (d(v) > d(top)) top = v;
+      }
+      if (!(d(top) > high) || std::sqrt(nearest2) <= far) continue;
+      if (std::sqrt(mirror2) <= mirror_tolerance) continue;  // the other half of a bilateral action
+      if (d(top) <= best.motion_mm) continue;
+      best.shape = s.name;
+      best.motion_mm = d(top);
+      best.distance_mm = std::sqrt(nearest2);
+      best.vertices = above;
+      best.where = region_name(top);
+      best.main_region = region_name(static_cast<int>(peak));
+    }
+    if (best.shape.empty()) continue;
+    auto place = [](const std::string& r) { return r == "outside the face" ? r : "in the " + r; };
+    char b[400];
+    std::snprintf(b, sizeof b,
+                  "%s also moves skin by %.2f mm %s (%d %s, %.0f mm from its main motion %s, which peaks at %.2f mm): "
+                  "a stray pull of the fit (skin paired with the wrong surface, a scan artefact there) or a second motion in its capture",
+                  s.name.c_str(), best.motion_mm, place(best.where).c_str(), best.vertices, best.vertices == 1 ? "vertex" : "vertices",
+                  best.distance_mm,
+                  place(best.main_region).c_str(), peak_mm);
+    best.reason = b;
+    flags.push_back(best);
+  }
+  std::stable_sort(flags.begin(), flags.end(), [](const StrayMotionFlag& a, const StrayMotionFlag& b) { return a.motion_mm > b.motion_mm; });
+  return flags;
+}
+
 namespace {
 
 // The regions no action of `activations` moves (outside the face always among them), as a mask

@@ -539,6 +539,15 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   // The clean session raises no flag.
   const auto clean_json = io::read_json(clean_rig() + "/rig.json");
   EXPECT_TRUE(clean_json["activation_flags"].empty()) << clean_json["activation_flags"].dump();
+  // The stray-motion check's list is recorded with every field (on this sparse session the clean fit
+  // does move skin apart from its actions: docs/robustness.md).
+  ASSERT_TRUE(clean_json.contains("stray_motion_flags") && clean_json["stray_motion_flags"].is_array()) << clean_json.dump();
+  for (const auto& f : clean_json["stray_motion_flags"]) {
+    EXPECT_TRUE(f["shape"] == "AU01_L" || f["shape"] == "AU01_R") << f.dump();
+    EXPECT_GT(f["motion_mm"].get<double>(), 0.5) << f.dump();
+    EXPECT_GT(f["distance_mm"].get<double>(), 20.0) << f.dump();
+    EXPECT_NE(f["reason"].get<std::string>().find(f["shape"].get<std::string>() + " also moves skin by"), std::string::npos) << f.dump();
+  }
   fs::remove_all(d);
 }
 

@@ -181,3 +181,58 @@ TEST(CheckIdentity, TheThresholdScalesWithTheNoise) {
   EXPECT_TRUE(solver::check_identity(demo().neutral, {{"mk_temple_L", 0}}, caps, kFitSigma, {}, 2, &ms).empty());
   EXPECT_FALSE(ms[0].judged);
 }
+
+namespace {
+// A shape of the demo template whose delta is `motion` at every vertex.
+Shape shape_of(const std::string& name, const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& motion) {
+  Shape s;
+  s.name = name;
+  s.delta = RowMatrix3d::Zero(demo().neutral.num_vertices(), 3);
+  for (int v = 0; v < demo().neutral.num_vertices(); ++v) s.delta.row(v) = motion(demo().neutral.vertex(v)).transpose();
+  return s;
+}
+Eigen::Vector3d outwards() { return (at("nose_tip") - 0.5 * (at("eye_outer_L") + at("eye_outer_R"))).normalized(); }
+}  // namespace
+
+TEST(CheckStrayMotion, AShapeThatAlsoMovesAnEyeCornerIsFlaggedWhereItsOwnMotionIsNot) {
+  Rig rig;
+  rig.neutral = demo().neutral;
+  const Eigen::Vector3d out = outwards();
+  // A chin raiser (8 mm at the chin) that also pulls 2 mm at the left eye's outer corner, as a fit
+  // whose hidden eyelid skin paired with the eyelid's scan did.
+  rig.shapes.push_back(shape_of("AU17", [&](const Eigen::Vector3d& p) {
+    return test::bump(p, at("chin"), 25.0, 8.0 * out) + test::bump(p, at("eye_outer_L"), 8.0, 2.0 * out);
+  }));
+  // Clean actions: one patch; an unsided bilateral action (both mouth corners, 50 mm apart); a
+  // sided one with a far motion below the threshold (0.15 x 6 mm).
+  rig.shapes.push_back(shape_of("AU12_L", [&](const Eigen::Vector3d& p) { return test::bump(p, at("mouth_corner_L"), 20.0, 6.0 * out); }));
+  rig.shapes.push_back(shape_of("AU20", [&](const Eigen::Vector3d& p) {
+    return test::bump(p, at("mouth_corner_L"), 15.0, 4.0 * out) + test::bump(p, at("mouth_corner_R"), 15.0, 4.0 * out);
+  }));
+  rig.shapes.push_back(shape_of("AU15_L", [&](const Eigen::Vector3d& p) {
+    return test::bump(p, at("mouth_corner_L"), 20.0, -6.0 * out) + test::bump(p, at("brow_mid_R"), 8.0, 0.8 * out);
+  }));
+  const auto flags = solver::check_stray_motion(rig, demo().markers, kNoise);
+  ASSERT_EQ(flags.size(), 1u) << (flags.size() > 1 ? flags[1].reason : std::string());
+  const auto& f = flags[0];
+  EXPECT_EQ(f.shape, "AU17");
+  EXPECT_NEAR(f.motion_mm, 2.0, 0.1);
+  EXPECT_EQ(f.where, "eyes");
+  EXPECT_EQ(f.main_region, "chin");
+  EXPECT_GT(f.distance_mm, 25.0);
+  EXPECT_GT(f.vertices, 3);
+  EXPECT_NE(f.reason.find("AU17 also moves skin by 2."), std::string::npos) << f.reason;
+  EXPECT_NE(f.reason.find("in the eyes"), std::string::npos) << f.reason;
+
+  // The same bilateral motion under a sided name is two actions' worth of motion: flagged.
+  rig.shapes.clear();
+  rig.shapes.push_back(shape_of("AU20_L", [&](const Eigen::Vector3d& p) {
+    return test::bump(p, at("mouth_corner_L"), 15.0, 4.0 * out) + test::bump(p, at("mouth_corner_R"), 15.0, 3.5 * out);
+  }));
+  const auto sided = solver::check_stray_motion(rig, demo().markers, kNoise);
+  ASSERT_EQ(sided.size(), 1u);
+  EXPECT_NEAR(sided[0].motion_mm, 3.5, 0.1);
+  // From scans with 1 mm noise a 3.5 mm patch is within the speckle the noise leaves (4 sigmas).
+  EXPECT_TRUE(solver::check_stray_motion(rig, demo().markers, 1.0).empty());
+  EXPECT_EQ(solver::check_stray_motion(rig, demo().markers, 0.8).size(), 1u);
+}

@@ -39,6 +39,54 @@ struct ActivationFlag {
 std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMarkers& markers,
                                               const std::vector<CaptureData>& captures, const ConsistencyOptions& options = {});
 
+// Does each shape move skin only around its own action? A single muscle action moves one
+// connected patch of skin (two mirror-image patches for an unsided bilateral action such as AU43
+// or AU12). Skin moved well apart from that patch is a stray pull of the fit (a vertex paired
+// with the wrong surface, a scan artefact there) or a second motion in the capture, and is what
+// a rigging TD sends back.
+struct StrayMotionOptions {
+  // Patches are connected skin moving more than max(connect_min_mm, connect_share x the shape's
+  // largest displacement); a patch counts only when it moves somewhere more than max(min_motion_mm,
+  // motion_share x that displacement). The lower threshold for connection keeps a broad smooth
+  // tail of the action's own motion (dipping under the higher one here and there) in one patch.
+  // Measured on ict-dev (docs/robustness.md): these flag exactly the four shapes that the
+  // ground-truth check found moving skin apart from their action before the fields' reciprocity
+  // test, and only AU15_L's neck patch after it; connecting at the higher threshold instead also
+  // flagged six single vertices of broad tails.
+  // The higher threshold is also at least `noise_sigmas` times the scans' noise (the fit's
+  // scan_noise_sigma_mm): a noisier session leaves speckles of a few sigmas in every shape (with
+  // 0.3 mm noise, single vertices at 0.5-1 mm; at 4 sigmas none is flagged on that copy of ict-dev).
+  double min_motion_mm = 0.5;
+  double motion_share = 0.15;
+  double noise_sigmas = 4.0;
+  double connect_min_mm = 0.25;
+  double connect_share = 0.05;
+  // A moving patch counts as apart from the main one (the patch holding the largest displacement)
+  // when none of its vertices comes within this many outer-eye-corner distances of it (without
+  // eye corner markers: far_mm).
+  double far_eye_distances = 0.25;
+  double far_mm = 25.0;
+  // An unsided shape's patch whose mirror image (across the mid-sagittal plane through the eye
+  // corners) lies within this many eye distances of the main patch is its other half, not stray.
+  double mirror_eye_distances = 0.1;
+};
+
+struct StrayMotionFlag {
+  std::string shape;
+  double motion_mm = 0.0;     // the largest displacement in the stray patch
+  double distance_mm = 0.0;   // from the main patch
+  int vertices = 0;           // in the stray patch, moving more than the higher threshold
+  std::string where;          // its face region ("outside the face" beyond them)
+  std::string main_region;    // the main patch's region at the shape's largest displacement
+  std::string reason;         // one sentence
+};
+
+// Every shape of the rig (correctives are not judged: they live where their members meet, which
+// may be two places). Flags come largest stray motion first; at most one per shape (its largest).
+// `scan_noise_sigma_mm`: the scans' noise (RigFitResult::scan_noise_sigma_mm; 0 when unknown).
+std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMarkers& markers, double scan_noise_sigma_mm,
+                                                const StrayMotionOptions& options = {});
+
 struct IdentityOptions {
   // The capture's static skin: the neutral's vertices outside the face regions (skin held by bone:
   // the cranium, temples, sides of the head; see face_regions()) and in the face regions that are

@@ -29,7 +29,8 @@
 // 2026-12-14.12: template skin beyond a field's scans at the outer border gets no data and is held
 // at zero (RigFitOptions::ignore_unobserved): ict-dev AU01_L no longer moves the back of the head.
 // 2026-12-15.1: the fields' model -> scan pairs pass a reciprocity test (CorrespondenceOptions::
-// reciprocal_ratio): skin no scan sees is not pulled onto the scan of the skin in front of it.
+// reciprocal_ratio): skin no scan sees is not pulled onto the scan of the skin in front of it;
+// rig.json records stray_motion_flags (solver::check_stray_motion).
 #pragma once
 
 namespace superpose::solver {
