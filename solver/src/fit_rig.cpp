@@ -510,17 +510,21 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
   RowMatrix3d D = RowMatrix3d::Zero(nv, 3);
   CorrespondenceOptions co = o.correspondences;
   co.max_distance_mm = o.final_max_distance_mm;
-  // No reciprocity test here: every capture sees the same skin the neutral scan does, and the
-  // refinement's windows already keep out what moved (measured with it: 0.177 -> 0.180 mm).
-  co.reciprocal_ratio = 0.0;
   std::vector<size_t> used;
   for (size_t c = 0; c < captures.size(); ++c)
     if (captures[c].use) used.push_back(c);
+  // The reciprocity test only with the consensus over the holes (RigFitOptions::neutral_hole_consensus):
+  // alone it measured worse (ict-dev 0.177 -> 0.180 mm), and without it the consensus is much worse.
+  const int consensus_min =
+      o.neutral_hole_consensus ? std::max(3, static_cast<int>(std::ceil(o.neutral_consensus_min_share * static_cast<double>(used.size())))) : 0;
+  const double consensus_share = o.neutral_consensus_seen_share;
+  if (!o.neutral_hole_consensus) co.reciprocal_ratio = 0.0;
   for (double window : o.neutral_window_schedule_mm) {
     check_interrupt();
     const RowMatrix3d X = neutral.V + D;
     const RowMatrix3d NX = vertex_normals(X, neutral.F);
     std::vector<Correspondences> corr(used.size() + 1);
+    std::vector<Eigen::VectorXd> means(used.size());
     std::unique_ptr<MeshSurface> model;
     if (co.reciprocal_ratio > 0) model = std::make_unique<MeshSurface>(X, neutral.F);
     corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads, nullptr, model.get());
@@ -541,14 +545,40 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
       }
       // Where the neutral scan has data it is the reference and a capture must agree with it
       // closely; over the neutral's holes the window anneals so the captures' consensus wins.
+      means[static_cast<size_t>(j)].resize(nv);
       for (int v = 0; v < nv; ++v) {
         if (c.weight(v) <= 0) continue;
         const double mean = cnt(v) > 0 ? s(v) / cnt(v) : c.residual(v);
+        means[static_cast<size_t>(j)](v) = mean;
+        if (consensus_min > 0 && corr[0].weight(v) <= 0) continue;  // judged below
         const double win = corr[0].weight(v) > 0 ? o.neutral_window_schedule_mm.back() : window;
         c.weight(v) *= tukey_weight(mean, win);
       }
       corr[static_cast<size_t>(j) + 1] = std::move(c);
     });
+    if (consensus_min > 0) {
+      // Over the neutral scan's holes: the captures that agree with each other (the largest group
+      // whose neighbourhood means lie within one window), at least consensus_min of them.
+      parallel_for(nv, o.threads, [&](int v) {
+        if (corr[0].weight(v) > 0) return;
+        std::vector<std::pair<double, size_t>> m;
+        for (size_t j = 0; j < used.size(); ++j)
+          if (corr[j + 1].weight(v) > 0) m.push_back({means[j](v), j});
+        std::sort(m.begin(), m.end());
+        size_t best = 0, bi = 0, bk = 0;
+        for (size_t i = 0, k = 0; i < m.size(); ++i) {
+          while (m[i].first - m[k].first > window) ++k;
+          if (i - k + 1 > best) { best = i - k + 1; bi = k; bk = i; }
+        }
+        double centre = 0;
+        const bool agreed = best >= static_cast<size_t>(consensus_min) && static_cast<double>(best) >= consensus_share * static_cast<double>(m.size());
+        if (agreed) centre = m[(bi + bk) / 2].first;
+        for (const auto& [mean, j] : m) {
+          const double w = agreed ? tukey_weight(mean - centre, window) : tukey_weight(mean, window);
+          corr[j + 1].weight(v) *= w;
+        }
+      });
+    }
     std::vector<FieldData> data(corr.size());
     for (size_t j = 0; j < corr.size(); ++j) {
       data[j].base = &neutral.V;

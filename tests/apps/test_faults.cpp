@@ -408,10 +408,13 @@ TEST_F(Faults, ScanOfAnotherPersonIsFlaggedAndDroppedWithDropBad) {
   // RMS over the vertices to the clean fit (scan noise 0.15 mm per axis). Measured 2026-12-14: the neutral
   // 0.070 mm with AU01_L dropped / 0.195 mm with it used, AU01_R 0.061 / 0.191, AU01_L (when dropped, fitted
   // from AU01_L+AU01_R alone) 0.20 / 3.2 mm; with session 4's stiff phase AU01_R 0.066 / 0.189, AU01_L 0.24 / 5.8.
+  // Since the neutral refinement's consensus over the neutral scan's holes (results 2026-12-15.2; it
+  // needs 3 captures that agree) the clean fit refines those holes from its three captures and the
+  // refit with two cannot: neutral 0.129 / 0.211, AU01_R 0.107 / 0.203, AU01_L 0.22 / 4.4.
   for (const std::string file : {"neutral.obj", "shapes/AU01_R.obj", "shapes/AU01_L.obj"}) {
     const double kept = target_rms_mm(clean_rig(), d + "/rig-drop", file), used = target_rms_mm(clean_rig(), d + "/rig", file);
     std::printf("%s: %.3f mm RMS from the clean fit with AU01_L dropped, %.3f mm with it used\n", file.c_str(), kept, used);
-    EXPECT_LT(kept, file == "shapes/AU01_L.obj" ? 0.5 : 0.1) << file;
+    EXPECT_LT(kept, file == "shapes/AU01_L.obj" ? 0.5 : 0.15) << file;
     if (file != "shapes/AU01_L.obj") {
       EXPECT_LT(kept, 0.75 * used) << file;
     }
@@ -437,7 +440,7 @@ TEST_F(Faults, ScanOfAnotherPersonIsFlaggedAndDroppedWithDropBad) {
   EXPECT_EQ(rig["dropped_captures"], json::array({"AU01_L+AU01_R"})) << rig["dropped_captures"].dump();
   EXPECT_TRUE(rig["activation_flags"].empty()) << rig["activation_flags"].dump();
   for (const std::string file : {"shapes/AU01_L.obj", "shapes/AU01_R.obj"})
-    EXPECT_LT(target_rms_mm(clean_rig(), e + "/rig", file), 0.1) << file;
+    EXPECT_LT(target_rms_mm(clean_rig(), e + "/rig", file), 0.15) << file;  // 0.11 since the hole consensus (above)
   fs::remove_all(e);
 }
 

@@ -1029,3 +1029,46 @@ TEST(Correspondences, ReciprocityRejectsOnlyPairsWhoseScanPointBelongsToAnotherS
   co.reciprocal_ratio = 0.0;
   EXPECT_EQ(accepted(two, scan, nv, 2 * nv), nv) << "without the test they are all taken";
 }
+
+TEST(FitRig, ANeutralHoleFilledWrongIsCorrectedWhereTheCapturesAgree) {
+  // The neutral scan has a hole (make_world's, 14 mm in radius) and the fitted neutral's fill there
+  // is 1.5 mm off the actor over most of it (as a fill over a large hole can be), falling to zero
+  // over its last 3 mm. Three captures see that skin and none of their actions moves it: their
+  // consensus, not the model, centres the refinement's window there. Without it only the captures'
+  // skin within the window of the wrong fill counts, at the hole's rim, and most of the error stays.
+  const World w = make_world();
+  const Eigen::Vector3d hole = test::head_surface_point(0.9, 3.0);
+  Mesh wrong = w.true_neutral;
+  test::displace(wrong, [&](const Eigen::Vector3d& p) {
+    return Eigen::Vector3d(1.5 * std::clamp((14.0 - (p - hole).norm()) / 3.0, 0.0, 1.0) * hole.normalized());
+  });
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU01_R", "b"}};
+  auto caps = full_weight_captures(w, {{{"AU01_L"}, delta_a, 2},
+                                             {{"AU01_R"}, delta_b, 3},
+                                             {{"AU01_L", "AU01_R"}, [](const Eigen::Vector3d& p) { return Eigen::Vector3d(delta_a(p) + delta_b(p)); }, 4}});
+  const MeshSurface truth(w.true_neutral.V, w.true_neutral.F);
+  auto hole_error = [&](const Mesh& m) {
+    double s2 = 0;
+    int n = 0;
+    for (int v = 0; v < m.num_vertices(); ++v)
+      if ((w.true_neutral.V.row(v).transpose() - hole).norm() < 8.0) {
+        s2 += truth.closest(m.V.row(v).transpose()).squared_distance;
+        ++n;
+      }
+    return std::sqrt(s2 / std::max(1, n));
+  };
+  solver::RigFitOptions o;
+  const solver::RigFitResult with = solver::fit_rig(wrong, w.neutral, s, caps, o);
+  o.neutral_hole_consensus = false;
+  caps = full_weight_captures(w, {{{"AU01_L"}, delta_a, 2},
+                                  {{"AU01_R"}, delta_b, 3},
+                                  {{"AU01_L", "AU01_R"}, [](const Eigen::Vector3d& p) { return Eigen::Vector3d(delta_a(p) + delta_b(p)); }, 4}});
+  const solver::RigFitResult without = solver::fit_rig(wrong, w.neutral, s, caps, o);
+  const double before = hole_error(wrong), e_with = hole_error(with.rig.neutral), e_without = hole_error(without.rig.neutral);
+  std::printf("neutral over the scan's hole: %.3f mm as given, %.3f refined with the captures' consensus, %.3f without\n", before, e_with,
+              e_without);
+  EXPECT_GT(before, 1.2);
+  EXPECT_LT(e_with, 0.15);  // a few times the scans' noise (0.05 mm)
+  EXPECT_GT(e_without, 0.5 * before);
+}

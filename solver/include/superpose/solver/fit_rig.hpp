@@ -34,8 +34,9 @@ std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std
 // vertices at the temple, AU12_R a patch by 1.9 mm; with it none moves more than 0.5 mm farther
 // than 25 mm from its action, and score.py's captures mean 0.388 -> 0.384, novel 0.381 -> 0.374 mm
 // (ratio 0.3 / 0.7: 0.385 / 0.380 and 0.385 / 0.379; gap 0.5 / 2 mm: 0.385 / 0.381 and 0.388 /
-// 0.384, and at 2 mm the temple motion stays). The neutral's fit and refinement keep it off:
-// there it measured worse (0.177 -> 0.180 mm).
+// 0.384, and at 2 mm the temple motion stays). The neutral refinement uses it only with its
+// consensus over the neutral scan's holes (neutral_hole_consensus): alone it measured worse there
+// (0.177 -> 0.180 mm).
 inline CorrespondenceOptions field_correspondence_defaults() {
   CorrespondenceOptions c;
   c.reciprocal_ratio = 0.5;
@@ -55,6 +56,21 @@ struct RigFitOptions {
   double neutral_membrane = 0.0;         // first-order share of its regulariser (FieldSolver; measured
                                          // on ict-dev: 0.3 here made the neutral worse, 0.233 vs 0.231 mm)
   int neutral_neighbourhood_rings = 2;
+  // Over the neutral scan's holes the fitted neutral is the fit's fill, which can be off by more
+  // than the window: then no capture counts there, and every field whose capture sees the skin
+  // absorbs the fill's error as motion (ict-demo, 2.4 mm scan spacing: AU20_R moved the left eye's
+  // skin by 1.9 mm). There the window is centred on the captures' consensus instead of the model:
+  // the largest group of captures whose neighbourhood means lie within one window width, when it
+  // holds at least `neutral_consensus_min_share` of the captures used and at least
+  // `neutral_consensus_seen_share` of those that see the vertex (else the window stays on the
+  // model). Captures that moved there scatter; those that did not agree. The reciprocity test
+  // (CorrespondenceOptions) is then on for the refinement's pairs: without it the inner lips pair
+  // with the outer lip's scan in every capture alike, and a consensus pulls them onto it.
+  // Measured (docs/fitting.md section 3): ict-demo refined neutral 0.322 -> 0.256 mm; ict-dev
+  // 0.177 -> 0.180 (score.py); 0.3 mm noise 0.214 -> 0.211; held-out-like copy 0.230 -> 0.226.
+  bool neutral_hole_consensus = true;
+  double neutral_consensus_min_share = 0.25;
+  double neutral_consensus_seen_share = 0.5;
   bool scan_to_model = true;             // also pull the model by the scan's points (both directions)
   int scan_to_model_stride = 2;          // every n-th scan vertex is used for that
   int max_iterations = 10;               // ICP outer iterations per field

@@ -31,10 +31,12 @@
 // 2026-12-15.1: the fields' model -> scan pairs pass a reciprocity test (CorrespondenceOptions::
 // reciprocal_ratio): skin no scan sees is not pulled onto the scan of the skin in front of it;
 // rig.json records stray_motion_flags (solver::check_stray_motion).
+// 2026-12-15.2: the neutral refinement centres its window over the neutral scan's holes on the
+// captures' consensus, with the reciprocity test (RigFitOptions::neutral_hole_consensus).
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-15.1";
+inline constexpr const char* kFitResultsVersion = "2026-12-15.2";
 
 }  // namespace superpose::solver
