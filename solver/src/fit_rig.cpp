@@ -568,11 +568,14 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
         size_t best = 0, bi = 0, bk = 0;
         for (size_t i = 0, k = 0; i < m.size(); ++i) {
           while (m[i].first - m[k].first > window) ++k;
-          if (i - k + 1 > best) { best = i - k + 1; bi = k; bk = i; }
+          if (i - k + 1 > best) {
+            best = i - k + 1;
+            bi = k;
+            bk = i;
+          }
         }
-        double centre = 0;
         const bool agreed = best >= static_cast<size_t>(consensus_min) && static_cast<double>(best) >= consensus_share * static_cast<double>(m.size());
-        if (agreed) centre = m[(bi + bk) / 2].first;
+        const double centre = agreed ? m[(bi + bk) / 2].first : 0.0;  // the group's middle member
         for (const auto& [mean, j] : m) {
           const double w = agreed ? tukey_weight(mean - centre, window) : tukey_weight(mean, window);
           corr[j + 1].weight(v) *= w;
