@@ -4,6 +4,7 @@
 #include "bench/gt_rig.hpp"
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/json_util.hpp"
+#include "superpose/io/markers_io.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/io/session_io.hpp"
 #include "support/fixtures.hpp"
@@ -37,6 +38,13 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
   io::write_rig_files(dir + "/gt", gt);
   Rig wrong = gt;
   wrong.shapes[static_cast<size_t>(wrong.shape_index("AU12_L"))].delta *= 2.0;
+  {  // ... and a brow lowerer that also pulls 2 mm at the chin, as a stray pull of a fit would
+    const TemplateMarkers markers = io::read_template_markers(kDemo + "/template.markers.json", gt.neutral.num_vertices());
+    const Eigen::Vector3d chin = gt.neutral.vertex(markers.at("chin"));
+    RowMatrix3d& d = wrong.shapes[static_cast<size_t>(wrong.shape_index("AU04_L"))].delta;
+    for (int v = 0; v < gt.neutral.num_vertices(); ++v)
+      d.row(v) += test::bump(gt.neutral.vertex(v), chin, 10.0, Eigen::Vector3d(0, 0, 2.0)).transpose();
+  }
   io::make_directories(dir + "/wrong");
   io::write_rig_files(dir + "/wrong", wrong);
   const std::string session = kDemo + "/session.json";
@@ -47,6 +55,7 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
 
   const CmdResult ok = run("validate " + session + " " + dir + "/gt -q --max-rms 0.4" + reuse);
   ASSERT_EQ(ok.code, 0) << ok.out;
+  EXPECT_EQ(ok.out.find("also moves skin by"), std::string::npos) << "the true shapes move skin only around their actions: " << ok.out;
   EXPECT_NE(ok.out.find("mean rig->scan RMS"), std::string::npos) << ok.out;
   const auto j = io::read_json(dir + "/gt/report/report.json");  // default REPORT_DIR: RIG_DIR/report
   EXPECT_EQ(j.at("schema"), "superpose.report/1");
@@ -64,12 +73,18 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
   EXPECT_NE(bad.out.find("validation thresholds exceeded by"), std::string::npos) << bad.out;
   EXPECT_EQ(bad.out.find("over the limits: AU12_R:"), std::string::npos) << bad.out;
   EXPECT_EQ(bad.out.find("over the limits: AU01_L:"), std::string::npos) << bad.out;
+  EXPECT_NE(bad.out.find("warning: shape AU04_L: AU04_L also moves skin by 2.0"), std::string::npos) << bad.out;
+  EXPECT_NE(bad.out.find("in the chin"), std::string::npos) << bad.out;
+  EXPECT_EQ(bad.out.find("shape AU12_L: "), std::string::npos) << "scaled, it still moves one patch: " << bad.out;
   // The report is written all the same, with the violations in it.
   const auto jb = io::read_json(dir + "/wrong-report/report.json");
   bool flagged = false;
   for (const auto& c : jb.at("captures"))
     if (c.at("name") == "AU12_L") flagged = !c.at("threshold_violations").empty();
   EXPECT_TRUE(flagged);
+  bool noted = false;
+  for (const auto& n : jb.at("notes")) noted = noted || n.get<std::string>().find("shape AU04_L: AU04_L also moves skin") == 0;
+  EXPECT_TRUE(noted) << jb.at("notes").dump();
   // p95 limit alone.
   EXPECT_EQ(run("validate " + session + " " + dir + "/wrong -o " + dir + "/r2 -q --max-p95 0.6" + reuse).code, 6);
 }
