@@ -51,8 +51,9 @@ struct StrayMotionOptions {
   // tail of the action's own motion (dipping under the higher one here and there) in one patch.
   // Measured on ict-dev (docs/robustness.md): these flag exactly the four shapes that the
   // ground-truth check found moving skin apart from their action before the fields' reciprocity
-  // test, and only AU15_L's neck patch after it; connecting at the higher threshold instead also
-  // flagged six single vertices of broad tails.
+  // test, only AU15_L's neck patch after it, and nothing since the neutral refinement's consensus
+  // over the neutral scan's holes; connecting at the higher threshold instead also flagged six
+  // single vertices of broad tails.
   // The higher threshold is also at least `noise_sigmas` times the scans' noise (the fit's
   // scan_noise_sigma_mm): a noisier session leaves speckles of a few sigmas in every shape (with
   // 0.3 mm noise, single vertices at 0.5-1 mm; at 4 sigmas none is flagged on that copy of ict-dev).
