@@ -30,6 +30,36 @@ std::string mm(double x) {
   return b;
 }
 
+// The actor's left-right frame from the outer eye corners: their midpoint, the unit vector from
+// the right corner to the left one, and their distance (valid: both markers on the mesh, apart).
+struct EyeFrame {
+  bool valid = false;
+  Eigen::Vector3d mid = Eigen::Vector3d::Zero(), left = Eigen::Vector3d::UnitX();
+  double distance = 0.0;
+};
+EyeFrame eye_frame(const Mesh& neutral, const TemplateMarkers& markers) {
+  EyeFrame e;
+  if (!markers.count("eye_outer_L") || !markers.count("eye_outer_R")) return e;
+  const int l = markers.at("eye_outer_L"), r = markers.at("eye_outer_R"), nv = neutral.num_vertices();
+  if (l < 0 || r < 0 || l >= nv || r >= nv) return e;
+  const Eigen::Vector3d pl = neutral.V.row(l).transpose(), pr = neutral.V.row(r).transpose();
+  e.distance = (pl - pr).norm();
+  if (!(e.distance > 0)) return e;
+  e.valid = true;
+  e.mid = 0.5 * (pl + pr);
+  e.left = (pl - pr) / e.distance;
+  return e;
+}
+
+// face_regions(), or empty when the landmarks to place them are missing.
+std::vector<int> regions_if_placed(const Mesh& neutral, const TemplateMarkers& markers) {
+  try {
+    return face_regions(neutral, markers);
+  } catch (const std::exception&) {
+    return {};
+  }
+}
+
 }  // namespace
 
 std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMarkers& markers, const std::vector<CaptureData>& captures,
@@ -39,27 +69,11 @@ std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMark
   const int nv = neutral.num_vertices();
   const Eigen::VectorXd area = vertex_areas(neutral.V, neutral.F);
   // The actor's left: from the right outer eye corner to the left one.
-  bool have_sides = markers.count("eye_outer_L") && markers.count("eye_outer_R");
-  Eigen::Vector3d mid = Eigen::Vector3d::Zero(), left = Eigen::Vector3d::UnitX();
-  double eye_distance = 0;
-  if (have_sides) {
-    const int l = markers.at("eye_outer_L"), r = markers.at("eye_outer_R");
-    if (l < 0 || r < 0 || l >= nv || r >= nv) {
-      have_sides = false;
-    } else {
-      const Eigen::Vector3d pl = neutral.V.row(l).transpose(), pr = neutral.V.row(r).transpose();
-      mid = 0.5 * (pl + pr);
-      eye_distance = (pl - pr).norm();
-      have_sides = eye_distance > 0;
-      if (have_sides) left = (pl - pr) / eye_distance;
-    }
-  }
-  std::vector<int> region;
-  try {
-    region = face_regions(neutral, markers);
-  } catch (const std::exception&) {
-    region.clear();  // no landmarks to place regions: the region check is skipped
-  }
+  const EyeFrame eyes = eye_frame(neutral, markers);
+  const bool have_sides = eyes.valid;
+  const Eigen::Vector3d mid = eyes.mid, left = eyes.left;
+  const double eye_distance = eyes.distance;
+  const std::vector<int> region = regions_if_placed(neutral, markers);  // empty: the region check is skipped
   for (size_t k = 0; k < rig.shapes.size(); ++k) {
     const Shape& s = rig.shapes[k];
     // The single-action capture(s) this shape was fitted from.
@@ -120,27 +134,11 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
   const Mesh& neutral = rig.neutral;
   const int nv = neutral.num_vertices();
   if (nv == 0) return flags;
-  double far = o.far_mm, mirror_tolerance = -1.0;
-  Eigen::Vector3d mid = Eigen::Vector3d::Zero(), left = Eigen::Vector3d::UnitX();
-  if (markers.count("eye_outer_L") && markers.count("eye_outer_R")) {
-    const int l = markers.at("eye_outer_L"), r = markers.at("eye_outer_R");
-    if (l >= 0 && r >= 0 && l < nv && r < nv) {
-      const Eigen::Vector3d pl = neutral.V.row(l).transpose(), pr = neutral.V.row(r).transpose();
-      const double eye = (pl - pr).norm();
-      if (eye > 0) {
-        far = o.far_eye_distances * eye;
-        mirror_tolerance = o.mirror_eye_distances * eye;
-        mid = 0.5 * (pl + pr);
-        left = (pl - pr) / eye;
-      }
-    }
-  }
-  std::vector<int> region;
-  try {
-    region = face_regions(neutral, markers);
-  } catch (const std::exception&) {
-    region.clear();
-  }
+  const EyeFrame eyes = eye_frame(neutral, markers);
+  const double far = eyes.valid ? o.far_eye_distances * eyes.distance : o.far_mm;
+  const double mirror_tolerance = eyes.valid ? o.mirror_eye_distances * eyes.distance : -1.0;
+  const Eigen::Vector3d mid = eyes.mid, left = eyes.left;
+  const std::vector<int> region = regions_if_placed(neutral, markers);
   auto region_name = [&](int v) {
     if (region.empty()) return std::string("face");
     const int r = region[static_cast<size_t>(v)];
@@ -261,12 +259,7 @@ std::vector<IdentityFlag> check_identity(const Mesh& neutral_in, const TemplateM
   std::vector<IdentityMeasure> out(captures.size());
   for (size_t c = 0; c < captures.size(); ++c) out[c].capture = captures[c].name;
   std::vector<IdentityFlag> flags;
-  std::vector<int> region;
-  try {
-    region = face_regions(neutral_in, markers);
-  } catch (const std::exception&) {
-    region.clear();  // no landmarks to place regions: nothing is judged
-  }
+  const std::vector<int> region = regions_if_placed(neutral_in, markers);  // empty: nothing is judged
   const int nv = neutral_in.num_vertices();
   if (region.size() != static_cast<size_t>(nv) || neutral_in.num_faces() == 0) {
     if (measures) *measures = out;
