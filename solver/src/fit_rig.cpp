@@ -292,7 +292,20 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     FieldSolver::Rotations rotations;
     RowMatrix3d rotation_rhs;
     if (p.rotation_aware) rotation_rhs = ctx.solver.rotated_membrane_rhs(D, smooth, &rotations);
-    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, magnitude, workspace, support, p.rotation_aware ? &rotation_rhs : nullptr);
+    const RowMatrix3d* regulariser_rhs = p.rotation_aware ? &rotation_rhs : nullptr;
+    // While stiff, the membrane regularises the step over the skin the captures see this
+    // iteration (RigFitOptions::stiff_fluid_membrane); skin without data keeps the elastic one.
+    RowMatrix3d fluid_rhs;
+    if (o.stiff_fluid_membrane > 0 && it < stiff) {
+      std::vector<double> share(static_cast<size_t>(nv), 0.0);
+      for (const Correspondences& c : corr)
+        for (int v = 0; v < nv; ++v)
+          if (c.weight(v) > 0) share[static_cast<size_t>(v)] = 1.0;
+      fluid_rhs = std::min(o.stiff_fluid_membrane, 1.0) * ctx.solver.membrane_times(D, smooth, share);
+      if (regulariser_rhs) fluid_rhs += *regulariser_rhs;
+      regulariser_rhs = &fluid_rhs;
+    }
+    const RowMatrix3d Dn = ctx.solver.solve(data, smooth, magnitude, workspace, support, regulariser_rhs);
     rep.seconds_solve += seconds_since(t_solve);
     rep.seconds_assemble += workspace.seconds_assemble - assemble0;
     rep.seconds_factorise += workspace.seconds_factorise - factorise0;
@@ -909,6 +922,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         if (o.local_support) p.support = corr_support[static_cast<size_t>(k)];
         p.final_smoothness = p.initial_smoothness = o.corrective_smoothness_mm;
         p.initial_max_distance = o.final_max_distance_mm * 2;
+        if (o.corrective_stiff_phase) {  // the muscles' schedule (RigFitOptions::corrective_stiff_phase)
+          p.initial_smoothness = std::max(o.initial_smoothness_mm, o.corrective_smoothness_mm);
+          p.initial_max_distance = o.initial_max_distance_mm;
+        }
         reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], 1);
       });
       for (size_t gj = 0; gj < group.size(); ++gj) {

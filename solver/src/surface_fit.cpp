@@ -544,6 +544,22 @@ RowMatrix3d FieldSolver::rotated_membrane_rhs(const RowMatrix3d& D, double smoot
   return out;
 }
 
+RowMatrix3d FieldSolver::membrane_times(const RowMatrix3d& D, double smoothness_length_mm, const std::vector<double>& share) const {
+  const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
+  RowMatrix3d out = RowMatrix3d::Zero(D.rows(), 3);
+  if (kappa <= 0) return out;
+  // (S D)_i = sum_j w_ij (d_i - d_j): L_ holds the cotangent weights w_ij off its diagonal.
+  for (int i = 0; i < num_vertices(); ++i)
+    for (SparseMatrix::InnerIterator it(L_, i); it; ++it) {
+      const Eigen::Index j = it.row();
+      if (j == i) continue;
+      const double f = share.empty() ? 1.0 : std::min(share[static_cast<size_t>(i)], share[static_cast<size_t>(j)]);
+      if (f <= 0) continue;
+      out.row(i) += kappa * f * it.value() * (D.row(i) - D.row(j));
+    }
+  return out;
+}
+
 double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                                 const Rotations* rotations) const {
   const double lambda = std::pow(smoothness_length_mm, 4);

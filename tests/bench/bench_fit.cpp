@@ -160,6 +160,8 @@ int main(int argc, char** argv) {
   ro.correspondences.reciprocal_ratio = get("rig_recip", ro.correspondences.reciprocal_ratio);
   ro.correspondences.reciprocal_gap_mm = get("rig_recip_gap", ro.correspondences.reciprocal_gap_mm);
   ro.neutral_hole_consensus = get("hole_consensus", ro.neutral_hole_consensus ? 1 : 0) != 0;
+  ro.stiff_fluid_membrane = get("fluid", ro.stiff_fluid_membrane);
+  ro.corrective_stiff_phase = get("corr_stiff", ro.corrective_stiff_phase ? 1 : 0) != 0;
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
   ro.refine_combination_poses = get("pose", 1) != 0;

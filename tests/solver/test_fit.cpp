@@ -634,6 +634,60 @@ TEST(FieldSolver, RotationAwareMembraneCostsNothingForATurnAndItsSolveMinimisesI
   EXPECT_GT((Dplain - D).norm(), 1e-3 * D.norm());
 }
 
+TEST(FieldSolver, MembraneTimesIsTheMembranesPullAndRegularisesTheStepWhenPassedToTheSolve) {
+  Mesh grid = test::make_grid(12, 10, 2.5);
+  std::mt19937 rng(17);
+  std::normal_distribution<double> g(0.0, 1.0);
+  for (int v = 0; v < grid.num_vertices(); ++v) grid.V(v, 2) += 0.3 * g(rng);  // not flat
+  const int nv = grid.num_vertices();
+  const double l = 3.0;
+  const solver::FieldSolver fs(grid.V, grid.F, 0.4), bending_only(grid.V, grid.F, 0.0);
+  const Eigen::VectorXd zero_mu = Eigen::VectorXd::Zero(1);
+  RowMatrix3d D(nv, 3), P(nv, 3);
+  for (int v = 0; v < nv; ++v)
+    for (int k = 0; k < 3; ++k) {
+      D(v, k) = g(rng);
+      P(v, k) = g(rng);
+    }
+  // 1. Its value: D . (membrane l^2 S D) is the membrane term of the regulariser.
+  const RowMatrix3d SD = fs.membrane_times(D, l, {});
+  const double membrane = fs.regulariser(D, l, zero_mu) - bending_only.regulariser(D, l, zero_mu);
+  EXPECT_GT(membrane, 1.0);
+  EXPECT_NEAR((D.array() * SD.array()).sum(), membrane, 1e-9 * membrane);
+  // 2. A share of 0 takes a vertex's edges out: a field living where the share is 0 pulls nowhere,
+  //    and with share 1 on the rest the result is the full one wherever no 0-share vertex is near.
+  std::vector<double> share(static_cast<size_t>(nv), 1.0);
+  RowMatrix3d Dhalf = RowMatrix3d::Zero(nv, 3);
+  for (int v = 0; v < nv; ++v)
+    if (grid.V(v, 0) < 12.0) {
+      share[static_cast<size_t>(v)] = 0.0;
+      Dhalf.row(v) = D.row(v);
+    }
+  EXPECT_LT(fs.membrane_times(Dhalf, l, share).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_GT(fs.membrane_times(Dhalf, l, {}).cwiseAbs().maxCoeff(), 0.1);
+  const RowMatrix3d part = fs.membrane_times(D, l, share);
+  int compared = 0;
+  for (int v = 0; v < nv; ++v)
+    if (grid.V(v, 0) > 16.0) {
+      EXPECT_LT((part.row(v) - SD.row(v)).norm(), 1e-9 * (1 + SD.row(v).norm())) << "vertex " << v;
+      ++compared;
+    }
+  EXPECT_GT(compared, 20);
+  // 3. Passed to the solve for P, the membrane regularises D - P: the solution is where
+  //    l^4 K D + membrane l^2 S (D - P) + mu M D vanishes, and it is not the elastic solution.
+  const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 0.2);
+  solver::FieldSolver::Workspace ws;
+  const RowMatrix3d rhs = fs.membrane_times(P, l, {});
+  const RowMatrix3d X = fs.solve({}, l, mu, ws, {}, &rhs);
+  RowMatrix3d grad = fs.membrane_times(RowMatrix3d(X - P), l, {});
+  for (int k = 0; k < 3; ++k) grad.col(k) += std::pow(l, 4) * (fs.bilaplacian() * X.col(k));
+  for (int v = 0; v < nv; ++v) grad.row(v) += 0.2 * fs.vertex_areas()(v) * X.row(v);
+  EXPECT_LT(grad.cwiseAbs().maxCoeff(), 1e-8 * rhs.cwiseAbs().maxCoeff());
+  solver::FieldSolver::Workspace ws2;
+  EXPECT_GT(X.cwiseAbs().maxCoeff(), 0.05);
+  EXPECT_LT(fs.solve({}, l, mu, ws2, {}).cwiseAbs().maxCoeff(), 1e-12);  // elastic, no data: zero
+}
+
 TEST(FieldSolver, MembraneFillsAHoleWithinItsRimWhereBendingOvershoots) {
   const Mesh grid = test::make_grid(41, 21, 1.0);
   const int nv = grid.num_vertices();
@@ -770,12 +824,18 @@ TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
   old.factor_reuse_tolerance = 0;
   old.stiff_robust_fraction = 0;
   const solver::RigFitResult r_old = solver::fit_rig(neutral, neutral_scan, s, caps, old);
-  const double e = error(r.rig), e_old = error(r_old.rig);
-  std::printf("sliding feature: delta RMS error %.3f mm (old schedule %.3f mm) of a %.1f mm motion\n", e, e_old, 5.0);
-  // Measured 2026-12-14: 1.71 mm against 3.28 with the old schedule. Half of the slide is taken up;
-  // the rest is the limit of what the feature alone shows (see docs/fitting.md).
-  EXPECT_LT(e, 0.6 * e_old);
-  EXPECT_LT(e, 2.0);
+  solver::RigFitOptions elastic = o;
+  elastic.stiff_fluid_membrane = 0;
+  const solver::RigFitResult r_elastic = solver::fit_rig(neutral, neutral_scan, s, caps, elastic);
+  const double e = error(r.rig), e_old = error(r_old.rig), e_elastic = error(r_elastic.rig);
+  std::printf("sliding feature: delta RMS error %.3f mm (elastic membrane %.3f mm, old schedule %.3f mm) of a %.1f mm motion\n", e,
+              e_elastic, e_old, 5.0);
+  // Measured 2026-12-15: 0.86 mm, against 1.71 with the elastic membrane throughout (session 4's
+  // stiff phase, which took up half of the slide) and 3.28 with the old schedule: the fluid
+  // membrane while stiff (RigFitOptions::stiff_fluid_membrane) no longer pulls the slide back.
+  EXPECT_LT(e, 0.7 * e_elastic);
+  EXPECT_LT(e_elastic, 0.6 * e_old);
+  EXPECT_LT(e, 1.2);
   const solver::FieldReport& rep = r.muscles[0];
   ASSERT_GT(rep.iterations, rep.stiff_iterations + 2);
   for (int k = rep.stiff_iterations + 1; k < static_cast<int>(rep.cost_history.size()); ++k)

@@ -102,6 +102,22 @@ struct RigFitOptions {
   // scale anneals with the smoothing. Measured on ict-dev (all captures mean / worst; novel):
   // 0 -> 0.409 / 1.012; 0.405, 0.1 -> 0.391 / 1.090; 0.380, 0.2 -> 0.389 / 1.248; 0.356.
   double stiff_robust_fraction = 0.1;
+  // The stiff phase's membrane regularises each ICP step, not the field, over the skin the field's
+  // scans see (0: elastic, the field's own membrane throughout; 1: fluid there). An elastic
+  // membrane pulls a field back towards zero with a force that grows with the motion, and point
+  // data pull skin along itself only weakly (through features), so a large slide stops where the
+  // two balance: on ict-dev the muscles' motion within 20 mm of AU12_L's mouth corner was 17-33 %
+  // of the truth's (the direction right, cosine 0.7-0.8). A fluid membrane keeps each step smooth
+  // and charges nothing for the motion already made. Skin no scan sees keeps the elastic membrane
+  // and so stays with its neighbours' rest shape: fluid there too, AU18's hidden inner lips
+  // drifted apart (score.py AU18 0.536 -> 0.636 mm). The bending term stays elastic (fluid bending
+  // too: singles median 0.289, worst 0.672; bending alone fluid: 0.322, novel 0.407). Measured on
+  // ict-dev with the correctives' stiff phase (score.py singles median / worst, all captures mean
+  // / median / worst, novel, corrective deltas): 0 -> 0.323 / 0.536, 0.385 / 0.326 / 1.047, 0.378,
+  // 0.601 (no corrective stiff phase); 0.6 (everywhere) -> 0.321 / 0.549, 0.377 / 0.325 / 1.187;
+  // 0.8 -> 0.311 / 0.540, 0.375 / 0.321 / 1.187, 0.348, 0.565; 1.0 -> 0.305 / 0.552, 0.374 / 0.319
+  // / 1.243, 0.339, 0.565. With 0.3 mm noise 1.0 lets AU18 drift (0.564 -> 0.678; 0.8: 0.627).
+  double stiff_fluid_membrane = 0.8;
   // First-order (membrane) share of the muscle and corrective regulariser (see FieldSolver): holes
   // of a capture are filled within their rim's motion instead of continuing its slope. Measured on
   // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm.
@@ -137,6 +153,12 @@ struct RigFitOptions {
   double symmetry_seen_share = 0.1;
   double symmetry_max_mirror_mm = 3.0;   // vertices whose mirror image is farther from the face get none
   double corrective_smoothness_mm = 1.0;
+  // Correctives get the muscles' stiff phase (from initial_smoothness_mm, searching
+  // initial_max_distance_mm) instead of starting at their own smoothing: with muscles that slide
+  // further, the interference to take out of a combination slides too (AU10_L+AU10_R+AU09 with
+  // the fluid muscles: 0.548 mm without, 0.472 with). ict-dev, fluid 0.8 everywhere: corrective
+  // deltas 0.598 -> 0.560, all captures mean 0.377 -> 0.373, worst 1.272 -> 1.239; rig stage +3-10 s.
+  bool corrective_stiff_phase = true;
   double corrective_magnitude_inside = 1e-4;   // prior where all members move
   double corrective_magnitude_outside = 50.0;  // prior where they do not (keeps it at zero there)
   double overlap_scale_mm = 0.5;         // a member "moves" at a vertex above this displacement

@@ -33,10 +33,13 @@
 // rig.json records stray_motion_flags (solver::check_stray_motion).
 // 2026-12-15.2: the neutral refinement centres its window over the neutral scan's holes on the
 // captures' consensus, with the reciprocity test (RigFitOptions::neutral_hole_consensus).
+// 2026-12-15.3: the stiff phase's membrane regularises each step over seen skin
+// (RigFitOptions::stiff_fluid_membrane), and correctives get the stiff phase too
+// (RigFitOptions::corrective_stiff_phase).
 #pragma once
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-15.2";
+inline constexpr const char* kFitResultsVersion = "2026-12-15.3";
 
 }  // namespace superpose::solver

@@ -181,6 +181,13 @@ class FieldSolver {
   };
   RowMatrix3d rotated_membrane_rhs(const RowMatrix3d& D, double smoothness_length_mm, Rotations* rotations = nullptr) const;
 
+  // The membrane term's pull on a field, membrane l^2 S_f D, where S_f is the cotangent stiffness
+  // S with each edge's weight scaled by min(share_i, share_j) (share: one value per vertex in
+  // [0, 1]; empty: all 1, i.e. membrane l^2 S D). Passed to solve() as `regulariser_rhs` for the
+  // field D_prev of the last iteration, it makes the membrane regularise the step D - D_prev
+  // instead of D over the edges with share 1 (RigFitOptions::stiff_fluid_membrane).
+  RowMatrix3d membrane_times(const RowMatrix3d& D, double smoothness_length_mm, const std::vector<double>& share) const;
+
   // The regulariser's value for a field: lambda D^T K D + membrane term + sum mu_i m_i |D_i|^2; with
   // `rotations`, the membrane term is the rotation-aware one above.
   double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
