@@ -36,14 +36,14 @@ find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(Ceres 2.1 REQUIRED)
 find_package(flann REQUIRED CONFIG)
 find_package(OpenMesh REQUIRED)
-# OpenCV: Debian's split -dev packages (core, imgproc, imgcodecs) ship no CMake config; the full
-# libopencv-dev pulls in ~130 packages. Use the config when present, else find the three libraries.
-find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs)
+# OpenCV: Debian's split -dev packages (core, imgproc, imgcodecs, video) ship no CMake config; the
+# full libopencv-dev pulls in ~130 packages. Use the config when present, else find the libraries.
+find_package(OpenCV 4 QUIET COMPONENTS core imgproc imgcodecs video)
 if(NOT OpenCV_FOUND)
   find_path(SUPERPOSE_OPENCV_INCLUDE opencv2/core.hpp PATH_SUFFIXES opencv4 REQUIRED)
   add_library(superpose_opencv INTERFACE)
   target_include_directories(superpose_opencv SYSTEM INTERFACE ${SUPERPOSE_OPENCV_INCLUDE})
-  foreach(m imgcodecs imgproc core)
+  foreach(m video imgcodecs imgproc core)
     find_library(SUPERPOSE_OPENCV_${m} opencv_${m} REQUIRED)
     target_link_libraries(superpose_opencv INTERFACE ${SUPERPOSE_OPENCV_${m}})
   endforeach()

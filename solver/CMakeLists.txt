@@ -3,6 +3,7 @@ add_library(superpose_solver
   src/consistency.cpp
   src/fit_neutral.cpp
   src/fit_rig.cpp
+  src/flow_prior.cpp
   src/surface_fit.cpp
   src/validate.cpp
 )
@@ -16,4 +17,4 @@ find_library(SUITESPARSECONFIG_LIBRARY suitesparseconfig REQUIRED)
 target_include_directories(superpose_solver SYSTEM PRIVATE ${CHOLMOD_INCLUDE_DIR})
 target_link_libraries(superpose_solver
   PUBLIC superpose::mesh
-  PRIVATE superpose::warnings Ceres::ceres Threads::Threads ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})
+  PRIVATE superpose::warnings Ceres::ceres Threads::Threads ${OpenCV_LIBS} ${CHOLMOD_LIBRARY} ${SUITESPARSECONFIG_LIBRARY})

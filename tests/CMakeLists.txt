@@ -18,7 +18,7 @@ endfunction()
 
 superpose_test(test_mesh mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_closest_point.cpp mesh/test_rig.cpp mesh/test_facs.cpp)
 superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io.cpp)
-superpose_test(test_solver solver/test_align.cpp solver/test_fit.cpp)
+superpose_test(test_solver solver/test_align.cpp solver/test_fit.cpp solver/test_flow.cpp)
 target_link_libraries(test_solver PRIVATE Ceres::ceres)  # the field solve checked against Ceres
 superpose_test(test_fit_determinism solver/test_fit_determinism.cpp)  # one thread and two give the same rig
 superpose_test(test_report io/test_render.cpp io/test_report.cpp)

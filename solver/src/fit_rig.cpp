@@ -61,6 +61,10 @@ struct Context {
     std::vector<int> nearest_vertex;  // the neutral's vertex nearest to each point (local supports)
   };
   std::vector<ScanPoints> points;
+  // Skin motion along the surface from shape images (RigFitOptions::flow_weight).
+  std::unique_ptr<FlowPrior> flow_prior;
+  std::vector<FlowTargets> flow_all;         // per capture: every prediction of the flow
+  std::vector<FlowTargets> flow;             // ... and those that stand out of its noise (empty: off)
   // Which template skin the scans reach (RigFitOptions::ignore_unobserved): beyond a field's scans
   // the stiff levels' wide search would pair a vertex with some other part of a scan (ict-dev:
   // AU01_L moved a patch at the back of the head by 9 mm, 10 mm from any skin its scan reaches).
@@ -157,6 +161,8 @@ struct FieldProblem {
   const Correspondences* prior = nullptr;
   // The membrane term relative to the locally rotated neutral (FieldSolver::rotated_membrane_rhs).
   bool rotation_aware = false;
+  // The captures' flow targets pull the field (RigFitOptions::flow_weight).
+  bool use_flow = false;
 };
 
 std::vector<int> mask_to_ids(const std::vector<bool>& m) {
@@ -253,6 +259,17 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
       data[j].correspondences = &corr[j];
+      if (p.use_flow && o.flow_weight > 0 && !ctx.flow.empty()) {
+        const FlowTargets& ft = ctx.flow[p.captures[j]];
+        const double w = o.flow_weight * (it < stiff ? 1.0 : o.flow_final_share);
+        const Eigen::VectorXd& area = ctx.solver.vertex_areas();
+        if (w > 0)
+          for (size_t q = 0; q < ft.size(); ++q) {
+            const int v = ft.vertex[q];
+            if (!active.empty() && !active[static_cast<size_t>(v)]) continue;
+            data[j].points.push_back({v, ft.position[q], w * area(v) * ft.confidence[q]});
+          }
+      }
       if (o.scan_to_model) {
         const auto& sp = ctx.points[p.captures[j]];
         t0 = std::chrono::steady_clock::now();
@@ -680,6 +697,39 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.seen_by[static_cast<size_t>(c)] = reach(*ctx.surfaces[static_cast<size_t>(c)], 1); });
     ctx.outer_border = longest_border_loop(nv, neutral.F);
   }
+  // Skin motion along the surface from shape images (RigFitOptions::flow_weight), for every
+  // capture at its current pose.
+  // `only`: recompute those captures' predictions (empty: all), then select again.
+  auto compute_flow = [&](const std::vector<char>& only) {
+    if (!ctx.flow_prior || ctx.flow_prior->empty()) return;
+    ctx.flow_all.resize(nc);
+    parallel_for(static_cast<int>(nc), o.threads, [&](int c) {
+      if (!only.empty() && !only[static_cast<size_t>(c)]) return;
+      ctx.flow_all[static_cast<size_t>(c)] = FlowTargets();
+      if (!captures[static_cast<size_t>(c)].use) return;  // left out of the fit: nor does it count for the noise
+      Mesh m = captures[static_cast<size_t>(c)].scan.mesh;
+      transform_mesh(m, captures[static_cast<size_t>(c)].pose);
+      ctx.flow_all[static_cast<size_t>(c)] = ctx.flow_prior->targets(m.V, m.F);
+    });
+    ctx.flow = ctx.flow_all;
+    if (o.flow_significance > 0 || o.flow_min_motion_mm > 0)
+      keep_significant_flow(ctx.flow, neutral.V, o.flow_significance, o.flow_min_motion_mm);
+  };
+  if (o.flow_weight > 0 && nc > 0) {
+    std::vector<Eigen::Vector3d> landmarks;
+    for (const auto& [name, x] : neutral_markers)
+      if (!is_physical_marker(name)) landmarks.push_back(x);
+    ctx.flow_prior = std::make_unique<FlowPrior>(neutral, neutral_scan.mesh, landmarks, ctx.seen_neutral, o.flow);
+    compute_flow({});
+    size_t n = 0, with = 0;
+    for (const auto& f : ctx.flow) {
+      n += f.size();
+      with += f.size() > 0 ? 1 : 0;
+    }
+    ctx.say(ctx.flow_prior->empty() ? std::string("[flow] off: no skin of the neutral faces a common view")
+                                     : "[flow] " + std::to_string(with) + " of " + std::to_string(nc) + " captures with skin motion from shape images (" +
+                                           std::to_string(n / std::max<size_t>(with, 1)) + " vertices each; fewer than 4 captures give none)");
+  }
   ctx.plan = rig.plan();
   ctx.weights.resize(nc);
   for (size_t c = 0; c < nc; ++c) ctx.weights[c] = rig.weights(captures[c].activations);
@@ -714,6 +764,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     p.magnitude = muscle_mu;
     p.adaptive_support = true;
     p.rotation_aware = o.rotation_aware_membrane;
+    p.use_flow = from_neutral;
     p.final_smoothness = o.muscle_smoothness_mm;
     p.initial_smoothness = stiff ? o.initial_smoothness_mm : o.muscle_smoothness_mm;
     p.initial_max_distance = stiff ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;
@@ -823,6 +874,15 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     }
 
   std::vector<double> pose_change(nc, 0.0);
+  std::vector<double> flow_pose_change(nc, 0.0);  // pose_change when the flow was last computed
+  auto reposed = [&]() {
+    std::vector<char> m(nc, 0);
+    for (size_t c = 0; c < nc; ++c) {
+      m[c] = pose_change[c] != flow_pose_change[c] ? 1 : 0;
+      flow_pose_change[c] = pose_change[c];
+    }
+    return m;
+  };
   auto refine_poses = [&](bool combos, bool singles) {
     parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
       const size_t c = static_cast<size_t>(ci);
@@ -857,6 +917,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   result.correctives.resize(static_cast<size_t>(ncorr));
   if (ncorr > 0 && o.refine_combination_poses) {
     refine_poses(true, false);
+    if (o.flow_correctives) compute_flow(reposed());
     ctx.say("[pose] combination captures re-posed against the sum of their muscle actions");
   }
   std::vector<Eigen::VectorXd> corr_mu(static_cast<size_t>(ncorr));
@@ -875,7 +936,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::set<size_t> sizes(order_size.begin(), order_size.end());
   const int sweeps = std::max(1, o.corrective_sweeps);
   for (int sweep = 0; sweep < sweeps && ncorr > 0; ++sweep) {
-    if (sweep > 0 && o.refine_combination_poses) refine_poses(true, false);
+    if (sweep > 0 && o.refine_combination_poses) {
+      refine_poses(true, false);
+      if (o.flow_correctives) compute_flow(reposed());
+    }
     for (size_t size : sizes) {
       std::vector<int> group;
       for (int k = 0; k < ncorr; ++k)
@@ -887,6 +951,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         const int k = group[static_cast<size_t>(gj)];
         FieldProblem p;
         p.name = rig.correctives[static_cast<size_t>(k)].name();
+        p.use_flow = o.flow_correctives;
         for (size_t c = 0; c < nc; ++c) {
           if (!captures[c].use) continue;
           const Eigen::VectorXd a = ctx.plan.activations(ctx.weights[c]);

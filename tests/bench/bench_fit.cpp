@@ -182,6 +182,13 @@ int main(int argc, char** argv) {
   ro.outside_magnitude = get("out_mu", ro.outside_magnitude);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
+  ro.flow_weight = get("flow", ro.flow_weight);
+  ro.flow_final_share = get("flow_final", ro.flow_final_share);
+  ro.flow_significance = get("flow_sig", ro.flow_significance);
+  ro.flow_min_motion_mm = get("flow_min", ro.flow_min_motion_mm);
+  ro.flow_correctives = get("flow_corr", ro.flow_correctives ? 1 : 0) != 0;
+  ro.flow.feature_scale_mm = get("flow_scale", ro.flow.feature_scale_mm);
+  ro.flow.max_consistency_mm = get("flow_fb", ro.flow.max_consistency_mm);
   ro.symmetry_weight = get("symmetry", ro.symmetry_weight);
   ro.symmetry_seen_share = get("symmetry_seen", ro.symmetry_seen_share);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);

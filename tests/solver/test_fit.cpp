@@ -804,14 +804,8 @@ TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
   neutral_scan.name = "neutral";
   neutral_scan.mesh = neutral;
   auto error = [&](const Rig& rig) {  // RMS vertex error of the delta within 25 mm of the feature
-    double s2 = 0;
-    int n = 0;
-    for (int v = 0; v < neutral.num_vertices(); ++v) {
-      if ((neutral.V.row(v).transpose() - centre).head<2>().norm() > 25) continue;
-      s2 += (rig.shapes[0].delta.row(v) - (truth.V.row(v) - neutral.V.row(v))).squaredNorm();
-      ++n;
-    }
-    return std::sqrt(s2 / n);
+    return test::delta_rms_within(neutral, rig.shapes[0].delta, centre.head<2>(), 25.0,
+                                  [&](int v) { return Eigen::Vector3d((truth.V.row(v) - neutral.V.row(v)).transpose()); });
   };
   solver::RigFitOptions o;
   o.refine_neutral = false;

@@ -232,4 +232,16 @@ std::string temp_dir(const std::string& tag) {
   return p.string();
 }
 
+double delta_rms_within(const Mesh& neutral, const RowMatrix3d& delta, const Eigen::Vector2d& centre, double radius,
+                        const std::function<Eigen::Vector3d(int)>& truth) {
+  double s2 = 0;
+  int n = 0;
+  for (int v = 0; v < neutral.num_vertices(); ++v) {
+    if ((neutral.V.row(v).head<2>().transpose() - centre).norm() > radius) continue;
+    s2 += (delta.row(v).transpose() - truth(v)).squaredNorm();
+    ++n;
+  }
+  return n ? std::sqrt(s2 / n) : 0.0;
+}
+
 }  // namespace superpose::test

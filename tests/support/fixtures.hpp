@@ -47,4 +47,8 @@ Eigen::Vector3d bump(const Eigen::Vector3d& p, const Eigen::Vector3d& c, double 
 
 std::string temp_dir(const std::string& tag);
 
+// RMS over the vertices of `neutral` within `radius` (in x, y) of `centre` of delta - truth(v).
+double delta_rms_within(const Mesh& neutral, const RowMatrix3d& delta, const Eigen::Vector2d& centre, double radius,
+                        const std::function<Eigen::Vector3d(int)>& truth);
+
 }  // namespace superpose::test

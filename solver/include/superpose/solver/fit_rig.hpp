@@ -6,6 +6,7 @@
 #include "superpose/mesh/rig.hpp"
 #include "superpose/mesh/session.hpp"
 #include "superpose/solver/align.hpp"
+#include "superpose/solver/flow_prior.hpp"
 #include "superpose/solver/surface_fit.hpp"
 
 #include <functional>
@@ -135,6 +136,31 @@ struct RigFitOptions {
   // -> 0.615 mm, against 0.429 with the membrane alone); so did the correctives' membrane relative
   // to their rotated members (no change: 0.371 / 1.172) and the neutral fit's (0.228 -> 0.230).
   bool rotation_aware_membrane = false;
+  // Skin motion along the surface from shape images (FlowPrior, flow_prior.hpp): the neutral
+  // scan's and each capture's curvature seen from the front, registered by dense optical flow,
+  // predict where the template's visible vertices went. Point-to-plane data cannot see skin
+  // sliding along itself; the flow sees the features (lip line, corners, nostrils, folds) move.
+  // Its error on static skin is about 1 mm (noisy curvature, patch matching), so only predictions
+  // that stand out of it are kept (keep_significant_flow: more than flow_significance times the
+  // median predicted motion of all captures at that vertex, and more than flow_min_motion_mm),
+  // and they pull the muscles' and correctives' fields as soft point targets with flow_weight per
+  // unit area (against data weights of up to 1) times their forward-backward confidence, in every
+  // iteration (flow_final_share of it after the stiff phase). Measured (docs/fitting.md section 5;
+  // score.py singles median / worst, captures mean / median / worst, novel, corrective deltas):
+  //   ict-dev       off 0.311 / 0.540, 0.375 / 0.321 / 1.187, 0.348, 0.565
+  //                 on  0.259 / 0.586, 0.367 / 0.285 / 1.338, 0.268, 0.577 (muscle deltas 1.24 -> 0.86 mm)
+  //   0.3 mm noise  off 0.326 / 0.627, 0.420 / 0.341 / 1.174, 0.385, 0.580
+  //                 on  0.298 / 0.687, 0.409 / 0.322 / 1.178, 0.334, 0.588
+  //   held-out-like off 0.337 / 0.634, 0.436 / 0.361 / 1.185, 0.405, 0.591
+  //                 on  0.329 / 0.671, 0.420 / 0.350 / 1.173, 0.357, 0.587
+  // Without the significance test (every target, 0.1): ict-dev captures mean 0.428, the brows and
+  // AU17 pulled by the flow's noise. 0: off.
+  double flow_weight = 0.1;
+  double flow_final_share = 1.0;
+  double flow_significance = 5.0;
+  double flow_min_motion_mm = 2.0;
+  bool flow_correctives = true;      // the correctives' fits use their captures' flow too
+  FlowPriorOptions flow;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
   // Left/right symmetry prior for sided pairs (X_L with X_R, both with captures of their own):

@@ -40,6 +40,8 @@
 
 namespace superpose::solver {
 
-inline constexpr const char* kFitResultsVersion = "2026-12-15.3";
+// 2026-12-15.4: skin motion along the surface from shape images (optical flow of curvature
+//   images) pulls the muscles and correctives (RigFitOptions::flow_weight).
+inline constexpr const char* kFitResultsVersion = "2026-12-15.4";
 
 }  // namespace superpose::solver
