@@ -62,7 +62,15 @@ TEST(FlowPrior, FindsSkinSlidingAlongItselfWhereClosestPointsCannot) {
   const solver::FlowPrior prior(model, scan_of(h, false, 0.1, 1), {}, {});
   ASSERT_FALSE(prior.empty());
   EXPECT_GT(prior.view().z(), 0.99);  // the surface faces +z
-  const solver::FlowTargets t = prior.targets(scan_of(h, true, 0.1, 2).V, scan_of(h, true, 0.1, 2).F);
+  const Mesh slid = scan_of(h, true, 0.1, 2);
+  const solver::FlowTargets t = prior.targets(slid.V, slid.F);
+  // Deterministic: the same scan gives the same predictions to the last bit.
+  const solver::FlowTargets again = prior.targets(slid.V, slid.F);
+  ASSERT_EQ(again.size(), t.size());
+  for (size_t q = 0; q < t.size(); ++q) {
+    EXPECT_EQ(again.vertex[q], t.vertex[q]);
+    EXPECT_EQ((again.position[q] - t.position[q]).cwiseAbs().maxCoeff(), 0.0);
+  }
   double e_in = 0, e_out = 0, m_in = 0;
   int n_in = 0, n_out = 0;
   for (size_t q = 0; q < t.size(); ++q) {
