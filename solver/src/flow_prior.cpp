@@ -50,11 +50,14 @@ static cv::Mat rasterise(const RowMatrix3d& V, const RowMatrix3i& F, const Eigen
     const Eigen::Vector3d a = uvd.row(F(f, 0)).transpose(), b = uvd.row(F(f, 1)).transpose(), c = uvd.row(F(f, 2)).transpose();
     const double x0 = std::floor(std::min({a.x(), b.x(), c.x()})), x1 = std::ceil(std::max({a.x(), b.x(), c.x()}));
     const double y0 = std::floor(std::min({a.y(), b.y(), c.y()})), y1 = std::ceil(std::max({a.y(), b.y(), c.y()}));
-    if (x1 < 0 || y1 < 0 || x0 >= w || y0 >= h) continue;
+    if (!(x1 >= 0 && y1 >= 0 && x0 < w && y0 < h) || !std::isfinite(a.z() + b.z() + c.z())) continue;  // off the image, or not finite
     const double det = (b.x() - a.x()) * (c.y() - a.y()) - (c.x() - a.x()) * (b.y() - a.y());
     if (std::abs(det) < 1e-12) continue;
-    for (int y = std::max(0, static_cast<int>(y0)); y <= std::min(h - 1, static_cast<int>(y1)); ++y)
-      for (int x = std::max(0, static_cast<int>(x0)); x <= std::min(w - 1, static_cast<int>(x1)); ++x) {
+    // Clamped as doubles first: a far vertex must not overflow the conversion.
+    const int ya = static_cast<int>(std::max(0.0, y0)), yb = static_cast<int>(std::min(h - 1.0, y1));
+    const int xa = static_cast<int>(std::max(0.0, x0)), xb = static_cast<int>(std::min(w - 1.0, x1));
+    for (int y = ya; y <= yb; ++y)
+      for (int x = xa; x <= xb; ++x) {
         const double l1 = ((x - a.x()) * (c.y() - a.y()) - (c.x() - a.x()) * (y - a.y())) / det;
         const double l2 = ((b.x() - a.x()) * (y - a.y()) - (x - a.x()) * (b.y() - a.y())) / det;
         const double l0 = 1 - l1 - l2;
