@@ -32,10 +32,8 @@ bool mask_at(const cv::Mat& m, double u, double v) {
   return x >= 0 && y >= 0 && x < m.cols && y < m.rows && m.at<unsigned char>(y, x) != 0;
 }
 
-}  // namespace
-
 // Per pixel, the largest front coordinate of the surface (z-buffer), kEmpty where there is none.
-static cv::Mat rasterise(const RowMatrix3d& V, const RowMatrix3i& F, const Eigen::Vector3d& centre, const Eigen::Vector3d& right,
+cv::Mat rasterise(const RowMatrix3d& V, const RowMatrix3i& F, const Eigen::Vector3d& centre, const Eigen::Vector3d& right,
                          const Eigen::Vector3d& up, const Eigen::Vector3d& front, double u0, double v0, double pixel, int w, int h) {
   cv::Mat depth(h, w, CV_32F, cv::Scalar(kEmpty));
   const Eigen::Index nv = V.rows();
@@ -70,7 +68,6 @@ static cv::Mat rasterise(const RowMatrix3d& V, const RowMatrix3i& F, const Eigen
   return depth;
 }
 
-namespace {
 // Smoothed depth (normalised convolution over the covered pixels), its validity, and the shape
 // image: the smoothed depth's Laplacian scaled by its robust spread into 8 bits.
 struct Images {
@@ -168,7 +165,6 @@ FlowPrior::FlowPrior(const Mesh& model, const Mesh& neutral_scan, const std::vec
   const cv::Mat raw = rasterise(neutral_scan.V, neutral_scan.F, centre_, right_, up_, front_, u0_, v0_, pixel_, width_, height_);
   const Images im = shape_images(raw, pixel_, o_.feature_scale_mm);
   depth_.assign(im.depth.begin<float>(), im.depth.end<float>());
-  valid_.assign(im.valid.begin<unsigned char>(), im.valid.end<unsigned char>());
   image_.assign(im.shape.begin<unsigned char>(), im.shape.end<unsigned char>());
   // Keep the candidates the neutral scan shows at their pixel (the front-most surface there).
   for (int i : cand) {
@@ -210,10 +206,7 @@ FlowTargets FlowPrior::targets(const RowMatrix3d& V, const RowMatrix3i& F) const
   return out;
 }
 
-}  // namespace superpose::solver
-
-namespace superpose::solver {
-size_t keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3d& rest, double factor, double min_mm) {
+void keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3d& rest, double factor, double min_mm) {
   const Eigen::Index nv = rest.rows();
   std::vector<std::vector<double>> moved(static_cast<size_t>(nv));
   for (const FlowTargets& t : targets)
@@ -229,7 +222,6 @@ size_t keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3
     std::nth_element(m.begin(), mid, m.end());
     noise[static_cast<size_t>(v)] = *mid;
   }
-  size_t kept = 0;
   for (FlowTargets& t : targets) {
     FlowTargets out;
     for (size_t q = 0; q < t.size(); ++q) {
@@ -241,9 +233,7 @@ size_t keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3
       out.position.push_back(t.position[q]);
       out.confidence.push_back(t.confidence[q]);
     }
-    kept += out.size();
     t = std::move(out);
   }
-  return kept;
 }
 }  // namespace superpose::solver

@@ -45,18 +45,15 @@ class FlowPrior {
   // `model`: the fitted neutral (template topology); `neutral_scan`: the neutral scan in the same
   // frame; `usable`: per model vertex, whether it may get a target (empty: all); `landmarks`:
   // facial landmark positions (neutral frame) whose centroid marks the face (empty: the scan's
-  // centroid). The view direction is the area-weighted mean scan normal around that centre.
+  // centroid). The view direction is the model's area-weighted mean normal within 80 mm of that
+  // centre (the template's winding is consistent; a scan's need not be).
   FlowPrior(const Mesh& model, const Mesh& neutral_scan, const std::vector<Eigen::Vector3d>& landmarks,
             const std::vector<char>& usable, const FlowPriorOptions& options = {});
   bool empty() const { return width_ == 0; }
   // Predicted positions for a capture whose scan (posed into the neutral frame) is V, F.
   FlowTargets targets(const RowMatrix3d& V, const RowMatrix3i& F) const;
-
-  // The view (unit vectors) and image geometry, for tests and reports.
+  // The direction the face looks (unit vector).
   const Eigen::Vector3d& view() const { return front_; }
-  int width() const { return width_; }
-  int height() const { return height_; }
-  double pixel_mm() const { return pixel_; }
 
  private:
   FlowPriorOptions o_;
@@ -65,20 +62,16 @@ class FlowPrior {
   double u0_ = 0, v0_ = 0, pixel_ = 0.5;
   int width_ = 0, height_ = 0;
   std::vector<float> depth_;      // the neutral scan's smoothed depth (front coordinate), per pixel
-  std::vector<unsigned char> valid_;
   std::vector<unsigned char> image_;  // its shape image (8 bit)
   std::vector<int> vertices_;         // model vertices that may get a target
   std::vector<Eigen::Vector2d> pixel_of_;  // their image positions
   std::vector<Eigen::Vector3d> rest_;      // their neutral positions
 };
 
-}  // namespace superpose::solver
-
-namespace superpose::solver {
 // Keeps, of each capture's targets, those whose predicted motion (from `rest`, the neutral) stands out of the flow's noise
 // at that vertex: more than `factor` times the median predicted motion over all captures there
 // (skin moves in a minority of captures, so that median is the flow's own error on static skin)
 // and more than `min_mm`. Where fewer than four captures predict a vertex that median says
-// nothing, and none of its predictions is kept. Returns how many targets were kept.
-size_t keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3d& rest, double factor, double min_mm);
+// nothing, and none of its predictions is kept.
+void keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3d& rest, double factor, double min_mm);
 }  // namespace superpose::solver
