@@ -427,13 +427,21 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   return rep;
 }
 
-// Per-vertex overlap of a corrective's members in [0, 1]: 1 where every member moves.
-Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale) {
+// Per-vertex overlap of a corrective's members in [0, 1]: 1 where `need` of its members move
+// (need <= 0 or >= the member count: all of them).
+Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale, int need = 0) {
   const Eigen::Index nv = rig.neutral.V.rows();
-  Eigen::VectorXd o = Eigen::VectorXd::Ones(nv);
-  for (int m : c.member_indices) {
-    const Eigen::VectorXd mag = rig.shapes[static_cast<size_t>(m)].delta.rowwise().norm();
-    for (Eigen::Index i = 0; i < nv; ++i) o(i) = std::min(o(i), std::min(1.0, mag(i) / scale));
+  const int nm = static_cast<int>(c.member_indices.size());
+  if (need <= 0 || need > nm) need = nm;
+  Eigen::VectorXd o(nv);
+  std::vector<double> mags(static_cast<size_t>(nm));
+  for (Eigen::Index i = 0; i < nv; ++i) {
+    for (int j = 0; j < nm; ++j)
+      mags[static_cast<size_t>(j)] =
+          std::min(1.0, rig.shapes[static_cast<size_t>(c.member_indices[static_cast<size_t>(j)])].delta.row(i).norm() / scale);
+    // The need-th largest member motion.
+    std::nth_element(mags.begin(), mags.begin() + (need - 1), mags.end(), std::greater<double>());
+    o(i) = nm > 0 ? mags[static_cast<size_t>(need - 1)] : 1.0;
   }
   return o;
 }
@@ -924,7 +932,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::vector<std::vector<int>> corr_support(static_cast<size_t>(ncorr));
   std::vector<size_t> order_size(static_cast<size_t>(ncorr));
   for (int k = 0; k < ncorr; ++k) {
-    const Eigen::VectorXd ov = overlap(rig, rig.correctives[static_cast<size_t>(k)], o.overlap_scale_mm);
+    const Eigen::VectorXd ov = overlap(rig, rig.correctives[static_cast<size_t>(k)], o.overlap_scale_mm, o.overlap_members);
     corr_mu[static_cast<size_t>(k)] =
         (o.corrective_magnitude_inside + o.corrective_magnitude_outside * (1.0 - ov.array()).square()).matrix();
     order_size[static_cast<size_t>(k)] = rig.correctives[static_cast<size_t>(k)].members.size();
@@ -1091,7 +1099,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       Corrective tmp;
       tmp.members = ordered;
       tmp.member_indices = cand;
-      const Eigen::VectorXd ov = overlap(rig, tmp, o.overlap_scale_mm);
+      const Eigen::VectorXd ov = overlap(rig, tmp, o.overlap_scale_mm, o.overlap_members);
       // The residual over the overlap, against the capture's misfit where only some of the
       // members move: interference is what the overlap adds to the fit's general error.
       double s2 = 0, sa = 0, b2 = 0, ba = 0;
@@ -1144,7 +1152,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   for (size_t c = 0; c < nc; ++c) activations[c] = ctx.plan.activations(ctx.weights[c]);
   for (int k = 0; k < ncorr; ++k) {
     const Corrective& cr = rig.correctives[static_cast<size_t>(k)];
-    const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm);
+    const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm, o.overlap_members);
     double s2 = 0, sa = 0, n = 0;
     int nov = 0;
     for (int i = 0; i < nv; ++i)

@@ -567,6 +567,7 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   EXPECT_TRUE(joint.value("joint_refinement", false));
   EXPECT_EQ(plain.value("corrective_sweeps", 0), 1);
   EXPECT_FALSE(plain.value("joint_refinement", true));
+  EXPECT_EQ(plain.value("corrective_overlap_members", 0), 2);  // where a corrective may live
   // The muscles were refitted from the combination too, so they moved (0.54 mm RMS per vertex,
   // mostly along the skin; whether that is better is measured on ict-dev, docs/fitting.md). A
   // flag that never reached the solver leaves them bit-identical: fits are deterministic.

@@ -193,6 +193,7 @@ int main(int argc, char** argv) {
   ro.symmetry_seen_share = get("symmetry_seen", ro.symmetry_seen_share);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
   ro.overlap_scale_mm = get("overlap_mm", ro.overlap_scale_mm);
+  ro.overlap_members = static_cast<int>(get("overlap_members", ro.overlap_members));
   if (stage == "muscles") ro.corrective_sweeps = 0;
   if (stage == "refine") ro.max_iterations = 0;
   Session s2 = d.session;

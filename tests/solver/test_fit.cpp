@@ -297,6 +297,69 @@ TEST(FitRig, RecoversPairAndTripleCorrectivesUnderEachRule) {
   }
 }
 
+// A higher-order corrective lives where any two of its members overlap, not only where all of
+// them move: a chain A - B - C (A and C far apart, so no skin moves under all three) whose triple
+// capture holds interference between A and B. Only the triple is declared, as a session with a
+// five-way lip combination and no pair for two of its members. The pairwise overlap
+// (RigFitOptions::overlap_members = 2, the default) takes the interference out; the all-members
+// overlap has nowhere to put it. Away from the pairwise overlaps the corrective stays at zero.
+TEST(FitRig, AHigherOrderCorrectiveLivesWhereAnyTwoMembersOverlap) {
+  const World w = make_world();
+  const Eigen::Vector3d cC = test::head_surface_point(1.2, 2.2);  // overlaps B, not A
+  ASSERT_GT((cC - kCentreA).norm(), 2 * 35.0);
+  ASSERT_LT((cC - kCentreB).norm(), 2 * 35.0 - 10.0);
+  auto delta_c = [&](const Eigen::Vector3d& p) { return test::bump(p, cC, 35.0, 2.0 * cC.normalized()); };
+  auto triple = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + delta_c(p) + corrective_ab(p); };
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
+  s.correctives = {{"AU01_L", "AU02_L", "AU04_L"}};
+  std::vector<solver::CaptureData> caps = full_weight_captures(
+      w, {{{"AU01_L"}, delta_a, 2}, {{"AU02_L"}, delta_b, 3}, {{"AU04_L"}, delta_c, 5}, {{"AU01_L", "AU02_L", "AU04_L"}, triple, 4}});
+  Mesh truth = w.true_neutral;
+  test::displace(truth, [&](const Eigen::Vector3d& p) { return triple(p - identity_field(p)); });
+  const Eigen::VectorXd ones = Eigen::VectorXd::Ones(3);
+  auto fit = [&](int overlap_members, double& surface, double& far) {
+    solver::RigFitOptions o;
+    o.refine_neutral = false;
+    o.refine_combination_poses = false;
+    o.overlap_members = overlap_members;
+    const solver::RigFitResult r = solver::fit_rig(w.true_neutral, w.neutral, s, caps, o);
+    // The rig's surface error where the interference lives (score.py's distance, from the rig's
+    // vertices), and the corrective's largest motion outside its fitted members' pairwise overlap.
+    const RowMatrix3d X = evaluate(r.rig, r.rig.plan(), ones);
+    const MeshSurface ts(truth.V, truth.F);
+    const RowMatrix3d& C = r.rig.correctives.at(0).delta;
+    double e2 = 0;
+    int n = 0;
+    far = 0;
+    for (int v = 0; v < C.rows(); ++v) {
+      const Eigen::Vector3d p = w.true_neutral.V.row(v).transpose() - identity_field(w.true_neutral.V.row(v).transpose());
+      if (corrective_ab(p).norm() > 0.1) {
+        e2 += ts.closest(X.row(v).transpose()).squared_distance;
+        ++n;
+      }
+      // Outside the fitted members' pairwise overlap: no two of them move by more than 0.1 mm.
+      int moving = 0;
+      for (const Shape& m : r.rig.shapes) moving += m.delta.row(v).norm() > 0.1;
+      if (moving <= 1) far = std::max(far, C.row(v).norm());
+    }
+    surface = std::sqrt(e2 / std::max(n, 1));
+    return r.rig.correctives.at(0).delta.rowwise().norm().maxCoeff();
+  };
+  double two_surface = 0, two_far = 0, all_surface = 0, all_far = 0;  // all_far: unused
+  const double two_peak = fit(2, two_surface, two_far);
+  const double all_peak = fit(0, all_surface, all_far);
+  std::printf("pairwise overlap: triple's surface error %.4f mm, corrective peak %.3f (truth 1.2), %.4f where at most one member moves\n",
+              two_surface, two_peak, two_far);
+  std::printf("all-members overlap: %.4f mm, peak %.3f\n", all_surface, all_peak);
+  EXPECT_LT(two_surface, 2.0 * kNoise);  // measured 0.068; the all-members overlap 0.947
+  EXPECT_GT(all_surface, 4.0 * two_surface);
+  EXPECT_GT(two_peak, 0.6 * 1.2);
+  EXPECT_LT(two_peak, 1.6 * 1.2);
+  EXPECT_LT(all_peak, 0.1);  // no skin where all three move: the prior holds it at zero everywhere
+  EXPECT_LT(two_far, kNoise);  // measured 0.007
+}
+
 TEST(FitRig, InterferenceAnalysisFindsAnUndeclaredPairAndIgnoresACleanOne) {
   const World w = make_world();
   const Eigen::Vector3d cC = test::head_surface_point(0.5, 4.5);

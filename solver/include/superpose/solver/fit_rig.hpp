@@ -159,7 +159,11 @@ struct RigFitOptions {
   double flow_final_share = 1.0;
   double flow_significance = 5.0;
   double flow_min_motion_mm = 2.0;
-  bool flow_correctives = true;      // the correctives' fits use their captures' flow too
+  // The correctives' fits use their captures' flow too. Off since session 13: with the correctives
+  // living where any two members move (overlap_members) the flow's targets at the lips pulled the
+  // hidden inner mouth of the lip-stretcher combinations 3-6 mm off (ict-dev worst capture 0.975
+  // with, 0.586 without); with the all-members overlap it measured 0.577 / 0.560 corrective deltas.
+  bool flow_correctives = false;
   FlowPriorOptions flow;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
@@ -188,6 +192,16 @@ struct RigFitOptions {
   double corrective_magnitude_inside = 1e-4;   // prior where all members move
   double corrective_magnitude_outside = 50.0;  // prior where they do not (keeps it at zero there)
   double overlap_scale_mm = 0.5;         // a member "moves" at a vertex above this displacement
+  // How many of a corrective's members must move (above overlap_scale_mm) for its magnitude prior
+  // to be corrective_magnitude_inside; 0: all of them. 2 since session 13: interference lives where
+  // any two members overlap (on ict-dev the all-members region holds 3-30 % of the true four- and
+  // five-way correctives' energy, the pairwise one 81-100 %). score.py, all captures mean / median /
+  // worst, novel, corrective deltas, all with flow_correctives off:
+  //   ict-dev        all 0.368 / 0.285 / 1.353, 0.263, 0.560   two 0.345 / 0.283 / 1.011, 0.262, 0.463
+  //   0.26 mm noise  all 0.409 / 0.322 / 1.178, 0.334, 0.588   two 0.402 / 0.322 / 1.086, 0.331, 0.519
+  //   held-out-like  all 0.420 / 0.350 / 1.173, 0.357, 0.587   two 0.419 / 0.335 / 1.155, 0.355, 0.535
+  // (the copies' "all" column with flow_correctives on.)
+  int overlap_members = 2;
   // Local support: a muscle's field is solved, after its first (smoothest) iteration, only where it
   // moves by more than support_threshold_mm plus a margin of twice the smoothing length; a
   // corrective only where its members overlap. Elsewhere the field is exactly zero.

@@ -42,6 +42,9 @@ namespace superpose::solver {
 
 // 2026-12-15.4: skin motion along the surface from shape images (optical flow of curvature
 //   images) pulls the muscles and correctives (RigFitOptions::flow_weight).
-inline constexpr const char* kFitResultsVersion = "2026-12-15.4";
+// 2026-12-20.1: a corrective lives where any two of its members move (RigFitOptions::
+//   overlap_members = 2), and the correctives' fits no longer take the flow's targets
+//   (flow_correctives off); rig.json records fit.corrective_overlap_members.
+inline constexpr const char* kFitResultsVersion = "2026-12-20.1";
 
 }  // namespace superpose::solver
