@@ -55,3 +55,11 @@ target_compile_definitions(bench_validate PRIVATE SUPERPOSE_VERSION="${PROJECT_V
 superpose_bench(bench_export)
 superpose_bench(bench_fit)
 superpose_bench(bench_read)
+# A benchmark given a missing dataset or a malformed option says so and exits non-zero (no abort).
+foreach(b bench_align bench_validate bench_fit bench_read)
+  add_test(NAME ${b}_bad_dataset COMMAND ${b} ${CMAKE_CURRENT_BINARY_DIR}/no-such-dataset)
+  set_tests_properties(${b}_bad_dataset PROPERTIES
+    PASS_REGULAR_EXPRESSION "^${b}: error: [^\n]*no-such-dataset/session.json: cannot open")
+endforeach()
+add_test(NAME bench_fit_bad_option COMMAND bench_fit ${CMAKE_CURRENT_BINARY_DIR}/no-such-dataset --set flow)
+set_tests_properties(bench_fit_bad_option PROPERTIES PASS_REGULAR_EXPRESSION "^bench_fit: --set flow: expected key=number")

@@ -12,7 +12,7 @@
 
 using namespace superpose;
 
-int main(int argc, char** argv) {
+static int run(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr, "usage: bench_align DATASET_DIR [--threads N]\n");
     return 2;
@@ -98,4 +98,8 @@ int main(int argc, char** argv) {
               t_read, t_target, t_serial / static_cast<double>(d.scans.size()), mx, t_serial, threads, t_parallel, total.seconds());
   std::printf("peak memory: %.0f MB\nmachine: %s\n", bench::peak_rss_mb(), bench::machine_line().c_str());
   return 0;
+}
+
+int main(int argc, char** argv) {
+  return superpose::bench::guarded("bench_align", [&] { return run(argc, argv); });
 }

@@ -49,7 +49,7 @@ double file_mb(const std::string& p) { return static_cast<double>(fs::file_size(
 
 }  // namespace
 
-int main(int argc, char** argv) {
+static int run(int argc, char** argv) {
   std::vector<std::string> sets;
   bool blender = true;
   for (int i = 1; i < argc; ++i) {
@@ -124,4 +124,8 @@ int main(int argc, char** argv) {
   std::printf("peak memory: %.0f MB\n", bench::peak_rss_mb());
   fs::remove_all(out);
   return 0;
+}
+
+int main(int argc, char** argv) {
+  return superpose::bench::guarded("bench_export", [&] { return run(argc, argv); });
 }

@@ -17,10 +17,11 @@
 
 #include <cstring>
 #include <map>
+#include <set>
 
 using namespace superpose;
 
-int main(int argc, char** argv) {
+static int run(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr, "usage: bench_fit DATASET_DIR [--out DIR] [--stage neutral|muscles|all] [--set k=v]...\n");
     return 2;
@@ -28,15 +29,43 @@ int main(int argc, char** argv) {
   const std::string ds = argv[1];
   std::string out, stage = "all";
   std::map<std::string, double> set;
-  for (int i = 2; i + 1 < argc; i += 2) {
+  for (int i = 2; i < argc; i += 2) {
+    const bool known = !std::strcmp(argv[i], "--out") || !std::strcmp(argv[i], "--stage") || !std::strcmp(argv[i], "--set");
+    if (!known || i + 1 >= argc) {
+      std::fprintf(stderr, "bench_fit: %s: expected --out DIR, --stage neutral|muscles|all or --set key=value\n", argv[i]);
+      return 2;
+    }
     if (!std::strcmp(argv[i], "--out")) out = argv[i + 1];
     else if (!std::strcmp(argv[i], "--stage")) stage = argv[i + 1];
-    else if (!std::strcmp(argv[i], "--set")) {
+    else {
       const std::string kv = argv[i + 1];
-      set[kv.substr(0, kv.find('='))] = std::atof(kv.substr(kv.find('=') + 1).c_str());
+      char* end = nullptr;
+      const size_t eq = kv.find('=');
+      const std::string value = eq == std::string::npos ? "" : kv.substr(eq + 1);
+      const double x = std::strtod(value.c_str(), &end);
+      if (eq == std::string::npos || eq == 0 || value.empty() || *end != '\0') {
+        std::fprintf(stderr, "bench_fit: --set %s: expected key=number\n", kv.c_str());
+        return 2;
+      }
+      set[kv.substr(0, eq)] = x;
     }
   }
-  auto get = [&](const std::string& k, double def) { return set.count(k) ? set[k] : def; };
+  if (stage != "neutral" && stage != "muscles" && stage != "all") {
+    std::fprintf(stderr, "bench_fit: --stage %s: expected neutral, muscles or all\n", stage.c_str());
+    return 2;
+  }
+  std::set<std::string> read_keys;  // the --set keys the run asked for (unknown ones are an error at the end)
+  auto get = [&](const std::string& k, double def) {
+    read_keys.insert(k);
+    return set.count(k) ? set[k] : def;
+  };
+  auto unknown_keys = [&] {
+    std::string bad;
+    for (const auto& [k, v] : set)
+      if (!read_keys.count(k)) bad += (bad.empty() ? "" : ", ") + k;
+    if (!bad.empty()) std::fprintf(stderr, "bench_fit: unknown --set keys (nothing read them): %s\n", bad.c_str());
+    return bad.empty() ? 0 : 2;
+  };
   bench::Timer total, t;
   const Session s = io::read_session(ds + "/session.json");
   io::SessionData d = io::load_session(s);
@@ -311,5 +340,9 @@ int main(int argc, char** argv) {
     io::make_directories(out);
     io::write_rig_files(out, fr.rig);
   }
-  return 0;
+  return unknown_keys();
+}
+
+int main(int argc, char** argv) {
+  return superpose::bench::guarded("bench_fit", [&] { return run(argc, argv); });
 }

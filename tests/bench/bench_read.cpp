@@ -14,7 +14,7 @@
 
 using namespace superpose;
 
-int main(int argc, char** argv) {
+static int run(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr, "usage: bench_read DATASET_DIR [--repeat N]\n");
     return 2;
@@ -69,4 +69,8 @@ int main(int argc, char** argv) {
   std::printf("peak memory: %.0f MB\nmachine: %s, %u threads available\n", bench::peak_rss_mb(), bench::machine_line().c_str(),
               std::thread::hardware_concurrency());
   return 0;
+}
+
+int main(int argc, char** argv) {
+  return superpose::bench::guarded("bench_read", [&] { return run(argc, argv); });
 }

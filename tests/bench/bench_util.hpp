@@ -6,6 +6,7 @@
 
 #include <chrono>
 #include <cstdio>
+#include <exception>
 #include <string>
 #include <sys/resource.h>
 #include <vector>
@@ -38,6 +39,18 @@ inline RigidTransform read_gt_rigid(const std::string& path) {
 
 inline std::vector<int> read_face_region(const std::string& path) {
   return io::read_json(path).at("face_region_vertices").get<std::vector<int>>();
+}
+
+// Runs a benchmark's body: a bad dataset or argument is an error message naming it and exit code
+// 1, never an abort.
+template <class Body>
+int guarded(const char* program, Body&& body) {
+  try {
+    return body();
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "%s: error: %s\n", program, e.what());
+    return 1;
+  }
 }
 
 inline std::string machine_line() {

@@ -73,7 +73,7 @@ double cpu_seconds() {
 
 }  // namespace
 
-int main(int argc, char** argv) {
+static int run(int argc, char** argv) {
   if (argc < 2) {
     std::fprintf(stderr, "usage: bench_validate DATASET_DIR [--threads N] [--noise MM] [--score SCORE_PY] [--keep DIR]\n");
     return 2;
@@ -189,4 +189,8 @@ int main(int argc, char** argv) {
                 jg.at("summary").at("mean_capture_rms").get<double>(), res.summary.mean_rms_mm);
   }
   return 0;
+}
+
+int main(int argc, char** argv) {
+  return superpose::bench::guarded("bench_validate", [&] { return run(argc, argv); });
 }

@@ -117,8 +117,10 @@ TEST(FlowPrior, SignificanceKeepsTheMotionAndDropsTheFlowsNoise) {
   for (unsigned c = 0; c < 5; ++c) std::printf(" %zu / %zu", targets[c].size(), before[c]);
   std::printf(" (capture 2 slides)\n");
   // The flow's rare outliers on static skin: under 1 % survive.
-  for (unsigned c = 0; c < 5; ++c)
-    if (c != 2) EXPECT_LT(targets[c].size(), before[c] / 100 + 1) << "static capture " << c;
+  for (unsigned c = 0; c < 5; ++c) {
+    if (c == 2) continue;
+    EXPECT_LT(targets[c].size(), before[c] / 100 + 1) << "static capture " << c;
+  }
   const size_t before_slide = before[2];
   // What is kept of the sliding capture is the slide: its truth moves more than 2 mm.
   ASSERT_GT(targets[2].size(), before_slide / 10);

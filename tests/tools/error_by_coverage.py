@@ -71,6 +71,7 @@ def main():
     ap.add_argument("dataset"); ap.add_argument("rig"); ap.add_argument("--captures", default="")
     ap.add_argument("--regions", type=int, default=0)
     ap.add_argument("--correctives", action="store_true")
+    ap.add_argument("--floor", action="store_true")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -182,6 +183,37 @@ def main():
                                                                        vr(rn - gn)))
 
     want = set(filter(None, a.captures.split(",")))
+    if a.floor:
+        # The floor of a smoothness fill for each single action: the true neutral, the true delta
+        # where that capture's scan sees the skin, and the delta filled elsewhere by the membrane
+        # (Laplacian) or the bi-Laplacian of the true neutral. No fitter that fills what its capture
+        # does not see from smoothness alone does better.
+        Lg = cotangent_laplacian(gN, F)
+        Kb = (Lg.T @ Lg).tocsr()
+        Km = Lg.tocsr()
+        ins = [c for c in ses["scans"] if len(c["activations"]) == 1 and (not want or c["name"] in want)]
+        print("%-40s %9s %9s %9s   (score surface RMS, mm; fill from the capture's own scan)" % ("single-action floor", "membrane", "bi-lapl", "rig"))
+        floors = []
+        for s in ins:
+            g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
+            (nm, w), = s["activations"].items()
+            kn = seen[s["name"]]
+            u = ~kn
+            row = []
+            for K in (Km, Kb):
+                X = (g - gN)
+                X = X.copy()
+                X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, kn] @ X[kn]))
+                row.append(score.surface_error(gN + X, g, F, (np.nonzero(region[F].all(1))[0], incident[region]),
+                                               np.nonzero(region)[0])["rms"])
+            rig = score.surface_error(evaluate(s["activations"]), g, F, (np.nonzero(region[F].all(1))[0], incident[region]),
+                                      np.nonzero(region)[0])["rms"]
+            floors.append(row + [rig])
+            print("%-40s %9.3f %9.3f %9.3f" % (s["name"], row[0], row[1], rig))
+        if floors:
+            f = np.array(floors)
+            print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(f, 0)))
+            print("%-40s %9.3f %9.3f %9.3f" % ("worst", *f.max(0)))
     for s in ses["scans"]:
         if want and s["name"] not in want:
             continue
