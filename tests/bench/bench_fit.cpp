@@ -189,6 +189,8 @@ static int run(int argc, char** argv) {
   ro.correspondences.reciprocal_ratio = get("rig_recip", ro.correspondences.reciprocal_ratio);
   ro.correspondences.reciprocal_gap_mm = get("rig_recip_gap", ro.correspondences.reciprocal_gap_mm);
   ro.neutral_hole_consensus = get("hole_consensus", ro.neutral_hole_consensus ? 1 : 0) != 0;
+  ro.neutral_consensus_min_share = get("consensus_min", ro.neutral_consensus_min_share);
+  ro.neutral_consensus_seen_share = get("consensus_seen", ro.neutral_consensus_seen_share);
   ro.stiff_fluid_membrane = get("fluid", ro.stiff_fluid_membrane);
   ro.corrective_stiff_phase = get("corr_stiff", ro.corrective_stiff_phase ? 1 : 0) != 0;
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
