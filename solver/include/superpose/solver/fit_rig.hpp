@@ -182,7 +182,19 @@ struct RigFitOptions {
   double symmetry_weight = 0.0;
   double symmetry_seen_share = 0.1;
   double symmetry_max_mirror_mm = 3.0;   // vertices whose mirror image is farther from the face get none
-  double corrective_smoothness_mm = 1.0;
+  // The correctives' smoothing length. 2 mm since session 13 (was 1): with correctives living in
+  // the pairwise overlap, a smoother field fills the skin their captures do not see better.
+  // score.py, captures mean / median / worst, novel, corrective deltas, 1 -> 2 mm (3 mm):
+  //   ict-dev        0.345 / 0.283 / 1.011, 0.262, 0.463 -> 0.341 / 0.281 / 1.007, 0.262, 0.443
+  //                  (0.340 / 0.281 / 0.988, 0.263, 0.438)
+  //   0.26 mm noise  0.402 / 0.322 / 1.086, 0.331, 0.519 -> 0.397 / 0.322 / 1.056, 0.328, 0.478
+  //                  (0.398 / 0.322 / 1.061, 0.328, 0.466)
+  //   held-out-like  0.419 / 0.335 / 1.155, 0.355, 0.535 -> 0.414 / 0.335 / 1.129, 0.353, 0.499
+  //                  (0.415 / 0.338 / 1.133, 0.354, 0.486)
+  // ict-dev 5 mm: 0.347 / 0.280 / 1.051, 0.264, 0.459. 3 mm flattens the sparse synthetic scans'
+  // 18 mm correctives (FitRig.RecoversPairAndTripleCorrectivesUnderEachRule: a peak 0.90 of 1.63;
+  // 1.12 at 2 mm, 1.23 at 1 mm): the length acts against the data's density, so it stays at 2.
+  double corrective_smoothness_mm = 2.0;
   // Correctives get the muscles' stiff phase (from initial_smoothness_mm, searching
   // initial_max_distance_mm) instead of starting at their own smoothing: with muscles that slide
   // further, the interference to take out of a combination slides too (AU10_L+AU10_R+AU09 with

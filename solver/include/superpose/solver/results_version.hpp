@@ -44,7 +44,8 @@ namespace superpose::solver {
 //   images) pulls the muscles and correctives (RigFitOptions::flow_weight).
 // 2026-12-20.1: a corrective lives where any two of its members move (RigFitOptions::
 //   overlap_members = 2), and the correctives' fits no longer take the flow's targets
-//   (flow_correctives off); rig.json records fit.corrective_overlap_members.
+//   (flow_correctives off), smoothed over 2 mm instead of 1 (corrective_smoothness_mm); rig.json
+//   records fit.corrective_overlap_members.
 inline constexpr const char* kFitResultsVersion = "2026-12-20.1";
 
 }  // namespace superpose::solver
