@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
 
-usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives]
+usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -16,6 +16,10 @@ With --regions N it also prints, per capture, the N facial regions (each face-re
 its nearest template landmark; physical mk_* markers are left out) that hold the largest share of
 score.py's squared error, both directions, with the vertex error of the rig there (how far its
 vertices are from where the truth's are: motion along the skin shows here, not in the surface error).
+
+With --floor it prints, for every single-action capture, the floor of a smoothness fill: the true
+neutral plus the true delta where that capture's scan sees the skin, filled elsewhere by the
+membrane or the bi-Laplacian, scored as score.py does, beside the rig's own score.
 
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
