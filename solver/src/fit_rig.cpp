@@ -13,6 +13,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -432,6 +433,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
 Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale, int need = 0) {
   const Eigen::Index nv = rig.neutral.V.rows();
   const int nm = static_cast<int>(c.member_indices.size());
+  if (nm == 0) return Eigen::VectorXd::Ones(nv);
   if (need <= 0 || need > nm) need = nm;
   Eigen::VectorXd o(nv);
   std::vector<double> mags(static_cast<size_t>(nm));
@@ -441,7 +443,7 @@ Eigen::VectorXd overlap(const Rig& rig, const Corrective& c, double scale, int n
           std::min(1.0, rig.shapes[static_cast<size_t>(c.member_indices[static_cast<size_t>(j)])].delta.row(i).norm() / scale);
     // The need-th largest member motion.
     std::nth_element(mags.begin(), mags.begin() + (need - 1), mags.end(), std::greater<double>());
-    o(i) = nm > 0 ? mags[static_cast<size_t>(need - 1)] : 1.0;
+    o(i) = mags[static_cast<size_t>(need - 1)];
   }
   return o;
 }
