@@ -352,7 +352,7 @@ TEST(FitRig, AHigherOrderCorrectiveLivesWhereAnyTwoMembersOverlap) {
   std::printf("pairwise overlap: triple's surface error %.4f mm, corrective peak %.3f (truth 1.2), %.4f where at most one member moves\n",
               two_surface, two_peak, two_far);
   std::printf("all-members overlap: %.4f mm, peak %.3f\n", all_surface, all_peak);
-  EXPECT_LT(two_surface, 2.0 * kNoise);  // measured 0.068; the all-members overlap 0.947
+  EXPECT_LT(two_surface, 2.0 * kNoise);  // measured 0.077; the all-members overlap 0.947
   EXPECT_GT(all_surface, 4.0 * two_surface);
   EXPECT_GT(two_peak, 0.6 * 1.2);
   EXPECT_LT(two_peak, 1.6 * 1.2);
