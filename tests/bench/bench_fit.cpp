@@ -1,6 +1,7 @@
 // Fit benchmark: align + neutral + muscles + correctives on a dataset, with the time split and
 // peak memory, and the errors against gt/ (vertex RMS of the neutral and of every delta).
-// usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|muscles|all] [--set key=value ...]
+// usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|refine|muscles|all] [--set key=value ...]
+//   refine: the neutral fit and its refinement from the captures, no field iterations
 //   keys: neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, pose(0/1), single_pose(0/1), joint(0/1)
 #include "bench_util.hpp"
 
@@ -23,7 +24,7 @@ using namespace superpose;
 
 static int run(int argc, char** argv) {
   if (argc < 2) {
-    std::fprintf(stderr, "usage: bench_fit DATASET_DIR [--out DIR] [--stage neutral|muscles|all] [--set k=v]...\n");
+    std::fprintf(stderr, "usage: bench_fit DATASET_DIR [--out DIR] [--stage neutral|refine|muscles|all] [--set k=v]...\n");
     return 2;
   }
   const std::string ds = argv[1];
@@ -32,7 +33,7 @@ static int run(int argc, char** argv) {
   for (int i = 2; i < argc; i += 2) {
     const bool known = !std::strcmp(argv[i], "--out") || !std::strcmp(argv[i], "--stage") || !std::strcmp(argv[i], "--set");
     if (!known || i + 1 >= argc) {
-      std::fprintf(stderr, "bench_fit: %s: expected --out DIR, --stage neutral|muscles|all or --set key=value\n", argv[i]);
+      std::fprintf(stderr, "bench_fit: %s: expected --out DIR, --stage neutral|refine|muscles|all or --set key=value\n", argv[i]);
       return 2;
     }
     if (!std::strcmp(argv[i], "--out")) out = argv[i + 1];
@@ -50,8 +51,8 @@ static int run(int argc, char** argv) {
       set[kv.substr(0, eq)] = x;
     }
   }
-  if (stage != "neutral" && stage != "muscles" && stage != "all") {
-    std::fprintf(stderr, "bench_fit: --stage %s: expected neutral, muscles or all\n", stage.c_str());
+  if (stage != "neutral" && stage != "refine" && stage != "muscles" && stage != "all") {
+    std::fprintf(stderr, "bench_fit: --stage %s: expected neutral, refine, muscles or all\n", stage.c_str());
     return 2;
   }
   std::set<std::string> read_keys;  // the --set keys the run asked for (unknown ones are an error at the end)

@@ -161,8 +161,10 @@ struct RigFitOptions {
   double flow_min_motion_mm = 2.0;
   // The correctives' fits use their captures' flow too. Off since session 13: with the correctives
   // living where any two members move (overlap_members) the flow's targets at the lips pulled the
-  // hidden inner mouth of the lip-stretcher combinations 3-6 mm off (ict-dev worst capture 0.975
-  // with, 0.586 without); with the all-members overlap it measured 0.577 / 0.560 corrective deltas.
+  // hidden inner mouth of the lip-stretcher combinations 3-6 mm off (ict-dev, 1 mm corrective
+  // smoothing: AU20_L+AU20_R+AU15_L+AU15_R+AU17 0.975 with, 0.700 without; all captures mean /
+  // worst 0.349 / 0.975 with, 0.345 / 1.011 without, corrective deltas 0.626 / 0.463); with the
+  // all-members overlap it measured 0.577 with, 0.560 without.
   bool flow_correctives = false;
   FlowPriorOptions flow;
   double muscle_smoothness_mm = 1.0;
@@ -201,7 +203,7 @@ struct RigFitOptions {
   // the fluid muscles: 0.548 mm without, 0.472 with). ict-dev, fluid 0.8 everywhere: corrective
   // deltas 0.598 -> 0.560, all captures mean 0.377 -> 0.373, worst 1.272 -> 1.239; rig stage +3-10 s.
   bool corrective_stiff_phase = true;
-  double corrective_magnitude_inside = 1e-4;   // prior where all members move
+  double corrective_magnitude_inside = 1e-4;   // prior where overlap_members of its members move
   double corrective_magnitude_outside = 50.0;  // prior where they do not (keeps it at zero there)
   double overlap_scale_mm = 0.5;         // a member "moves" at a vertex above this displacement
   // How many of a corrective's members must move (above overlap_scale_mm) for its magnitude prior
