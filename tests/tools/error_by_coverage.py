@@ -2,6 +2,7 @@
 """Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
 
 usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
+                            [--placement]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -20,6 +21,11 @@ vertices are from where the truth's are: motion along the skin shows here, not i
 With --floor it prints, for every single-action capture, the floor of a smoothness fill: the true
 neutral plus the true delta where that capture's scan sees the skin, filled elsewhere by the
 membrane or the bi-Laplacian, scored as score.py does, beside the rig's own score.
+
+With --placement it splits the fitted neutral's vertex error along the true normals and along the
+skin, and the part along the skin into what an 8 mm average keeps (a slide of the whole
+parametrisation) and the rest, per landmark region beside the neutral scan's own marker error there
+(score.py charges a slide only where the surface curves).
 
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
@@ -76,6 +82,7 @@ def main():
     ap.add_argument("--regions", type=int, default=0)
     ap.add_argument("--correctives", action="store_true")
     ap.add_argument("--floor", action="store_true")
+    ap.add_argument("--placement", action="store_true")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -164,13 +171,37 @@ def main():
         for share, n, k, r, v in rows[:a.regions]:
             print("    %-18s %4d vertices  %4.0f %% of the squared error  surface %.3f mm  vertex %.2f mm" % (n, k, 100 * share, r, v))
 
-    if a.correctives:
-        fn = np.cross(gN[F[:, 1]] - gN[F[:, 0]], gN[F[:, 2]] - gN[F[:, 0]])
-        vn = np.zeros_like(gN)
-        for k in range(3):
-            np.add.at(vn, F[:, k], fn)
-        vn /= np.linalg.norm(vn, axis=1)[:, None] + 1e-30
+    fn = np.cross(gN[F[:, 1]] - gN[F[:, 0]], gN[F[:, 2]] - gN[F[:, 0]])
+    vn = np.zeros_like(gN)  # the true neutral's vertex normals
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    vn /= np.linalg.norm(vn, axis=1)[:, None] + 1e-30
 
+    if a.placement:
+        E = rN - gN
+        en = (E * vn).sum(1)
+        Et = E - en[:, None] * vn
+        tree = cKDTree(gN)
+        low = np.array([Et[tree.query_ball_point(gN[i], 8.0)].mean(0) for i in ridx])
+        print("neutral vertex error (RMS over the face, mm): along the normals %.3f, along the skin %.3f "
+              "(its 8 mm average %.3f, the rest %.3f)" % (rms(en[ridx]), rms(np.linalg.norm(Et[ridx], axis=1)),
+                                                         rms(np.linalg.norm(low, axis=1)),
+                                                         rms(np.linalg.norm(Et[ridx] - low, axis=1))))
+        marks = json.load(open(os.path.join(D, ses["neutral"]["markers"]))).get("markers", {})
+        print("    %-18s %8s %15s %15s   (the neutral scan's marker against the truth)" % ("region", "vertices", "along the skin",
+                                                                                        "along normals"))
+        for i, nme in enumerate(lnames):
+            m = nearest == i
+            if not m.any():
+                continue
+            line = "    %-18s %8d %15.2f %15.3f" % (nme, m.sum(), rms(np.linalg.norm(Et[ridx][m], axis=1)), rms(en[ridx][m]))
+            v = landmarks[nme]
+            if nme in marks:
+                e = np.array(marks[nme]) - gN[v]
+                line += "   marker: along the skin %.2f, normal %+.2f" % (np.linalg.norm(e - (e @ vn[v]) * vn[v]), e @ vn[v])
+            print(line)
+
+    if a.correctives:
         def vr(X):
             return float(np.sqrt((np.linalg.norm(X[region], axis=1) ** 2).mean()))
 
