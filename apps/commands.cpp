@@ -416,7 +416,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"corrective_sweeps", ropt.corrective_sweeps}, {"joint_refinement", ropt.joint_refinement},
                   {"pose_refinement", ropt.refine_combination_poses},
                   {"symmetry_weight", ropt.symmetry_weight},
-                  {"corrective_overlap_members", ropt.overlap_members}};
+                  {"corrective_overlap_members", ropt.overlap_members},
+                  {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}}};
   io::write_rig_files(out.path(), fr.rig, extra);
   json aj;
   aj["convention"] = "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)";

@@ -542,7 +542,8 @@ MirrorMap mirror_map(const Mesh& neutral, const MarkerSet& markers, double max_m
 
 // Refines the fitted neutral with every capture (see RigFitOptions::refine_neutral).
 Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, const std::vector<CaptureData>& captures,
-                    const std::vector<std::unique_ptr<MeshSurface>>& surfaces, const RigFitOptions& o, std::vector<double>& history) {
+                    const std::vector<std::unique_ptr<MeshSurface>>& surfaces, const RigFitOptions& o, double smoothness_mm,
+                    std::vector<double>& history) {
   const FieldSolver solver(neutral.V, neutral.F, o.neutral_membrane);
   const int nv = neutral.num_vertices();
   const VertexAdjacency adj = vertex_adjacency(nv, neutral.F);
@@ -627,7 +628,7 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
       data[j].base = &neutral.V;
       data[j].correspondences = &corr[j];
     }
-    D = solver.solve(data, o.neutral_smoothness_mm, mu);
+    D = solver.solve(data, smoothness_mm, mu);
     history.push_back(corr[0].weighted_rms);
   }
   Mesh out = neutral;
@@ -655,6 +656,7 @@ std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std
     c.scan = scans[i];
     c.pose = alignment[i].scan_to_neutral;
     c.static_fraction = alignment[i].inlier_fraction;
+    c.noise_mm = alignment[i].noise_mm;
     caps.push_back(std::move(c));
   }
   return caps;
@@ -671,8 +673,15 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   Mesh neutral = neutral_fit;
   if (o.refine_neutral && nc > 0) {
     const MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
-    neutral = refine_neutral(neutral_fit, neutral_surface, captures, surfaces, o, result.neutral_history_mm);
-    if (progress) progress("[neutral] refined with every capture where it did not move");
+    std::vector<double> noise;
+    for (const CaptureData& c : captures)
+      if (c.use && c.noise_mm > 0 && std::isfinite(c.noise_mm)) noise.push_back(c.noise_mm / std::sqrt(2.0));
+    result.alignment_noise_mm = noise.empty() ? 0.0 : median_of(noise);
+    result.neutral_smoothness_mm = std::max(o.neutral_smoothness_mm, o.neutral_smoothness_per_noise * result.alignment_noise_mm);
+    neutral = refine_neutral(neutral_fit, neutral_surface, captures, surfaces, o, result.neutral_smoothness_mm, result.neutral_history_mm);
+    if (progress)
+      progress("[neutral] refined with every capture where it did not move (smoothed over " + fmt_mm(result.neutral_smoothness_mm) +
+               " mm" + (noise.empty() ? std::string() : " for scans with " + fmt_mm(result.alignment_noise_mm) + " mm noise") + ")");
   }
   rig.neutral = neutral;
   rig.rule = session.rule;

@@ -14,6 +14,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <csignal>
@@ -568,6 +569,12 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   EXPECT_EQ(plain.value("corrective_sweeps", 0), 1);
   EXPECT_FALSE(plain.value("joint_refinement", true));
   EXPECT_EQ(plain.value("corrective_overlap_members", 0), 2);  // where a corrective may live
+  // The neutral refinement's smoothing length, chosen from the scans' noise as the alignment
+  // measured it (RigFitOptions::neutral_smoothness_per_noise).
+  ASSERT_TRUE(plain.contains("neutral_refinement") && plain["neutral_refinement"].is_object()) << plain.dump();
+  const double noise = plain["neutral_refinement"].value("scan_noise_mm", -1.0);
+  EXPECT_GT(noise, 0.0);
+  EXPECT_NEAR(plain["neutral_refinement"].value("smoothness_mm", -1.0), std::max(0.8, 5.0 * noise), 1e-9);
   // The muscles were refitted from the combination too, so they moved (0.54 mm RMS per vertex,
   // mostly along the skin; whether that is better is measured on ict-dev, docs/fitting.md). A
   // flag that never reached the solver leaves them bit-identical: fits are deterministic.

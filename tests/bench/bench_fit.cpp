@@ -206,6 +206,7 @@ static int run(int argc, char** argv) {
   ro.max_iterations = static_cast<int>(get("iters", ro.max_iterations));
   ro.refine_neutral = get("refine_neutral", 1) != 0;
   ro.neutral_smoothness_mm = get("neutral_refine_mm", ro.neutral_smoothness_mm);
+  ro.neutral_smoothness_per_noise = get("neutral_per_noise", ro.neutral_smoothness_per_noise);
   ro.neutral_membrane = get("refine_membrane", ro.neutral_membrane);
   if (set.count("nwin_hole")) ro.neutral_window_schedule_mm[0] = get("nwin_hole", 0.3);
   if (set.count("nwin")) for (size_t i = 1; i < ro.neutral_window_schedule_mm.size(); ++i) ro.neutral_window_schedule_mm[i] = get("nwin", 0.2);

@@ -36,12 +36,13 @@ Eigen::Vector3d corrective_ab(const Eigen::Vector3d& p) {
 }
 
 // A scan of the actor in some expression: its own (finer) topology, noise, a hole.
-Mesh scan_of(const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& expression, unsigned seed, bool hole) {
+Mesh scan_of(const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& expression, unsigned seed, bool hole,
+             double noise = kNoise) {
   Mesh m = test::make_head(64, 128, seed, 0.3);
   test::displace(m, [&](const Eigen::Vector3d& p) { return identity_field(p); });
   test::displace(m, [&](const Eigen::Vector3d& p) { return expression(p - identity_field(p)); });
   if (hole) test::cut_hole(m, test::head_surface_point(0.9, 3.0), 14.0);
-  test::add_noise(m, kNoise, seed + 100);
+  test::add_noise(m, noise, seed + 100);
   return m;
 }
 
@@ -1145,6 +1146,74 @@ TEST(Correspondences, ReciprocityRejectsOnlyPairsWhoseScanPointBelongsToAnotherS
   EXPECT_EQ(accepted(two, scan, nv, 2 * nv), 0) << "the hidden sheet's pairs are the outer sheet's scan";
   co.reciprocal_ratio = 0.0;
   EXPECT_EQ(accepted(two, scan, nv, 2 * nv), nv) << "without the test they are all taken";
+}
+
+TEST(FitRig, TheNeutralRefinementAveragesNoisierScansOverALongerLength) {
+  // Every scan (the neutral and three captures) with 0.3 mm noise per axis and the same 14 mm hole
+  // (skin no scan sees, as under the nose), and the captures' alignment noise as align_scans
+  // measures it (two scans' noise: sqrt(2) sigma). The refinement smooths over 5 noise widths
+  // (1.5 mm) instead of the 0.8 mm floor. Its fill of the hole continues the correction it makes
+  // around it, and a correction that follows the noise less continues better (the mechanism behind
+  // the noise copies' gain at the lips and nostrils; RigFitOptions::neutral_smoothness_per_noise).
+  // With the noise unknown it keeps the floor. Seeds 11-14 instead of 1-4: 0.179 against 0.213 mm.
+  const double sigma = 0.3;
+  World w = make_world(60, 120);
+  w.neutral.mesh = scan_of([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 1, true, sigma);
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU01_R", "b"}};
+  auto captures = [&](double measured_noise) {
+    std::vector<solver::CaptureData> caps;
+    const std::vector<std::pair<std::vector<std::string>, Expression>> specs = {
+        {{"AU01_L"}, delta_a},
+        {{"AU01_R"}, delta_b},
+        {{"AU01_L", "AU01_R"}, [](const Eigen::Vector3d& p) { return Eigen::Vector3d(delta_a(p) + delta_b(p)); }}};
+    unsigned seed = 2;
+    for (const auto& [active, expression] : specs) {
+      solver::CaptureData cd;
+      for (const std::string& a : active) {
+        cd.activations[a] = 1.0;
+        cd.name += (cd.name.empty() ? "" : "+") + a;
+      }
+      cd.scan.mesh = scan_of(expression, seed++, true, sigma);  // the same hole: skin no scan sees
+      cd.scan.name = cd.name;
+      cd.scan.markers = w.neutral.markers;
+      cd.noise_mm = measured_noise;
+      caps.push_back(std::move(cd));
+    }
+    return caps;
+  };
+  // The fitted neutral off by up to 1 mm around the hole (as a fit's fill can be): the refinement
+  // corrects it from the scans around the hole, and fills the hole by continuing that correction.
+  const Eigen::Vector3d hole = test::head_surface_point(0.9, 3.0);
+  solver::NeutralFitResult nf;
+  nf.neutral = w.true_neutral;
+  test::displace(nf.neutral, [&](const Eigen::Vector3d& p) { return test::bump(p, hole, 30.0, 1.0 * hole.normalized()); });
+  solver::RigFitOptions o;
+  o.max_iterations = 0;  // the refinement alone
+  auto caps = captures(std::sqrt(2.0) * sigma);
+  const solver::RigFitResult adaptive = solver::fit_rig(nf.neutral, w.neutral, s, caps, o);
+  caps = captures(0.0);
+  const solver::RigFitResult unknown = solver::fit_rig(nf.neutral, w.neutral, s, caps, o);
+  const MeshSurface truth(w.true_neutral.V, w.true_neutral.F);
+  auto rms = [&](const Mesh& m, bool in_hole) {
+    double s2 = 0;
+    int n = 0;
+    for (int v = 0; v < m.num_vertices(); ++v)
+      if (((w.true_neutral.V.row(v).transpose() - hole).norm() < 14.0) == in_hole) {
+        s2 += truth.closest(m.V.row(v).transpose()).squared_distance;
+        ++n;
+      }
+    return std::sqrt(s2 / std::max(1, n));
+  };
+  const double e_fit = rms(nf.neutral, true), e_adaptive = rms(adaptive.rig.neutral, true), e_fixed = rms(unknown.rig.neutral, true);
+  std::printf("neutral over skin no scan sees, 0.3 mm scan noise: fitted %.4f mm, refined over %.2f mm %.4f, over %.2f mm %.4f; "
+              "elsewhere %.4f, %.4f, %.4f\n", e_fit, adaptive.neutral_smoothness_mm, e_adaptive, unknown.neutral_smoothness_mm, e_fixed,
+              rms(nf.neutral, false), rms(adaptive.rig.neutral, false), rms(unknown.rig.neutral, false));
+  EXPECT_NEAR(adaptive.alignment_noise_mm, sigma, 1e-9);
+  EXPECT_NEAR(adaptive.neutral_smoothness_mm, 5.0 * sigma, 1e-9);
+  EXPECT_DOUBLE_EQ(unknown.neutral_smoothness_mm, o.neutral_smoothness_mm);
+  EXPECT_EQ(unknown.alignment_noise_mm, 0.0);
+  EXPECT_LT(e_adaptive, 0.9 * e_fixed);
 }
 
 TEST(FitRig, ANeutralHoleFilledWrongIsCorrectedWhereTheCapturesAgree) {

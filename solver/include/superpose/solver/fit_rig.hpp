@@ -23,6 +23,9 @@ struct CaptureData {
   RigidTransform pose;  // scan -> neutral frame (from the alignment; the fit may refine it)
   bool use = true;      // false: left out of the fit (e.g. --drop-bad)
   double static_fraction = 1.0;  // share of the scan the alignment found static (its inlier fraction)
+  // The alignment's estimate of the noise between this scan and the neutral scan (AlignmentResult::
+  // noise_mm: both scans' noise, so about sqrt(2) times one scan's); 0: not known.
+  double noise_mm = 0.0;
 };
 
 // The fit's view of loaded scans: each with the pose of its alignment (same order).
@@ -53,7 +56,21 @@ struct RigFitOptions {
   // moved in that capture drops out). The neutral scan itself always counts.
   bool refine_neutral = true;
   std::vector<double> neutral_window_schedule_mm = {0.3, 0.2, 0.2, 0.2};
+  // The refinement's smoothing length: neutral_smoothness_mm, or neutral_smoothness_per_noise times
+  // the scans' noise where that is longer. The noise is the median over the captures of the
+  // alignment's noise_mm / sqrt(2), the noise of one scan. Noisier scans need a longer average,
+  // and the refined neutral is the floor of every capture's error. Measured (score.py, refined
+  // neutral; the noise copies' scans have 0.26 mm Gaussian noise added, 0.27 mm per scan as the
+  // alignment measures it):
+  //   ict-dev (0.15 mm)          0.6 -> 0.201, 0.7 -> 0.196, 0.8 -> 0.180, 0.9 -> 0.179, 1.0 -> 0.184, 1.2 -> 0.186, 2.0 -> 0.203
+  //   0.26 mm noise copy         0.8 -> 0.211, 1.2 -> 0.185, 1.4 -> 0.182, 1.6 -> 0.184, 2.0 -> 0.189
+  //   held-out-like copy         0.8 -> 0.226, 1.4 -> 0.210
+  // Below 0.8 mm the ict-dev neutral gets worse quickly, so that stays the floor; 5 noise widths
+  // are 0.73 mm on ict-dev (the floor holds) and 1.36 mm on the noise copies. Widening the
+  // windows with the noise instead measured worse (noise copy 0.239 at 0.8 mm, 0.193 at 1.2).
+  // 0: the fixed length.
   double neutral_smoothness_mm = 0.8;
+  double neutral_smoothness_per_noise = 5.0;
   double neutral_membrane = 0.0;         // first-order share of its regulariser (FieldSolver; measured
                                          // on ict-dev: 0.3 here made the neutral worse, 0.233 vs 0.231 mm)
   int neutral_neighbourhood_rings = 2;
@@ -302,6 +319,8 @@ struct InterferenceSuggestion {
 struct RigFitResult {
   Rig rig;
   std::vector<double> neutral_history_mm;  // weighted RMS per neutral-refinement iteration
+  double neutral_smoothness_mm = 0.0;      // the refinement's smoothing length as used (0: no refinement)
+  double alignment_noise_mm = 0.0;         // the per-scan noise it was chosen for (0: not known)
   std::vector<FieldReport> muscles;
   std::vector<FieldReport> correctives;
   std::vector<CaptureResidual> captures;

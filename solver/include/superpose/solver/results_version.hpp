@@ -46,6 +46,9 @@ namespace superpose::solver {
 //   overlap_members = 2), and the correctives' fits no longer take the flow's targets
 //   (flow_correctives off), smoothed over 2 mm instead of 1 (corrective_smoothness_mm); rig.json
 //   records fit.corrective_overlap_members.
-inline constexpr const char* kFitResultsVersion = "2026-12-20.1";
+// 2026-12-20.2: the neutral refinement smooths over 5 times the scans' noise where that is longer
+//   than 0.8 mm (RigFitOptions::neutral_smoothness_per_noise; sessions as noisy as ict-dev are
+//   unchanged); rig.json records fit.neutral_refinement.
+inline constexpr const char* kFitResultsVersion = "2026-12-20.2";
 
 }  // namespace superpose::solver
