@@ -81,7 +81,8 @@ struct CaptureSpec {
   Expression expression;
   unsigned seed;
 };
-std::vector<solver::CaptureData> full_weight_captures(const World& w, const std::vector<CaptureSpec>& specs) {
+std::vector<solver::CaptureData> full_weight_captures(const World& w, const std::vector<CaptureSpec>& specs, bool hole = false,
+                                                      double noise = kNoise) {
   std::vector<solver::CaptureData> caps;
   for (const CaptureSpec& sp : specs) {
     solver::CaptureData cd;
@@ -91,7 +92,7 @@ std::vector<solver::CaptureData> full_weight_captures(const World& w, const std:
     }
     cd.pose = RigidTransform::identity();
     cd.use = true;
-    cd.scan.mesh = scan_of(sp.expression, sp.seed, false);
+    cd.scan.mesh = scan_of(sp.expression, sp.seed, hole, noise);
     cd.scan.name = cd.name;
     cd.scan.markers = w.neutral.markers;
     caps.push_back(std::move(cd));
@@ -1161,39 +1162,23 @@ TEST(FitRig, TheNeutralRefinementAveragesNoisierScansOverALongerLength) {
   w.neutral.mesh = scan_of([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 1, true, sigma);
   Session s;
   s.shapes = {{"AU01_L", "a"}, {"AU01_R", "b"}};
-  auto captures = [&](double measured_noise) {
-    std::vector<solver::CaptureData> caps;
-    const std::vector<std::pair<std::vector<std::string>, Expression>> specs = {
-        {{"AU01_L"}, delta_a},
-        {{"AU01_R"}, delta_b},
-        {{"AU01_L", "AU01_R"}, [](const Eigen::Vector3d& p) { return Eigen::Vector3d(delta_a(p) + delta_b(p)); }}};
-    unsigned seed = 2;
-    for (const auto& [active, expression] : specs) {
-      solver::CaptureData cd;
-      for (const std::string& a : active) {
-        cd.activations[a] = 1.0;
-        cd.name += (cd.name.empty() ? "" : "+") + a;
-      }
-      cd.scan.mesh = scan_of(expression, seed++, true, sigma);  // the same hole: skin no scan sees
-      cd.scan.name = cd.name;
-      cd.scan.markers = w.neutral.markers;
-      cd.noise_mm = measured_noise;
-      caps.push_back(std::move(cd));
-    }
-    return caps;
-  };
   // The fitted neutral off by up to 1 mm around the hole (as a fit's fill can be): the refinement
   // corrects it from the scans around the hole, and fills the hole by continuing that correction.
   const Eigen::Vector3d hole = test::head_surface_point(0.9, 3.0);
-  solver::NeutralFitResult nf;
-  nf.neutral = w.true_neutral;
-  test::displace(nf.neutral, [&](const Eigen::Vector3d& p) { return test::bump(p, hole, 30.0, 1.0 * hole.normalized()); });
+  Mesh given = w.true_neutral;
+  test::displace(given, [&](const Eigen::Vector3d& p) { return test::bump(p, hole, 30.0, 1.0 * hole.normalized()); });
   solver::RigFitOptions o;
   o.max_iterations = 0;  // the refinement alone
-  auto caps = captures(std::sqrt(2.0) * sigma);
-  const solver::RigFitResult adaptive = solver::fit_rig(nf.neutral, w.neutral, s, caps, o);
-  caps = captures(0.0);
-  const solver::RigFitResult unknown = solver::fit_rig(nf.neutral, w.neutral, s, caps, o);
+  // The same hole in every capture: skin no scan sees.
+  auto caps = full_weight_captures(w,
+                                   {{{"AU01_L"}, delta_a, 2},
+                                    {{"AU01_R"}, delta_b, 3},
+                                    {{"AU01_L", "AU01_R"}, [](const Eigen::Vector3d& p) { return Eigen::Vector3d(delta_a(p) + delta_b(p)); }, 4}},
+                                   true, sigma);
+  auto unknown_caps = caps;
+  for (auto& c : caps) c.noise_mm = std::sqrt(2.0) * sigma;
+  const solver::RigFitResult adaptive = solver::fit_rig(given, w.neutral, s, caps, o);
+  const solver::RigFitResult unknown = solver::fit_rig(given, w.neutral, s, unknown_caps, o);
   const MeshSurface truth(w.true_neutral.V, w.true_neutral.F);
   auto rms = [&](const Mesh& m, bool in_hole) {
     double s2 = 0;
@@ -1205,10 +1190,10 @@ TEST(FitRig, TheNeutralRefinementAveragesNoisierScansOverALongerLength) {
       }
     return std::sqrt(s2 / std::max(1, n));
   };
-  const double e_fit = rms(nf.neutral, true), e_adaptive = rms(adaptive.rig.neutral, true), e_fixed = rms(unknown.rig.neutral, true);
+  const double e_fit = rms(given, true), e_adaptive = rms(adaptive.rig.neutral, true), e_fixed = rms(unknown.rig.neutral, true);
   std::printf("neutral over skin no scan sees, 0.3 mm scan noise: fitted %.4f mm, refined over %.2f mm %.4f, over %.2f mm %.4f; "
               "elsewhere %.4f, %.4f, %.4f\n", e_fit, adaptive.neutral_smoothness_mm, e_adaptive, unknown.neutral_smoothness_mm, e_fixed,
-              rms(nf.neutral, false), rms(adaptive.rig.neutral, false), rms(unknown.rig.neutral, false));
+              rms(given, false), rms(adaptive.rig.neutral, false), rms(unknown.rig.neutral, false));
   EXPECT_NEAR(adaptive.alignment_noise_mm, sigma, 1e-9);
   EXPECT_NEAR(adaptive.neutral_smoothness_mm, 5.0 * sigma, 1e-9);
   EXPECT_DOUBLE_EQ(unknown.neutral_smoothness_mm, o.neutral_smoothness_mm);
