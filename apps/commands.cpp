@@ -380,7 +380,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   json caps_json = json::array();
   for (const auto& c : fr.captures)
     caps_json.push_back({{"name", c.name}, {"active", c.num_active}, {"pure_sum_rms_mm", c.pure_sum_rms_mm},
-                         {"corrected_rms_mm", c.corrected_rms_mm}, {"coverage", c.coverage}, {"pose_change_mm", c.pose_change_mm}});
+                         {"corrected_rms_mm", c.corrected_rms_mm}, {"coverage", c.coverage}, {"pose_change_mm", c.pose_change_mm},
+                         {"scan_border_rings", c.scan_border_rings}});
   json sugg = json::array();
   for (const auto& s : fr.suggestions) sugg.push_back({{"members", s.members}, {"capture", s.capture}, {"rms_mm", s.rms_mm},
                                                         {"threshold_mm", s.threshold_mm}, {"declared", s.declared}, {"text", s.text}});
@@ -411,7 +412,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   extra["identity_flags"] = identity_json;
   extra["dropped_captures"] = dropped;
   extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
-                               {"landmark_rms_mm", nf.landmark_rms_mm}}},
+                               {"landmark_rms_mm", nf.landmark_rms_mm}, {"scan_border_rings", nf.scan_border_rings}}},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
                   {"corrective_sweeps", ropt.corrective_sweeps}, {"joint_refinement", ropt.joint_refinement},
                   {"pose_refinement", ropt.refine_combination_poses},

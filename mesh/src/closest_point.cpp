@@ -357,6 +357,13 @@ bool MeshSurface::on_border(const SurfaceHit& hit) const {
   return false;
 }
 
+double MeshSurface::weight_at(const SurfaceHit& hit) const {
+  if (weights_.size() == 0) return 1.0;
+  double w = 0;
+  for (int k = 0; k < 3; ++k) w += hit.barycentric(k) * weights_(F_(hit.face, k));
+  return w;
+}
+
 bool MeshSurface::touches_border(const SurfaceHit& hit) const {
   for (int k = 0; k < 3; ++k)
     if (border_[static_cast<size_t>(F_(hit.face, k))]) return true;

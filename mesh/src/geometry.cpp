@@ -1,5 +1,6 @@
 #include "superpose/mesh/geometry.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
 
@@ -67,6 +68,29 @@ double mean_edge_length(const RowMatrix3d& V, const RowMatrix3i& F) {
   for (Eigen::Index f = 0; f < F.rows(); ++f)
     for (int k = 0; k < 3; ++k) sum += (V.row(F(f, k)) - V.row(F(f, (k + 1) % 3))).norm();
   return sum / (3.0 * static_cast<double>(F.rows()));
+}
+
+Eigen::VectorXd neighbour_plane_height(const RowMatrix3d& V, const RowMatrix3i& F) {
+  const int nv = static_cast<int>(V.rows());
+  const VertexAdjacency adj = vertex_adjacency(nv, F);
+  Eigen::VectorXd h = Eigen::VectorXd::Zero(nv);
+  for (int i = 0; i < nv; ++i) {
+    const int b = adj.offsets[static_cast<size_t>(i)], e = adj.offsets[static_cast<size_t>(i) + 1];
+    if (e - b < 3) continue;
+    Eigen::Vector3d c = Eigen::Vector3d::Zero();
+    for (int k = b; k < e; ++k) c += V.row(adj.neighbours[static_cast<size_t>(k)]).transpose();
+    c /= static_cast<double>(e - b);
+    Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+    for (int k = b; k < e; ++k) {
+      const Eigen::Vector3d d = V.row(adj.neighbours[static_cast<size_t>(k)]).transpose() - c;
+      C += d * d.transpose();
+    }
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es;
+    es.computeDirect(C);
+    const Eigen::Vector3d n = es.eigenvectors().col(0);  // the smallest spread: the plane's normal
+    h(i) = std::abs(n.dot(V.row(i).transpose() - c));
+  }
+  return h;
 }
 
 Eigen::VectorXd vertex_areas(const RowMatrix3d& V, const RowMatrix3i& F) {

@@ -80,6 +80,17 @@ std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, in
   return cur;
 }
 
+std::vector<int> rings_from_border(int num_vertices, const RowMatrix3i& F, int cap) {
+  std::vector<int> ring(static_cast<size_t>(num_vertices), cap);
+  std::vector<bool> reached = boundary_vertices(num_vertices, F);
+  for (int r = 0; r < cap; ++r) {
+    for (int v = 0; v < num_vertices; ++v)
+      if (reached[static_cast<size_t>(v)] && ring[static_cast<size_t>(v)] == cap) ring[static_cast<size_t>(v)] = r;
+    if (r + 1 < cap) reached = dilate(reached, F, 1);
+  }
+  return ring;
+}
+
 std::vector<bool> longest_border_loop(int num_vertices, const RowMatrix3i& F) {
   const auto count = edge_face_counts(F);
   std::vector<std::vector<int>> next(static_cast<size_t>(num_vertices));  // border-edge neighbours

@@ -34,10 +34,11 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   const FieldSolver solver(X0, template_mesh.F, o.membrane);
   Mesh scan = neutral.mesh;
   if (!scan.has_normals()) compute_normals(scan);
-  const MeshSurface surface(scan.V, scan.F);
-  const Eigen::VectorXd scan_areas = vertex_areas(scan.V, scan.F);
-  std::vector<bool> scan_usable = dilate(boundary_vertices(scan.num_vertices(), scan.F), scan.F, 1);
-  scan_usable.flip();
+  MeshSurface surface(scan.V, scan.F);
+  // Scan points pull by their area times the scan's trust there (rough border rings weigh less).
+  const ScanBorder border = mark_scan_border(surface, scan, o.correspondences);
+  const Eigen::VectorXd scan_areas = vertex_areas(scan.V, scan.F).cwiseProduct(border.weight);
+  res.scan_border_rings = border.rough_rings;
   const double area = solver.vertex_areas().sum();
 
   RowMatrix3d D = RowMatrix3d::Zero(X0.rows(), 3);
@@ -63,7 +64,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       if (o.scan_to_model) {
         if (!model) model = std::make_unique<MeshSurface>(X, template_mesh.F);
         else model->update_positions(X);
-        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, scan_usable, co, o.threads, &model_hints);
+        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, {}, co, o.threads, &model_hints);
       }
       std::vector<FieldData> data(1);
       data[0].base = &X0;

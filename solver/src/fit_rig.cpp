@@ -103,11 +103,10 @@ struct Context {
     transform_mesh(m, captures[c].pose);
     compute_normals(m);
     const Eigen::VectorXd a = vertex_areas(m.V, m.F);
-    const std::vector<bool> border = dilate(boundary_vertices(m.num_vertices(), m.F), m.F, 1);
+    const Eigen::VectorXd& trust = surfaces[c]->vertex_weights();  // the scan's rough border rings weigh less
     const int stride = std::max(1, o.scan_to_model_stride);
     std::vector<int> keep;
-    for (int i = 0; i < m.num_vertices(); i += 1)
-      if (!border[static_cast<size_t>(i)] && (i % stride) == 0) keep.push_back(i);
+    for (int i = 0; i < m.num_vertices(); i += stride) keep.push_back(i);
     ScanPoints sp;
     sp.P.resize(static_cast<Eigen::Index>(keep.size()), 3);
     sp.N.resize(static_cast<Eigen::Index>(keep.size()), 3);
@@ -115,7 +114,7 @@ struct Context {
     for (size_t j = 0; j < keep.size(); ++j) {
       sp.P.row(static_cast<Eigen::Index>(j)) = m.V.row(keep[j]);
       sp.N.row(static_cast<Eigen::Index>(j)) = m.N.row(keep[j]);
-      sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride;
+      sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride * (trust.size() ? trust(keep[j]) : 1.0);
     }
     std::vector<double> d2;
     neutral_tree.nearest_all(sp.P, sp.nearest_vertex, d2, 1);
@@ -123,14 +122,19 @@ struct Context {
   }
   const KdTree neutral_tree{neutral.V};
   void build_surface(size_t c) {
-    surfaces[c] = aligned_surface(captures[c]);
+    surfaces[c] = aligned_surface(captures[c], o.correspondences, &border_rings[c]);
     if (o.scan_to_model) build_points(c);
   }
-  static std::unique_ptr<MeshSurface> aligned_surface(const CaptureData& cd) {
+  // The capture's scan posed into the neutral frame, its rough border rings marked (mark_scan_border).
+  static std::unique_ptr<MeshSurface> aligned_surface(const CaptureData& cd, const CorrespondenceOptions& co, int* border_rings) {
     Mesh m = cd.scan.mesh;
     transform_mesh(m, cd.pose);
-    return std::make_unique<MeshSurface>(m.V, m.F);
+    compute_normals(m);
+    auto s = std::make_unique<MeshSurface>(m.V, m.F);
+    *border_rings = mark_scan_border(*s, m, co).rough_rings;
+    return s;
   }
+  std::vector<int> border_rings;  // per capture: rings at its scan's border left out (check_scan_border)
 
   // The model of capture c with every field, or without corrective `skip_corrective`/muscle `skip_muscle`.
   RowMatrix3d model(size_t c, int skip_muscle = -1, int skip_corrective = -1) const {
@@ -669,10 +673,16 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   const MarkerSet& neutral_markers = neutral_scan.markers;
   const size_t nc = captures.size();
   std::vector<std::unique_ptr<MeshSurface>> surfaces(nc);
-  parallel_for(static_cast<int>(nc), o.threads, [&](int c) { surfaces[static_cast<size_t>(c)] = Context::aligned_surface(captures[static_cast<size_t>(c)]); });
+  std::vector<int> border_rings(nc, 0);
+  parallel_for(static_cast<int>(nc), o.threads, [&](int c) {
+    surfaces[static_cast<size_t>(c)] = Context::aligned_surface(captures[static_cast<size_t>(c)], o.correspondences, &border_rings[static_cast<size_t>(c)]);
+  });
   Mesh neutral = neutral_fit;
   if (o.refine_neutral && nc > 0) {
-    const MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
+    MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
+    Mesh scan = neutral_scan.mesh;
+    if (!scan.has_normals()) compute_normals(scan);
+    mark_scan_border(neutral_surface, scan, o.correspondences);
     std::vector<double> noise;
     for (const CaptureData& c : captures)
       if (c.use && c.noise_mm > 0 && std::isfinite(c.noise_mm)) noise.push_back(c.noise_mm / std::sqrt(2.0));
@@ -696,9 +706,21 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     rig.correctives.push_back(std::move(c));
   }
   Context ctx(neutral, o, captures, rig, progress, std::move(surfaces));
+  ctx.border_rings = border_rings;
   ctx.points.resize(nc);
   if (o.scan_to_model)
     parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_points(static_cast<size_t>(c)); });
+  {
+    std::string rough;
+    int nrough = 0;
+    for (size_t c = 0; c < nc; ++c)
+      if (ctx.border_rings[c] > 0 && nrough++ < 4)
+        rough += (rough.empty() ? "" : ", ") + captures[c].name + " (" + std::to_string(ctx.border_rings[c]) + ")";
+    if (nrough > 0)
+      ctx.say("[scans] " + std::to_string(nrough) + " of " + std::to_string(nc) +
+              " scans have borders rougher than their inside; rings weighed down by their noise: " + rough + (nrough > 4 ? ", ..." : ""));
+  }
+
   if (o.ignore_unobserved && nc > 0) {
     // Within reach: within the final correspondence distance of the scan (posed), from the neutral.
     CorrespondenceOptions near = o.correspondences;
@@ -1043,6 +1065,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     r.name = captures[c].name;
     r.num_active = static_cast<int>(captures[c].activations.size());
     r.pose_change_mm = pose_change[c];
+    r.scan_border_rings = ctx.border_rings[c];
     const Eigen::VectorXd& m = ctx.solver.vertex_areas();
     auto rms_of = [&](const Correspondences& k) {
       double s2 = 0, sa = 0;

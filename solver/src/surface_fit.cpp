@@ -4,6 +4,7 @@
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
+#include "superpose/mesh/topology.hpp"
 
 #include <Eigen/CholmodSupport>
 #include <Eigen/Eigenvalues>
@@ -28,6 +29,39 @@ cholmod_sparse lower_view(const SparseMatrix& A) {
 }
 }  // namespace
 
+ScanBorder check_scan_border(const Mesh& scan, const CorrespondenceOptions& o) {
+  ScanBorder out;
+  const int nv = scan.num_vertices();
+  const int cap = std::max(0, o.border_max_rings);
+  out.weight = Eigen::VectorXd::Ones(nv);
+  if (cap == 0 || nv == 0 || !(o.border_roughness_ratio > 0)) return out;
+  const std::vector<int> ring = rings_from_border(nv, scan.F, cap);
+  const Eigen::VectorXd h = neighbour_plane_height(scan.V, scan.F);
+  std::vector<std::vector<double>> by_ring(static_cast<size_t>(cap) + 1);
+  for (int v = 0; v < nv; ++v) by_ring[static_cast<size_t>(ring[static_cast<size_t>(v)])].push_back(h(v));
+  std::vector<double> inside = by_ring[static_cast<size_t>(cap)];
+  if (inside.size() < 100) inside.assign(h.data(), h.data() + nv);
+  const double ref = median_of(inside);
+  std::vector<double> ring_weight(static_cast<size_t>(cap) + 1, 1.0);
+  for (int r = 0; r < cap; ++r) {
+    const auto& hr = by_ring[static_cast<size_t>(r)];
+    const double ratio = hr.empty() || !(ref > 0) ? 1.0 : median_of(hr) / ref;
+    out.roughness_ratio.push_back(ratio);
+    if (out.rough_rings == r && ratio > o.border_roughness_ratio) {
+      ring_weight[static_cast<size_t>(r)] = std::min(1.0, 1.0 / (ratio * ratio));
+      out.rough_rings = r + 1;
+    }
+  }
+  for (int v = 0; v < nv; ++v) out.weight(v) = ring_weight[static_cast<size_t>(ring[static_cast<size_t>(v)])];
+  return out;
+}
+
+ScanBorder mark_scan_border(MeshSurface& surface, const Mesh& scan, const CorrespondenceOptions& o) {
+  ScanBorder b = check_scan_border(scan, o);
+  if (b.rough_rings > 0) surface.set_vertex_weights(b.weight);
+  return b;
+}
+
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& o, int threads,
                                      ClosestPointCache* cache, const MeshSurface* model) {
@@ -40,7 +74,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<char> ok(static_cast<size_t>(nv), 0);
   std::vector<Eigen::Vector3d> q(static_cast<size_t>(nv)), n(static_cast<size_t>(nv));
-  std::vector<double> dots(static_cast<size_t>(nv), 0.0);
+  std::vector<double> dots(static_cast<size_t>(nv), 0.0), trust(static_cast<size_t>(nv), 1.0);
   parallel_for(nv, threads, [&](int i) {
     if (!active.empty() && !active[static_cast<size_t>(i)]) return;
     const Eigen::Vector3d x = X.row(i).transpose();
@@ -58,6 +92,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     const Eigen::Vector3d mn = NX.row(i).transpose();
     dots[static_cast<size_t>(i)] = mn.squaredNorm() > 0.5 ? sn.dot(mn) : 1.0;
     q[static_cast<size_t>(i)] = h.point;
+    trust[static_cast<size_t>(i)] = scan.weight_at(h);
     n[static_cast<size_t>(i)] = sn;
     ok[static_cast<size_t>(i)] = 1;
   });
@@ -88,7 +123,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     const Eigen::Vector3d x = X.row(i).transpose();
     const double r = c.residual(i);
     const double u = r / scale;
-    const double w = 1.0 / (1.0 + u * u);  // Cauchy
+    const double w = trust[static_cast<size_t>(i)] / (1.0 + u * u);  // Cauchy, times the scan's trust there
     c.weight(i) = w;
     const Eigen::Vector3d on_plane = x - r * n[static_cast<size_t>(i)];
     c.target.row(i) = ((1.0 - o.point_to_point) * on_plane + o.point_to_point * q[static_cast<size_t>(i)]).transpose();

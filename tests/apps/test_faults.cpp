@@ -350,6 +350,28 @@ TEST_F(Faults, AScanFarNoisierThanTheOthersIsFlaggedAndTheCleanOnesAreNot) {
   fs::remove_all(d);
 }
 
+TEST_F(Faults, ARaggedScanBorderIsWeighedDownAndRecorded) {
+  // One scan's border ring gets 1 mm of extra noise per axis (the next ring 0.5): its two rings
+  // weigh by their noise (fitting.md section 2), the progress line names it and rig.json records
+  // it for that capture only. The clean scans' borders pull fully. (What the weights buy is
+  // measured on the synthetic head in test_fit and on ict-dev's ragged-border copy.)
+  const json clean_j = io::read_json(clean_rig() + "/rig.json");
+  for (const auto& c : clean_j["residuals"]["captures"]) EXPECT_EQ(c.value("scan_border_rings", -1), 0) << c.dump();
+  EXPECT_EQ(clean_j["fit"]["neutral"].value("scan_border_rings", -1), 0);
+  const std::string d = test::make_small_session("faults-ragged");
+  Mesh m = read_scan(d, "AU01_R");
+  test::roughen_border(m, 1.0, 6);
+  write_scan(d, "AU01_R", m);
+  const Proc r = run("fit " + d + "/session.json --out " + d + "/rig" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "scans have borders rougher than their inside") && has(r.err, "AU01_R (2)")) << r.err;
+  const json j = io::read_json(d + "/rig/rig.json");
+  for (const auto& c : j["residuals"]["captures"])
+    EXPECT_EQ(c.value("scan_border_rings", -1), c.value("name", std::string()) == "AU01_R" ? 2 : 0) << c.dump();
+  EXPECT_TRUE(io::read_rig(d + "/rig").neutral.V.allFinite());
+  fs::remove_all(d);
+}
+
 TEST_F(Faults, ScanThatDoesNotOverlapTheNeutralIsRefused) {
   const std::string d = test::make_small_session("faults-overlap");
   Mesh m = read_scan(d, "AU01_R");

@@ -128,3 +128,33 @@ TEST(Geometry, MeanAndMedianEdgeLengthOfAKnownTriangle) {
   EXPECT_NEAR(median_edge_length(V, F), 3.0, 1e-12);  // the first edge of each face
   EXPECT_EQ(mean_edge_length(V, RowMatrix3i(0, 3)), 0.0);
 }
+
+TEST(Topology, RingsFromBorderCountInwardAndStopAtTheCap) {
+  const int nx = 11, ny = 9;
+  const Mesh g = test::make_grid(nx, ny, 1.0);
+  const std::vector<int> ring = rings_from_border(g.num_vertices(), g.F, 3);
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      const int expected = std::min({i, j, nx - 1 - i, ny - 1 - j, 3});
+      EXPECT_EQ(ring[static_cast<size_t>(j * nx + i)], expected) << i << "," << j;
+    }
+  // A closed surface has no border: every vertex is at the cap.
+  const Mesh s = test::make_sphere(10.0, 2);
+  for (int r : rings_from_border(s.num_vertices(), s.F, 2)) EXPECT_EQ(r, 2);
+}
+
+TEST(Geometry, NeighbourPlaneHeightIsZeroOnAPlaneAndTheLiftOfARaisedVertex) {
+  Mesh g = test::make_grid(9, 9, 1.0);
+  Eigen::VectorXd h = neighbour_plane_height(g.V, g.F);
+  EXPECT_LT(h.cwiseAbs().maxCoeff(), 1e-12);  // border vertices too: their neighbours lie in the plane
+  const int centre = 4 * 9 + 4;
+  g.V(centre, 2) = 0.3;
+  h = neighbour_plane_height(g.V, g.F);
+  EXPECT_NEAR(h(centre), 0.3, 1e-12);  // its own lift cannot tilt the plane of its (flat) neighbours
+  // A neighbour's plane is lifted and tilted by the raised vertex: it sits below it by less than
+  // the lift, more than nothing.
+  EXPECT_GT(h(centre + 1), 0.01);
+  EXPECT_LT(h(centre + 1), 0.15);
+  // A vertex two rings away sees a flat neighbourhood.
+  EXPECT_LT(h(centre + 3), 1e-12);
+}

@@ -3,6 +3,7 @@
 #include "superpose/mesh/closest_point.hpp"
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/kdtree.hpp"
 #include "superpose/mesh/laplacian.hpp"
 #include "superpose/mesh/topology.hpp"
 #include "superpose/solver/fit_neutral.hpp"
@@ -985,8 +986,9 @@ TEST(FitRig, SymmetryPriorFillsOneSidesHoleFromTheOtherSide) {
               hole[0], hole[1], seen[0], seen[1], other[0], other[1]);
   EXPECT_NE(said.find("1 left/right pairs"), std::string::npos) << said;
   // Over the hole the left shape is as good as the right one's fit it mirrors (whose own vertex
-  // error, motion along the skin that no scan shows, is the floor), far better than the fill.
-  EXPECT_LT(hole[1], 0.5 * hole[0]);
+  // error, motion along the skin that no scan shows, is the floor), far better than the fill
+  // (measured 0.525 against 0.904 mm; against 1.746 before the hole's rim rings pulled).
+  EXPECT_LT(hole[1], 0.7 * hole[0]);
   EXPECT_LT(hole[1], other[1] + 2.0 * kNoise);
   EXPECT_LT(seen[1], seen[0] + kNoise);
   EXPECT_LT(other[1], other[0] + kNoise);
@@ -1242,4 +1244,97 @@ TEST(FitRig, ANeutralHoleFilledWrongIsCorrectedWhereTheCapturesAgree) {
   EXPECT_GT(before, 1.2);
   EXPECT_LT(e_with, 0.15);  // a few times the scans' noise (0.05 mm)
   EXPECT_GT(e_without, 0.5 * before);
+}
+
+
+TEST(ScanBorder, ARaggedBorderWeighsByItsNoiseAndACleanOneFully) {
+  const Mesh clean = scan_of([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 3, true);
+  const solver::CorrespondenceOptions co;
+  const solver::ScanBorder c = solver::check_scan_border(clean, co);
+  EXPECT_EQ(c.rough_rings, 0) << "ratios " << c.roughness_ratio[0] << " " << c.roughness_ratio[1];
+  EXPECT_EQ(c.weight.minCoeff(), 1.0);
+  Mesh ragged = clean;
+  test::roughen_border(ragged, 6 * kNoise, 4);  // 6 and 3 times the inside's noise
+  const std::vector<int> ring = rings_from_border(ragged.num_vertices(), ragged.F, 3);
+  MeshSurface surface(ragged.V, ragged.F);
+  const solver::ScanBorder r = solver::mark_scan_border(surface, ragged, co);
+  ASSERT_EQ(r.rough_rings, 2) << "ratios " << r.roughness_ratio[0] << " " << r.roughness_ratio[1] << " " << r.roughness_ratio[2];
+  // Each rough ring weighs the inverse of its variance against the inside's (ring 0 noisier than
+  // ring 1), the rest fully.
+  for (int v = 0; v < ragged.num_vertices(); ++v) {
+    const int k = ring[static_cast<size_t>(v)];
+    const double expected = k < 2 ? 1.0 / (r.roughness_ratio[static_cast<size_t>(k)] * r.roughness_ratio[static_cast<size_t>(k)]) : 1.0;
+    ASSERT_DOUBLE_EQ(r.weight(v), expected) << v;
+  }
+  EXPECT_GT(r.roughness_ratio[0], co.border_roughness_ratio);
+  EXPECT_GT(r.roughness_ratio[1], co.border_roughness_ratio);
+  EXPECT_LT(r.roughness_ratio[2], co.border_roughness_ratio);
+  // Model-to-scan pairs just off the ragged rings carry that weight; off the inside, full weight.
+  auto mean_weight_off = [&](int which) {
+    RowMatrix3d X(0, 3), NX(0, 3);
+    for (int v = 0; v < clean.num_vertices(); ++v)
+      if (ring[static_cast<size_t>(v)] == which) {
+        X.conservativeResize(X.rows() + 1, 3);
+        NX.conservativeResize(NX.rows() + 1, 3);
+        X.row(X.rows() - 1) = clean.V.row(v) + 0.01 * clean.N.row(v);
+        NX.row(NX.rows() - 1) = clean.N.row(v);
+      }
+    const solver::Correspondences marked = solver::find_correspondences(X, NX, surface, {}, co, 1);
+    const MeshSurface plain(ragged.V, ragged.F);
+    const solver::Correspondences unmarked = solver::find_correspondences(X, NX, plain, {}, co, 1);
+    return std::make_pair(marked.weight.sum() / std::max(1, marked.num_valid), unmarked.weight.sum() / std::max(1, unmarked.num_valid));
+  };
+  const auto [ring1, ring1_plain] = mean_weight_off(1);
+  EXPECT_LT(ring1, 0.6 * ring1_plain);
+  const auto [inside, inside_plain] = mean_weight_off(3);
+  EXPECT_NEAR(inside, inside_plain, 1e-12);
+}
+
+TEST(FitNeutral, ARaggedScanBorderDoesNotPullTheTemplateOffTheSkinAndACleanOneIsUsed) {
+  // The neutral scan's hole rim and outer trim carry 1 mm of extra noise per axis (20 times the
+  // inside's; the next ring half that): weighed by it, the template stays nearer the true skin
+  // there; trusted, it follows the ragged rim.
+  World w = make_world();
+  const Mesh clean = w.neutral.mesh;
+  test::roughen_border(w.neutral.mesh, 1.0, 5);
+  const std::vector<int> ring = rings_from_border(w.neutral.mesh.num_vertices(), w.neutral.mesh.F, 4);
+  const MeshSurface truth(w.true_neutral.V, w.true_neutral.F);
+  // The error of the template's vertices within 4 mm of the scan's border (hole rim and trim).
+  RowMatrix3d rim(0, 3);
+  for (int v = 0; v < clean.num_vertices(); ++v)
+    if (ring[static_cast<size_t>(v)] == 0) {
+      rim.conservativeResize(rim.rows() + 1, 3);
+      rim.row(rim.rows() - 1) = clean.V.row(v);
+    }
+  const KdTree rim_tree(rim);
+  auto rim_error = [&](const Mesh& fitted) {
+    double s2 = 0;
+    int n = 0;
+    for (int v = 0; v < fitted.num_vertices(); ++v) {
+      const Eigen::Vector3d p = fitted.V.row(v).transpose();
+      double d2 = 0;
+      rim_tree.nearest(p, &d2);
+      if (d2 > 16.0) continue;
+      s2 += truth.closest(p).squared_distance;
+      ++n;
+    }
+    return std::sqrt(s2 / std::max(1, n));
+  };
+  solver::NeutralFitOptions trusting;
+  trusting.correspondences.border_roughness_ratio = 0;
+  const solver::NeutralFitResult weighed = solver::fit_neutral(w.template_mesh, w.template_markers, w.neutral);
+  const solver::NeutralFitResult trusted = solver::fit_neutral(w.template_mesh, w.template_markers, w.neutral, trusting);
+  EXPECT_EQ(weighed.scan_border_rings, 2);
+  EXPECT_EQ(trusted.scan_border_rings, 0);
+  const double e_weighed = rim_error(weighed.neutral), e_trusted = rim_error(trusted.neutral);
+  // Measured: 0.394 against 0.627 mm. (With 0.5 mm of border noise: 0.317 against 0.340, and
+  // leaving the two rings out altogether 0.388: the fill over a lost rim misses the actor's shape.)
+  EXPECT_LT(e_weighed, 0.75 * e_trusted) << e_weighed << " vs " << e_trusted;
+  // The clean scan's border weighs fully, and the rim is within a few noise widths (measured 0.105
+  // mm, the template's vertices just past the trim included).
+  w.neutral.mesh = clean;
+  const solver::NeutralFitResult on_clean = solver::fit_neutral(w.template_mesh, w.template_markers, w.neutral);
+  EXPECT_EQ(on_clean.scan_border_rings, 0);
+  EXPECT_LT(rim_error(on_clean.neutral), 2.5 * kNoise);
+  EXPECT_LT(rim_error(on_clean.neutral), 0.5 * e_weighed);
 }

@@ -1,6 +1,7 @@
 #include "support/fixtures.hpp"
 
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/topology.hpp"
 
 #include <gtest/gtest.h>
 #include <unistd.h>
@@ -117,6 +118,17 @@ Mesh make_head(int rings, int segments, unsigned jitter_seed, double jitter) {
     compute_normals(m);
   }
   return m;
+}
+
+void roughen_border(Mesh& m, double sigma, unsigned seed) {
+  const std::vector<int> ring = rings_from_border(m.num_vertices(), m.F, 2);
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> g(0.0, 1.0);
+  for (int v = 0; v < m.num_vertices(); ++v) {
+    const double s = ring[static_cast<size_t>(v)] == 0 ? sigma : ring[static_cast<size_t>(v)] == 1 ? 0.5 * sigma : 0.0;
+    for (int k = 0; k < 3; ++k) m.V(v, k) += s * g(rng);
+  }
+  compute_normals(m);
 }
 
 void add_noise(Mesh& m, double sigma, unsigned seed) {

@@ -25,6 +25,10 @@ Mesh make_head(int rings, int segments, unsigned jitter_seed = 0, double jitter 
 // Adds Gaussian noise of sigma (mm) per axis to every vertex; recomputes normals.
 void add_noise(Mesh& m, double sigma, unsigned seed);
 
+// A scanner's ragged border: extra Gaussian noise of sigma (mm) per axis on every vertex of a
+// border ring (hole rims and the outer border), sigma / 2 on the next ring; recomputes normals.
+void roughen_border(Mesh& m, double sigma, unsigned seed);
+
 // Removes every face with a vertex within `radius` of `centre` (a hole); drops unused vertices.
 void cut_hole(Mesh& m, const Eigen::Vector3d& centre, double radius);
 

@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Make a copy of a capture session that is harder in a known way: a stand-in for held-out sessions.
 
-usage: perturb_dataset.py DATASET OUT [--noise MM] [--motion DEG,MM] [--identity MM] [--seed N]
+usage: perturb_dataset.py DATASET OUT [--noise MM] [--motion DEG,MM] [--identity MM] [--border MM] [--seed N]
 
   --noise MM        Gaussian noise of MM per axis added to every scan vertex (on top of the scan's own)
   --motion DEG,MM   every expression scan (and its markers) moved by a further rigid motion: a turn of
@@ -10,6 +10,9 @@ usage: perturb_dataset.py DATASET OUT [--noise MM] [--motion DEG,MM] [--identity
                     a few per cent and Gaussian bumps of up to MM mm, 20-30 mm wide) applied to every
                     scan, marker and ground-truth mesh in the neutral scan's frame; the template is
                     not warped, so the actor is that much farther from it
+  --border MM       ragged scan borders, as scanners give them at silhouettes and trims: every vertex on a
+                    scan's border (hole rims and the outer trim) gets a further Gaussian offset of MM per
+                    axis, the next ring MM/2 (on top of --noise); the ground truth is not changed
 
 The template, session.json and the licence travel unchanged; gt/ is rewritten to stay the truth of
 the new scans (gt/rigid composes the extra motion; the warped gt meshes are warped point by point,
@@ -42,6 +45,32 @@ def read_ply(path):
         raise SystemExit("%s: vertex element must be float x, y, z only, found %s" % (path, props))
     V = np.frombuffer(data[end:end + 12 * nv], "<f4").reshape(nv, 3).astype(np.float64)
     return data[:end], V, data[end + 12 * nv:]
+
+
+def ply_triangles(path, head, tail):
+    """The faces of a PLY whose face element is a uchar-counted int list of triangles only."""
+    h = head.decode("ascii")
+    nf = int(h.split("element face ")[1].split()[0]) if "element face " in h else 0
+    if "property list uchar int vertex_indices" not in h or len(tail) < 13 * nf:
+        raise SystemExit("%s: expected triangles as 'property list uchar int vertex_indices'" % path)
+    rec = np.frombuffer(tail[:13 * nf], dtype=np.dtype([("n", "u1"), ("v", "<i4", 3)]))
+    if nf and (rec["n"] != 3).any():
+        raise SystemExit("%s: --border needs a triangle mesh" % path)
+    return rec["v"].astype(np.int64)
+
+
+def border_rings(F, nv):
+    """Per vertex: 0 on a border edge, 1 on the next ring, 2 elsewhere."""
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    key = E[:, 0] * nv + E[:, 1]
+    u, cnt = np.unique(key, return_counts=True)
+    b = u[cnt == 1]
+    ring = np.full(nv, 2)
+    ring[np.concatenate([b // nv, b % nv])] = 0
+    on = ring == 0
+    nxt = on[F].any(1)
+    ring[np.unique(F[nxt])] = np.minimum(ring[np.unique(F[nxt])], 1)
+    return ring
 
 
 def write_ply(path, head, V, tail):
@@ -80,6 +109,7 @@ def main():
     ap.add_argument("--noise", type=float, default=0.0)
     ap.add_argument("--motion", default="")
     ap.add_argument("--identity", type=float, default=0.0)
+    ap.add_argument("--border", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()
     if os.path.abspath(a.out) == os.path.abspath(a.dataset):
@@ -113,7 +143,7 @@ def main():
         return Q
 
     mot = [float(x) for x in a.motion.split(",")] if a.motion else [0.0, 0.0]
-    log = {"seed": a.seed, "noise_mm": a.noise, "motion": mot, "identity_mm": a.identity, "scans": {}}
+    log = {"seed": a.seed, "noise_mm": a.noise, "border_mm": a.border, "motion": mot, "identity_mm": a.identity, "scans": {}}
     scans = [("neutral", ses["neutral"])] + [(s["name"], s) for s in ses["scans"]]
     for name, s in scans:
         rig_path = os.path.join(a.out, "gt", "rigid", name + ".json")
@@ -139,6 +169,10 @@ def main():
         V = move(V)
         if a.noise > 0:
             V = V + rng.normal(scale=a.noise, size=V.shape)
+        if a.border > 0:
+            ring = border_rings(ply_triangles(s["mesh"], head, tail), len(V))
+            scale = np.where(ring == 0, a.border, np.where(ring == 1, 0.5 * a.border, 0.0))
+            V = V + rng.normal(size=V.shape) * scale[:, None]
         write_ply(os.path.join(a.out, s["mesh"]), head, V, tail)
         mk_path = os.path.join(a.out, s["markers"])
         mk = json.load(open(mk_path))
@@ -158,7 +192,7 @@ def main():
     readme = os.path.join(a.out, "README.md")
     with open(readme, "a") as f:
         f.write("\n\nPerturbed copy (tests/tools/perturb_dataset.py): noise %g mm, motion %s, identity warp %g mm, "
-                "seed %d. Not a capture: a development check of the fit's generality.\n" % (a.noise, a.motion or "none", a.identity, a.seed))
+                "border noise %g mm, seed %d. Not a capture: a development check of the fit's generality.\n" % (a.noise, a.motion or "none", a.identity, a.border, a.seed))
 
 
 if __name__ == "__main__":

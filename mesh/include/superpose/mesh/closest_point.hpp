@@ -114,6 +114,12 @@ class MeshSurface {
   // beyond the surface's border or over a hole, so the pair is not a real correspondence.
   bool on_border(const SurfaceHit& hit) const;
 
+  // How far each vertex's position is to be trusted, in [0, 1] (a scan's ragged border rings get
+  // less); empty (the default): all 1. weight_at blends them at a hit by its barycentric weights.
+  void set_vertex_weights(Eigen::VectorXd weights) { weights_ = std::move(weights); }
+  const Eigen::VectorXd& vertex_weights() const { return weights_; }
+  double weight_at(const SurfaceHit& hit) const;
+
   const RowMatrix3d& vertices() const { return V_; }
   const RowMatrix3i& faces() const { return F_; }
   const RowMatrix3d& vertex_normals() const { return vertex_normals_; }
@@ -146,6 +152,7 @@ class MeshSurface {
   RowMatrix3d face_normals_;
   RowMatrix3d vertex_normals_;
   std::vector<bool> border_;
+  Eigen::VectorXd weights_;
   std::vector<unsigned char> border_edges_;  // per face: bit k set when edge (k, k+1) is a border edge
   std::vector<int> order_;
   std::vector<Node> nodes_;

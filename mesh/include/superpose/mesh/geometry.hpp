@@ -30,6 +30,13 @@ double median_edge_length(const RowMatrix3d& V, const RowMatrix3i& F);
 // Mean length over every face's three edges (interior edges count twice); 0 without faces.
 double mean_edge_length(const RowMatrix3d& V, const RowMatrix3i& F);
 
+// Per vertex: its distance from the least-squares plane through its edge neighbours (the vertex
+// itself left out, so its own offset cannot tilt the plane); 0 with fewer than three neighbours.
+// On a smooth surface it is the curvature's share (about edge^2 / 2 times the curvature), on a scan
+// mostly its noise: a roughness measure that holds at a border too, where the neighbours lie on one
+// side.
+Eigen::VectorXd neighbour_plane_height(const RowMatrix3d& V, const RowMatrix3i& F);
+
 // #V lumped vertex areas: a third of the area of each incident face.
 Eigen::VectorXd vertex_areas(const RowMatrix3d& V, const RowMatrix3i& F);
 

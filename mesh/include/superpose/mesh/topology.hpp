@@ -19,6 +19,11 @@ std::vector<bool> boundary_vertices(int num_vertices, const RowMatrix3i& F, cons
 // Grows a vertex mask by `rings` 1-rings.
 std::vector<bool> dilate(const std::vector<bool>& mask, const RowMatrix3i& F, int rings);
 
+// Per vertex: how many 1-rings it lies from the border (0 on a border edge, 1 in the next ring,
+// ...), capped at `cap` (every vertex farther away, and every vertex of a mesh without a border,
+// gets `cap`).
+std::vector<int> rings_from_border(int num_vertices, const RowMatrix3i& F, int cap);
+
 // #V flags: the vertices of the longest border loop (most border edges), found by following
 // border edges; for a face or head mesh its outer border, the other loops being its openings and
 // holes. All false when the mesh has no border.

@@ -56,6 +56,7 @@ struct NeutralFitResult {
   std::string stop;
   double rms_mm = 0.0;
   double coverage = 0.0;          // share of template vertices with scan data at the end
+  int scan_border_rings = 0;      // rings at the scan's border too rough to pull the template (check_scan_border)
 };
 
 NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& template_markers, const Scan& neutral,

@@ -197,7 +197,8 @@ struct RigFitOptions {
   // Measured on ict-dev (score.py all captures mean / worst, singles median, novel mean): off
   // 0.383 / 1.070, 0.313, 0.376; 1: 0.382 / 1.094, 0.309, 0.378; 3: 0.384 / 1.092, 0.308, 0.381,
   // for 5-7 s more. On a synthetic pair with a hole over one side's peak (FitRig test) the hole's
-  // delta error falls from 1.75 to 0.52 mm, the partner's own floor there.
+  // delta error falls from 0.90 to 0.52 mm, the partner's own floor there (1.75 before session 15,
+  // when the scans' border rings did not pull: the hole's rim is where its fill starts).
   double symmetry_weight = 0.0;
   double symmetry_seen_share = 0.1;
   double symmetry_max_mirror_mm = 3.0;   // vertices whose mirror image is farther from the face get none
@@ -305,6 +306,7 @@ struct CaptureResidual {
   double corrected_rms_mm = 0.0;  // with correctives
   double coverage = 0.0;          // share of model vertices with scan data
   double pose_change_mm = 0.0;    // how far the fit's pose refinement moved the scan (mean over the face)
+  int scan_border_rings = 0;      // rings at the scan's border too rough to pull the model (check_scan_border)
 };
 
 struct InterferenceSuggestion {

@@ -49,6 +49,9 @@ namespace superpose::solver {
 // 2026-12-20.2: the neutral refinement smooths over 5 times the scans' noise where that is longer
 //   than 0.8 mm (RigFitOptions::neutral_smoothness_per_noise; sessions as noisy as ict-dev are
 //   unchanged); rig.json records fit.neutral_refinement.
-inline constexpr const char* kFitResultsVersion = "2026-12-20.2";
+// 2026-12-20.3: the scans' borders pull the fit: the ring at a scan's border and the next one are
+//   no longer left out of the scan-to-model pull; a ring rougher than the scan's inside weighs by
+//   its noise instead (check_scan_border); rig.json records scan_border_rings.
+inline constexpr const char* kFitResultsVersion = "2026-12-20.3";
 
 }  // namespace superpose::solver

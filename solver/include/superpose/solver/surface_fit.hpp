@@ -34,7 +34,29 @@ struct CorrespondenceOptions {
   // another sheet's (the outer lip seen from the inner lip, the nose from under it). 0: off.
   double reciprocal_ratio = 0.0;
   double reciprocal_gap_mm = 1.0;
+  // The scan's border (check_scan_border): scanners differ there. Some borders are as clean as the
+  // inside (ict-dev's: their border ring's median roughness is 0.74-0.84 times the inside's, the
+  // next ring's 1.1-1.2), others ragged at grazing silhouettes and trims (1 mm of extra noise on the
+  // border ring: 2.0-2.4). Each ring from the border (up to border_max_rings) whose roughness is
+  // more than border_roughness_ratio times the inside's, counted from the border while they are,
+  // weighs 1 / ratio^2 in both directions (the inverse of its noise variance against the
+  // inside's): its data still place the rim, but its noise does not. 0: every such ring weighs 1.
+  double border_roughness_ratio = 1.5;
+  int border_max_rings = 3;
 };
+
+// How far to trust each scan vertex (CorrespondenceOptions::border_roughness_ratio). Roughness is
+// neighbour_plane_height; the inside is every vertex farther than
+// border_max_rings rings from the border (all of them when that leaves fewer than a hundred).
+struct ScanBorder {
+  Eigen::VectorXd weight;               // per scan vertex, in (0, 1]
+  int rough_rings = 0;                  // rings from the border weighed down
+  std::vector<double> roughness_ratio;  // per ring from the border: its median roughness over the inside's
+};
+ScanBorder check_scan_border(const Mesh& scan, const CorrespondenceOptions& options);
+// check_scan_border, its weights set on the scan's surface (find_correspondences multiplies each
+// pair's weight by the surface's weight at its closest point).
+ScanBorder mark_scan_border(MeshSurface& surface, const Mesh& scan, const CorrespondenceOptions& options);
 
 // Margins of the ICP loops' closest-point caches (ClosestPointCache): they change the time only,
 // never an answer. Measured on ict-dev, muscle stage, thread-seconds of the searches (model ->
