@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <atomic>
 #include <limits>
+#include <stdexcept>
+#include <string>
 
 namespace superpose {
 
@@ -355,6 +357,13 @@ bool MeshSurface::on_border(const SurfaceHit& hit) const {
     if (border_[static_cast<size_t>(F_(hit.face, k))] && hit.barycentric(k) >= 1.0 - 1e-12) return true;
   }
   return false;
+}
+
+void MeshSurface::set_vertex_weights(Eigen::VectorXd weights) {
+  if (weights.size() != 0 && weights.size() != V_.rows())
+    throw std::invalid_argument("MeshSurface::set_vertex_weights: " + std::to_string(weights.size()) + " weights for " +
+                                std::to_string(V_.rows()) + " vertices");
+  weights_ = std::move(weights);
 }
 
 double MeshSurface::weight_at(const SurfaceHit& hit) const {

@@ -191,3 +191,19 @@ TEST(ClosestPoint, BorderFacesAreReported) {
   EXPECT_FALSE(surf.touches_border(surf.closest(Eigen::Vector3d(2.5, 2.4, 1))));
   EXPECT_NEAR(surf.normal_at(surf.closest(Eigen::Vector3d(2.5, 2.4, 1))).z(), 1.0, 1e-12);
 }
+
+TEST(MeshSurface, VertexWeightsBlendAtAHitAndMustMatchTheVertices) {
+  Mesh g = test::make_grid(3, 3, 1.0);
+  MeshSurface s(g.V, g.F);
+  const SurfaceHit h = s.closest(Eigen::Vector3d(0.5, 0.25, 0.3));
+  ASSERT_TRUE(h.valid());
+  EXPECT_DOUBLE_EQ(s.weight_at(h), 1.0);  // no weights: full trust
+  Eigen::VectorXd w = Eigen::VectorXd::LinSpaced(9, 0.1, 0.9);
+  s.set_vertex_weights(w);
+  double expected = 0;
+  for (int k = 0; k < 3; ++k) expected += h.barycentric(k) * w(g.F(h.face, k));
+  EXPECT_NEAR(s.weight_at(h), expected, 1e-12);
+  EXPECT_GT(s.weight_at(h), 0.1);
+  EXPECT_LT(s.weight_at(h), 0.9);
+  EXPECT_THROW(s.set_vertex_weights(Eigen::VectorXd::Ones(8)), std::invalid_argument);
+}

@@ -116,7 +116,8 @@ class MeshSurface {
 
   // How far each vertex's position is to be trusted, in [0, 1] (a scan's ragged border rings get
   // less); empty (the default): all 1. weight_at blends them at a hit by its barycentric weights.
-  void set_vertex_weights(Eigen::VectorXd weights) { weights_ = std::move(weights); }
+  // Throws std::invalid_argument unless there is one weight a vertex (or none).
+  void set_vertex_weights(Eigen::VectorXd weights);
   const Eigen::VectorXd& vertex_weights() const { return weights_; }
   double weight_at(const SurfaceHit& hit) const;
 
