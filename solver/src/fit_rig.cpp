@@ -129,7 +129,6 @@ struct Context {
   static std::unique_ptr<MeshSurface> aligned_surface(const CaptureData& cd, const CorrespondenceOptions& co, int* border_rings) {
     Mesh m = cd.scan.mesh;
     transform_mesh(m, cd.pose);
-    compute_normals(m);
     auto s = std::make_unique<MeshSurface>(m.V, m.F);
     *border_rings = mark_scan_border(*s, m, co).rough_rings;
     return s;
@@ -680,9 +679,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   Mesh neutral = neutral_fit;
   if (o.refine_neutral && nc > 0) {
     MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
-    Mesh scan = neutral_scan.mesh;
-    if (!scan.has_normals()) compute_normals(scan);
-    mark_scan_border(neutral_surface, scan, o.correspondences);
+    mark_scan_border(neutral_surface, neutral_scan.mesh, o.correspondences);
     std::vector<double> noise;
     for (const CaptureData& c : captures)
       if (c.use && c.noise_mm > 0 && std::isfinite(c.noise_mm)) noise.push_back(c.noise_mm / std::sqrt(2.0));
