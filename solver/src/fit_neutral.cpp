@@ -36,7 +36,8 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   if (!scan.has_normals()) compute_normals(scan);
   MeshSurface surface(scan.V, scan.F);
   // Scan points pull by their area times the scan's trust there (rough border rings weigh less).
-  const ScanBorder border = mark_scan_border(surface, scan, o.correspondences);
+  const ScanBorder border = check_scan_border(scan, o.correspondences);
+  border.mark(surface);
   const Eigen::VectorXd scan_areas = vertex_areas(scan.V, scan.F).cwiseProduct(border.weight);
   res.scan_border_rings = border.rough_rings;
   const double area = solver.vertex_areas().sum();

@@ -122,18 +122,20 @@ struct Context {
   }
   const KdTree neutral_tree{neutral.V};
   void build_surface(size_t c) {
-    surfaces[c] = aligned_surface(captures[c], o.correspondences, &border_rings[c]);
+    surfaces[c] = aligned_surface(captures[c], borders[c]);
     if (o.scan_to_model) build_points(c);
   }
-  // The capture's scan posed into the neutral frame, its rough border rings marked (mark_scan_border).
-  static std::unique_ptr<MeshSurface> aligned_surface(const CaptureData& cd, const CorrespondenceOptions& co, int* border_rings) {
+  // The capture's scan posed into the neutral frame, its rough border rings marked (ScanBorder::mark).
+  static std::unique_ptr<MeshSurface> aligned_surface(const CaptureData& cd, const ScanBorder& border) {
     Mesh m = cd.scan.mesh;
     transform_mesh(m, cd.pose);
     auto s = std::make_unique<MeshSurface>(m.V, m.F);
-    *border_rings = mark_scan_border(*s, m, co).rough_rings;
+    border.mark(*s);
     return s;
   }
-  std::vector<int> border_rings;  // per capture: rings at its scan's border left out (check_scan_border)
+  // Per capture: its scan's border check (check_scan_border), made once; the pose refinement's
+  // rebuilt surfaces are marked from it.
+  std::vector<ScanBorder> borders;
 
   // The model of capture c with every field, or without corrective `skip_corrective`/muscle `skip_muscle`.
   RowMatrix3d model(size_t c, int skip_muscle = -1, int skip_corrective = -1) const {
@@ -672,14 +674,17 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   const MarkerSet& neutral_markers = neutral_scan.markers;
   const size_t nc = captures.size();
   std::vector<std::unique_ptr<MeshSurface>> surfaces(nc);
-  std::vector<int> border_rings(nc, 0);
+  std::vector<ScanBorder> borders(nc);
   parallel_for(static_cast<int>(nc), o.threads, [&](int c) {
-    surfaces[static_cast<size_t>(c)] = Context::aligned_surface(captures[static_cast<size_t>(c)], o.correspondences, &border_rings[static_cast<size_t>(c)]);
+    const size_t k = static_cast<size_t>(c);
+    borders[k] = check_scan_border(captures[k].scan.mesh, o.correspondences);
+    if (borders[k].rough_rings == 0) borders[k].weight.resize(0);  // all ones: nothing to keep
+    surfaces[k] = Context::aligned_surface(captures[k], borders[k]);
   });
   Mesh neutral = neutral_fit;
   if (o.refine_neutral && nc > 0) {
     MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
-    mark_scan_border(neutral_surface, neutral_scan.mesh, o.correspondences);
+    check_scan_border(neutral_scan.mesh, o.correspondences).mark(neutral_surface);
     std::vector<double> noise;
     for (const CaptureData& c : captures)
       if (c.use && c.noise_mm > 0 && std::isfinite(c.noise_mm)) noise.push_back(c.noise_mm / std::sqrt(2.0));
@@ -703,7 +708,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     rig.correctives.push_back(std::move(c));
   }
   Context ctx(neutral, o, captures, rig, progress, std::move(surfaces));
-  ctx.border_rings = border_rings;
+  ctx.borders = std::move(borders);
   ctx.points.resize(nc);
   if (o.scan_to_model)
     parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_points(static_cast<size_t>(c)); });
@@ -711,8 +716,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     std::string rough;
     int nrough = 0;
     for (size_t c = 0; c < nc; ++c)
-      if (ctx.border_rings[c] > 0 && nrough++ < 4)
-        rough += (rough.empty() ? "" : ", ") + captures[c].name + " (" + std::to_string(ctx.border_rings[c]) + ")";
+      if (ctx.borders[c].rough_rings > 0 && nrough++ < 4)
+        rough += (rough.empty() ? "" : ", ") + captures[c].name + " (" + std::to_string(ctx.borders[c].rough_rings) + ")";
     if (nrough > 0)
       ctx.say("[scans] " + std::to_string(nrough) + " of " + std::to_string(nc) +
               " scans have borders rougher than their inside; rings weighed down by their noise: " + rough + (nrough > 4 ? ", ..." : ""));
@@ -1062,7 +1067,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     r.name = captures[c].name;
     r.num_active = static_cast<int>(captures[c].activations.size());
     r.pose_change_mm = pose_change[c];
-    r.scan_border_rings = ctx.border_rings[c];
+    r.scan_border_rings = ctx.borders[c].rough_rings;
     const Eigen::VectorXd& m = ctx.solver.vertex_areas();
     auto rms_of = [&](const Correspondences& k) {
       double s2 = 0, sa = 0;

@@ -56,10 +56,8 @@ ScanBorder check_scan_border(const Mesh& scan, const CorrespondenceOptions& o) {
   return out;
 }
 
-ScanBorder mark_scan_border(MeshSurface& surface, const Mesh& scan, const CorrespondenceOptions& o) {
-  ScanBorder b = check_scan_border(scan, o);
-  if (b.rough_rings > 0) surface.set_vertex_weights(b.weight);
-  return b;
+void ScanBorder::mark(MeshSurface& surface) const {
+  if (rough_rings > 0) surface.set_vertex_weights(weight);
 }
 
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,

@@ -1257,7 +1257,8 @@ TEST(ScanBorder, ARaggedBorderWeighsByItsNoiseAndACleanOneFully) {
   test::roughen_border(ragged, 6 * kNoise, 4);  // 6 and 3 times the inside's noise
   const std::vector<int> ring = rings_from_border(ragged.num_vertices(), ragged.F, 3);
   MeshSurface surface(ragged.V, ragged.F);
-  const solver::ScanBorder r = solver::mark_scan_border(surface, ragged, co);
+  const solver::ScanBorder r = solver::check_scan_border(ragged, co);
+  r.mark(surface);
   ASSERT_EQ(r.rough_rings, 2) << "ratios " << r.roughness_ratio[0] << " " << r.roughness_ratio[1] << " " << r.roughness_ratio[2];
   // Each rough ring weighs the inverse of its variance against the inside's (ring 0 noisier than
   // ring 1), the rest fully.

@@ -35,9 +35,9 @@ struct CorrespondenceOptions {
   double reciprocal_ratio = 0.0;
   double reciprocal_gap_mm = 1.0;
   // The scan's border (check_scan_border): scanners differ there. Some borders are as clean as the
-  // inside (ict-dev's: their border ring's median roughness is 0.74-0.84 times the inside's, the
-  // next ring's 1.1-1.2), others ragged at grazing silhouettes and trims (1 mm of extra noise on the
-  // border ring: 2.0-2.4). Each ring from the border (up to border_max_rings) whose roughness is
+  // inside (ict-dev's: the border ring's and the next ring's median roughness are 1.14-1.22 times
+  // the inside's), others ragged at grazing silhouettes and trims (1 mm of extra noise on the border
+  // ring, 0.5 on the next: 3.2-3.5 and 2.0-2.1). Each ring from the border (up to border_max_rings) whose roughness is
   // more than border_roughness_ratio times the inside's, counted from the border while they are,
   // weighs 1 / ratio^2 in both directions (the inverse of its noise variance against the
   // inside's): its data still place the rim, but its noise does not. 0: every such ring weighs 1.
@@ -48,15 +48,16 @@ struct CorrespondenceOptions {
 // How far to trust each scan vertex (CorrespondenceOptions::border_roughness_ratio). Roughness is
 // neighbour_plane_height; the inside is every vertex farther than
 // border_max_rings rings from the border (all of them when that leaves fewer than a hundred).
+// The check depends on the scan alone, not on its pose (about 35 ms for a 40k-vertex scan).
 struct ScanBorder {
   Eigen::VectorXd weight;               // per scan vertex, in (0, 1]
   int rough_rings = 0;                  // rings from the border weighed down
   std::vector<double> roughness_ratio;  // per ring from the border: its median roughness over the inside's
+  // Sets the weights on a surface of the scan (any pose) when some ring is weighed down:
+  // find_correspondences multiplies each pair's weight by the surface's weight at its closest point.
+  void mark(MeshSurface& surface) const;
 };
 ScanBorder check_scan_border(const Mesh& scan, const CorrespondenceOptions& options);
-// check_scan_border, its weights set on the scan's surface (find_correspondences multiplies each
-// pair's weight by the surface's weight at its closest point).
-ScanBorder mark_scan_border(MeshSurface& surface, const Mesh& scan, const CorrespondenceOptions& options);
 
 // Margins of the ICP loops' closest-point caches (ClosestPointCache): they change the time only,
 // never an answer. Measured on ict-dev, muscle stage, thread-seconds of the searches (model ->
