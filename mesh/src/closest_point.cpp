@@ -199,10 +199,14 @@ SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, i
 // and ties go to the lower face index, so the result is the one the search without a hint finds.
 // With slack >= 0 and `near`, it also collects every face within the current best distance plus
 // the slack (the bound only shrinks, so nothing within the final one is pruned).
-SurfaceHit MeshSurface::search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near) const {
+SurfaceHit MeshSurface::search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near,
+                               const Facing* facing) const {
   SurfaceHit best;
   double best_d = max2;
-  auto test = [&](int f) { return try_face(p, f, best, best_d); };
+  auto test = [&](int f) {
+    if (facing && face_normals_.row(f).dot(facing->normal) < facing->min_cos) return std::numeric_limits<double>::infinity();
+    return try_face(p, f, best, best_d);
+  };
   const bool collect = near != nullptr && slack >= 0;
   auto bound = [&]() {
     if (!collect || !std::isfinite(best_d)) return best_d;
@@ -241,6 +245,13 @@ SurfaceHit MeshSurface::search(const Eigen::Vector3d& p, double max2, int hint, 
   }
   if (collect) near->reach = reach;
   return best;
+}
+
+SurfaceHit MeshSurface::closest_facing(const Eigen::Vector3d& p, const Eigen::Vector3d& n, double min_cos,
+                                       double max_distance) const {
+  if (!(max_distance > 0)) return SurfaceHit();
+  const Facing facing{n, min_cos};
+  return search(p, max_distance * max_distance, -1, -1.0, nullptr, &facing);
 }
 
 void MeshSurface::NearFaces::add(int f, double d, double reach_now) {

@@ -148,13 +148,16 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<SurfaceHit> hits(static_cast<size_t>(np));
   std::vector<double> dots(static_cast<size_t>(np), 0.0), r(static_cast<size_t>(np), 0.0);
-  std::vector<char> ok(static_cast<size_t>(np), 0);
+  std::vector<char> ok(static_cast<size_t>(np), 0), retry(static_cast<size_t>(np), 0);
   parallel_for(np, threads, [&](int i) {
     if (!usable.empty() && !usable[static_cast<size_t>(i)]) return;
     const Eigen::Vector3d p = P.row(i).transpose();
     const SurfaceHit h = cache ? model.closest(p, o.max_distance_mm, *cache, static_cast<size_t>(i)) : model.closest(p, o.max_distance_mm);
     if (!h.valid()) return;
-    if (o.reject_border && model.on_border(h)) return;
+    if (o.reject_border && model.on_border(h)) {
+      retry[static_cast<size_t>(i)] = 1;
+      return;
+    }
     const Eigen::Vector3d mn = model.normal_at(h);
     dots[static_cast<size_t>(i)] = NP.row(i).squaredNorm() > 0.5 ? mn.dot(NP.row(i).transpose()) : 1.0;
     r[static_cast<size_t>(i)] = mn.dot(h.point - p);
@@ -165,6 +168,24 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   for (int i = 0; i < np; ++i)
     if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
   const double orientation = median_of(d) < 0 ? -1.0 : 1.0;
+  if (o.facing_search) {
+    parallel_for(np, threads, [&](int i) {
+      const size_t k = static_cast<size_t>(i);
+      if (!usable.empty() && !usable[k]) return;
+      if (NP.row(i).squaredNorm() < 0.5) return;
+      if (ok[k] && orientation * dots[k] >= cos_max) return;
+      if (!ok[k] && !retry[k]) return;
+      const Eigen::Vector3d p = P.row(i).transpose();
+      const Eigen::Vector3d n = orientation * NP.row(i).transpose();
+      const SurfaceHit h = model.closest_facing(p, n, cos_max, o.max_distance_mm);
+      if (!h.valid() || (o.reject_border && model.on_border(h))) return;
+      const Eigen::Vector3d mn = model.normal_at(h);
+      dots[k] = mn.dot(NP.row(i).transpose());
+      r[k] = mn.dot(h.point - p);
+      hits[k] = h;
+      ok[k] = 1;
+    });
+  }
   for (int i = 0; i < np; ++i) {
     if (ok[static_cast<size_t>(i)] && orientation * dots[static_cast<size_t>(i)] < cos_max) ok[static_cast<size_t>(i)] = 0;
     if (ok[static_cast<size_t>(i)]) absr.push_back(std::abs(r[static_cast<size_t>(i)]));

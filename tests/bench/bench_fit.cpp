@@ -116,6 +116,7 @@ static int run(int argc, char** argv) {
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
   no.correspondences.reciprocal_ratio = get("recip", no.correspondences.reciprocal_ratio);
   no.correspondences.reciprocal_gap_mm = get("recip_gap", no.correspondences.reciprocal_gap_mm);
+  no.correspondences.facing_search = get("nfacing", no.correspondences.facing_search ? 1 : 0) != 0;
   no.scan_to_model = get("s2m", 1) != 0;
   no.membrane = get("neutral_membrane", no.membrane);
   no.iterations_per_stage = static_cast<int>(get("neutral_iters", no.iterations_per_stage));
@@ -189,6 +190,7 @@ static int run(int argc, char** argv) {
   ro.correspondences.point_to_point = get("rig_p2p", ro.correspondences.point_to_point);
   ro.correspondences.reciprocal_ratio = get("rig_recip", ro.correspondences.reciprocal_ratio);
   ro.correspondences.reciprocal_gap_mm = get("rig_recip_gap", ro.correspondences.reciprocal_gap_mm);
+  ro.correspondences.facing_search = get("facing", ro.correspondences.facing_search ? 1 : 0) != 0;
   ro.neutral_hole_consensus = get("hole_consensus", ro.neutral_hole_consensus ? 1 : 0) != 0;
   ro.neutral_consensus_min_share = get("consensus_min", ro.neutral_consensus_min_share);
   ro.neutral_consensus_seen_share = get("consensus_seen", ro.neutral_consensus_seen_share);

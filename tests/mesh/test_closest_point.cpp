@@ -207,3 +207,62 @@ TEST(MeshSurface, VertexWeightsBlendAtAHitAndMustMatchTheVertices) {
   EXPECT_LT(s.weight_at(h), 0.9);
   EXPECT_THROW(s.set_vertex_weights(Eigen::VectorXd::Ones(8)), std::invalid_argument);
 }
+
+TEST(ClosestPoint, FacingSearchIsTheClosestAmongTheFacesThatFaceTheGivenWay) {
+  // Against brute force over the faces that pass the normal filter, on a bumpy noisy head whose
+  // faces turn every way, and radii that sometimes leave none.
+  Mesh m = test::make_head(20, 36, 3, 0.3);
+  test::add_noise(m, 0.5, 5);
+  const MeshSurface surf(m.V, m.F);
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<double> u(-130, 130), un(-1, 1);
+  int found = 0, differs = 0;
+  for (int t = 0; t < 200; ++t) {
+    const Eigen::Vector3d p(u(rng), u(rng), u(rng));
+    const Eigen::Vector3d n = Eigen::Vector3d(un(rng), un(rng), un(rng)).normalized();
+    const double min_cos = t % 2 ? 0.5 : 0.0, radius = t % 3 ? 60.0 : 15.0;
+    double best = radius * radius;
+    int bf = -1;
+    for (int f = 0; f < m.num_faces(); ++f) {
+      if (surf.face_normal(f).dot(n) < min_cos) continue;
+      const double d = (p - closest_point_on_triangle(p, m.V.row(m.F(f, 0)), m.V.row(m.F(f, 1)), m.V.row(m.F(f, 2)))).squaredNorm();
+      if (d < best) { best = d; bf = f; }
+    }
+    const SurfaceHit h = surf.closest_facing(p, n, min_cos, radius);
+    ASSERT_EQ(h.valid(), bf >= 0) << "query " << t;
+    if (!h.valid()) continue;
+    ++found;
+    EXPECT_NEAR(h.squared_distance, best, 1e-9 * (1 + best));
+    EXPECT_GE(surf.face_normal(h.face).dot(n), min_cos);
+    differs += surf.closest(p, radius).face != h.face;
+  }
+  EXPECT_GT(found, 50);
+  EXPECT_GT(differs, 20);  // the filter changed the answer often: the test is not the plain search's
+}
+
+TEST(ClosestPoint, FacingSearchFindsTheSkinPastANearerSheetThatFacesAway) {
+  // A lid's skin (facing +z) over the underside of its curl (1 mm below, facing -z): a point
+  // 0.3 mm above the underside, on skin facing +z, belongs to the upper sheet 0.7 mm away.
+  Mesh top = test::make_grid(8, 8, 1.0);
+  const MeshSurface probe(top.V, top.F);
+  const double up = probe.face_normal(0).z() > 0 ? 1.0 : -1.0;  // the grid's own winding
+  Mesh both = top;
+  const int nv = top.num_vertices();
+  both.V.conservativeResize(2 * nv, 3);
+  both.V.bottomRows(nv) = top.V;
+  both.V.bottomRows(nv).col(2).array() -= up * 1.0;
+  both.F.conservativeResize(2 * top.F.rows(), 3);
+  for (Eigen::Index f = 0; f < top.F.rows(); ++f)
+    both.F.row(top.F.rows() + f) << top.F(f, 0) + nv, top.F(f, 2) + nv, top.F(f, 1) + nv;  // wound the other way
+  const MeshSurface surf(both.V, both.F);
+  const Eigen::Vector3d p(3.3, 4.6, -up * 0.7), skin(0, 0, up);
+  const SurfaceHit plain = surf.closest(p);
+  ASSERT_TRUE(plain.valid());
+  EXPECT_NEAR(std::sqrt(plain.squared_distance), 0.3, 1e-12);
+  EXPECT_LT(surf.face_normal(plain.face).dot(skin), -0.99) << "the plain search finds the underside";
+  const SurfaceHit h = surf.closest_facing(p, skin, 0.5, 5.0);
+  ASSERT_TRUE(h.valid());
+  EXPECT_NEAR(std::sqrt(h.squared_distance), 0.7, 1e-12);
+  EXPECT_LT((h.point - Eigen::Vector3d(3.3, 4.6, 0.0)).norm(), 1e-12);
+  EXPECT_FALSE(surf.closest_facing(p, skin, 0.5, 0.6).valid()) << "nor beyond the radius";
+}

@@ -1151,6 +1151,58 @@ TEST(Correspondences, ReciprocityRejectsOnlyPairsWhoseScanPointBelongsToAnotherS
   EXPECT_EQ(accepted(two, scan, nv, 2 * nv), nv) << "without the test they are all taken";
 }
 
+TEST(Correspondences, AScanPointWhoseClosestSkinFacesAwayPullsTheSkinThatFacesIt) {
+  // A lid's skin (facing +z) over the underside of its curl (1 mm below, facing -z), and a scan of
+  // skin facing +z: most of it 0.2 mm above the lid, a patch 0.7 mm below it (the lid is to move
+  // down there, as over an eye that closes). The patch's closest model points are on the underside,
+  // which faces away: those points pulled nothing until the facing search paired them with the lid.
+  Mesh model = test::make_grid(9, 9, 1.0);  // faces +z
+  const int nv = model.num_vertices();
+  const Eigen::Index nf = model.F.rows();
+  model.V.conservativeResize(2 * nv, 3);
+  model.V.bottomRows(nv) = model.V.topRows(nv);
+  model.V.bottomRows(nv).col(2).array() -= 1.0;
+  model.F.conservativeResize(2 * nf, 3);
+  for (Eigen::Index f = 0; f < nf; ++f) model.F.row(nf + f) << model.F(f, 0) + nv, model.F(f, 2) + nv, model.F(f, 1) + nv;
+  std::vector<Eigen::Vector3d> pts;
+  for (int j = 0; j < 15; ++j)
+    for (int i = 0; i < 15; ++i) {
+      const double x = 0.5 + 0.5 * i, y = 0.5 + 0.5 * j;
+      const bool patch = x > 2.6 && x < 5.4 && y > 2.6 && y < 5.4;
+      pts.emplace_back(x, y, patch ? -0.7 : 0.2);
+    }
+  const int np = static_cast<int>(pts.size());
+  RowMatrix3d P(np, 3), NP(np, 3);
+  for (int i = 0; i < np; ++i) {
+    P.row(i) = pts[static_cast<size_t>(i)].transpose();
+    NP.row(i) << 0, 0, 1;
+  }
+  const Eigen::VectorXd areas = Eigen::VectorXd::Constant(np, 0.25);
+  const MeshSurface surface(model.V, model.F);
+  solver::CorrespondenceOptions co;
+  co.max_distance_mm = 3.0;
+  co.reject_border = false;  // the grid's rim is not what this is about
+  auto pairs = [&](bool facing) {
+    co.facing_search = facing;
+    const solver::ScanToModel s2m = solver::find_scan_to_model(surface, P, NP, areas, {}, co, 1);
+    int below = 0, on_lid = 0;
+    for (const auto& c : s2m.constraints) {
+      const Eigen::Vector3d q = c.b[0] * model.V.row(c.v[0]) + c.b[1] * model.V.row(c.v[1]) + c.b[2] * model.V.row(c.v[2]);
+      const bool from_patch = std::abs(q.x() - 4.0) < 1.4 && std::abs(q.y() - 4.0) < 1.4 && c.target.z() < -0.5;
+      if (!from_patch) continue;
+      ++below;
+      on_lid += c.v[0] < nv && c.v[1] < nv && c.v[2] < nv && std::abs(q.z()) < 1e-12;
+      EXPECT_NEAR(c.target.z(), -0.7, 0.1) << "the lid is pulled to the scan point's level";
+    }
+    return std::make_pair(below, on_lid);
+  };
+  const int patch = 25;  // 5 x 5 scan points in the patch
+  const auto off = pairs(false), on = pairs(true);
+  EXPECT_EQ(off.first, 0) << "without the search the patch pulls nothing";
+  EXPECT_EQ(on.first, patch);
+  EXPECT_EQ(on.second, patch) << "every patch point pulls the lid, none the underside";
+}
+
 TEST(FitRig, TheNeutralRefinementAveragesNoisierScansOverALongerLength) {
   // Every scan (the neutral and three captures) with 0.3 mm noise per axis and the same 14 mm hole
   // (skin no scan sees, as under the nose), and the captures' alignment noise as align_scans

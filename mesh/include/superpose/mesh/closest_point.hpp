@@ -100,6 +100,11 @@ class MeshSurface {
   void prepare_cache(ClosestPointCache& cache, size_t queries) const { cache.prepare(*this, queries); }
   SurfaceHit closest(const Eigen::Vector3d& p, double max_distance, ClosestPointCache& cache, size_t query) const;
 
+  // Closest point among the faces whose normal n_f has n_f . n >= min_cos (n a unit vector), within
+  // max_distance (> 0): the closest skin that faces the way the query's surface does, past a nearer
+  // sheet that faces away (the inside of a lid or a lip seen from the skin in front of it).
+  SurfaceHit closest_facing(const Eigen::Vector3d& p, const Eigen::Vector3d& n, double min_cos, double max_distance) const;
+
   // Closest points for every row of Q in parallel (threads: 0 = all hardware threads).
   std::vector<SurfaceHit> closest_all(const RowMatrix3d& Q, double max_distance = -1.0, int threads = 0) const;
 
@@ -143,7 +148,12 @@ class MeshSurface {
     double reach = 0.0;  // squared: every face within it was collected (unless overflow)
     void add(int f, double d, double reach_now);
   };
-  SurfaceHit search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near) const;
+  struct Facing {  // closest_facing's filter: faces with normal . normal >= min_cos
+    Eigen::Vector3d normal;
+    double min_cos;
+  };
+  SurfaceHit search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near,
+                    const Facing* facing = nullptr) const;
   double try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d) const;
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
   void refit(int node);

@@ -45,6 +45,7 @@ inline CorrespondenceOptions field_correspondence_defaults() {
   CorrespondenceOptions c;
   c.reciprocal_ratio = 0.5;
   c.reciprocal_gap_mm = 1.0;
+  c.facing_search = true;
   return c;
 }
 

@@ -52,6 +52,9 @@ namespace superpose::solver {
 // 2026-12-20.3: the scans' borders pull the fit: the ring at a scan's border and the next one are
 //   no longer left out of the scan-to-model pull; a ring rougher than the scan's inside weighs by
 //   its noise instead (check_scan_border); rig.json records scan_border_rings.
-inline constexpr const char* kFitResultsVersion = "2026-12-20.3";
+// 2026-12-20.4: a scan point whose closest model skin faces away from it (or is the model's
+//   border) pulls the closest model skin that faces its way (CorrespondenceOptions::facing_search,
+//   on for the muscle and corrective fields).
+inline constexpr const char* kFitResultsVersion = "2026-12-20.4";
 
 }  // namespace superpose::solver

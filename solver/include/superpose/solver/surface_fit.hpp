@@ -43,6 +43,17 @@ struct CorrespondenceOptions {
   // inside's): its data still place the rim, but its noise does not. 0: every such ring weighs 1.
   double border_roughness_ratio = 1.5;
   int border_max_rings = 3;
+  // Scan -> model pairs: a scan point whose closest model point faces away from it (beyond the
+  // normal angle) or lies on the model's border is paired instead with the closest model skin that
+  // faces its way (MeshSurface::closest_facing), within the same distance; until then such a point
+  // pulled nothing. The template's lids and lips curl inward at the eye and mouth openings, so the
+  // scan of a lid closing over the eye found the curl's underside first (ict-dev AU43_L: the
+  // closest model point of the scan points over the neutral's eye opening 1.3 mm away, normals 53
+  // degrees apart at the median, none on the border) and the lid moved half as far as the truth's.
+  // On for the fields (field_correspondence_defaults), off for the neutral fit (measured worse
+  // there: refined neutral 0.167 -> 0.172 mm). The other direction (a model vertex whose closest
+  // scan point faces away searched again on the scan) measured no better and is not offered.
+  bool facing_search = false;
 };
 
 // How far to trust each scan vertex (CorrespondenceOptions::border_roughness_ratio). Roughness is
