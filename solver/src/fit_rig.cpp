@@ -72,6 +72,7 @@ struct Context {
   std::vector<char> seen_neutral;            // per vertex: within reach of the neutral scan (empty: off)
   std::vector<std::vector<char>> seen_by;    // per capture, per vertex: within reach of its scan
   std::vector<bool> outer_border;            // the template's longest border loop
+  std::vector<bool> facing_region;           // template vertices near its openings (CorrespondenceOptions::facing_reach_mm)
   struct SkinMask {
     std::vector<bool> observed;  // gets data (empty: every vertex)
     std::vector<bool> outside;   // beyond the scans at the outer border: held at zero (empty: none)
@@ -256,7 +257,9 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
       auto t0 = std::chrono::steady_clock::now();
       if (o.scan_to_model || co.reciprocal_ratio > 0) {
-        if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
+        if (!model_surface[j]) {
+          model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
+        }
         else model_surface[j]->update_positions(X);
       }
       corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j],
@@ -286,7 +289,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           usable.resize(sp.nearest_vertex.size());
           for (size_t q = 0; q < usable.size(); ++q) usable[q] = active[static_cast<size_t>(sp.nearest_vertex[q])];
         }
-        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j]);
+        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j], &ctx.facing_region);
         if (!skin.observed.empty()) {  // nor may a scan point pull such skin through the triangle it lands on
           auto& cs = s2m[j].constraints;
           cs.erase(std::remove_if(cs.begin(), cs.end(),
@@ -723,6 +726,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
               " scans have borders rougher than their inside; rings weighed down by their noise: " + rough + (nrough > 4 ? ", ..." : ""));
   }
 
+  ctx.facing_region = near_openings(neutral, o.correspondences.facing_reach_mm);
   if (o.ignore_unobserved && nc > 0) {
     // Within reach: within the final correspondence distance of the scan (posed), from the neutral.
     CorrespondenceOptions near = o.correspondences;
@@ -1086,7 +1090,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     samples[c] = Eigen::VectorXd::Zero(nv);
     if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
       const auto& sp = ctx.points[c];
-      const ScanToModel s2m = find_scan_to_model(Xc, neutral.F, sp.P, sp.N, sp.area, {}, co, 1);
+      const ScanToModel s2m = find_scan_to_model(MeshSurface(Xc, neutral.F), sp.P, sp.N, sp.area, {}, co, 1, nullptr, &ctx.facing_region);
       scan_sigmas[c] = s2m.robust_sigma;
       const double stride = std::max(1, o.scan_to_model_stride);  // each point stands for this many scan vertices
       for (const BaryConstraint& k : s2m.constraints)

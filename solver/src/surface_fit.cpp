@@ -3,6 +3,7 @@
 
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/kdtree.hpp"
 #include "superpose/mesh/parallel.hpp"
 #include "superpose/mesh/topology.hpp"
 
@@ -140,7 +141,7 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, const RowMatrix3d& NP, const Eigen::VectorXd& areas,
                                const std::vector<bool>& usable, const CorrespondenceOptions& o, int threads,
-                               ClosestPointCache* cache) {
+                               ClosestPointCache* cache, const std::vector<bool>* facing_vertices) {
   ScanToModel out;
   const RowMatrix3i& F = model.faces();
   const int np = static_cast<int>(P.rows());
@@ -155,6 +156,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     const SurfaceHit h = cache ? model.closest(p, o.max_distance_mm, *cache, static_cast<size_t>(i)) : model.closest(p, o.max_distance_mm);
     if (!h.valid()) return;
     if (o.reject_border && model.on_border(h)) {
+      hits[static_cast<size_t>(i)] = h;
       retry[static_cast<size_t>(i)] = 1;
       return;
     }
@@ -175,6 +177,12 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       if (NP.row(i).squaredNorm() < 0.5) return;
       if (ok[k] && orientation * dots[k] >= cos_max) return;
       if (!ok[k] && !retry[k]) return;
+      if (facing_vertices) {
+        const SurfaceHit& first = hits[k];
+        bool near = false;
+        for (int c = 0; c < 3; ++c) near = near || (*facing_vertices)[static_cast<size_t>(F(first.face, c))];
+        if (!near) return;
+      }
       const Eigen::Vector3d p = P.row(i).transpose();
       const Eigen::Vector3d n = orientation * NP.row(i).transpose();
       const SurfaceHit h = model.closest_facing(p, n, cos_max, o.max_distance_mm);
@@ -216,6 +224,27 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   out.num_valid = static_cast<int>(out.constraints.size());
   out.weighted_rms = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
   out.robust_sigma = absr.empty() ? 0.0 : 1.4826 * median_of(absr);
+  return out;
+}
+
+std::vector<bool> near_openings(const Mesh& mesh, double reach_mm) {
+  const int nv = mesh.num_vertices();
+  std::vector<bool> out(static_cast<size_t>(nv), false);
+  if (!(reach_mm > 0) || nv == 0) return out;
+  const std::vector<bool> outer = longest_border_loop(nv, mesh.F);
+  const std::vector<bool> border = boundary_vertices(nv, mesh.F, border_edge_bits(mesh.F));
+  std::vector<int> openings;
+  for (int v = 0; v < nv; ++v)
+    if (border[static_cast<size_t>(v)] && !outer[static_cast<size_t>(v)]) openings.push_back(v);
+  if (openings.empty()) return out;
+  RowMatrix3d P(static_cast<Eigen::Index>(openings.size()), 3);
+  for (size_t k = 0; k < openings.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = mesh.V.row(openings[k]);
+  const KdTree tree(P);
+  for (int v = 0; v < nv; ++v) {
+    double d2 = 0;
+    tree.nearest(mesh.V.row(v).transpose(), &d2);
+    out[static_cast<size_t>(v)] = d2 <= reach_mm * reach_mm;
+  }
   return out;
 }
 

@@ -191,6 +191,7 @@ static int run(int argc, char** argv) {
   ro.correspondences.reciprocal_ratio = get("rig_recip", ro.correspondences.reciprocal_ratio);
   ro.correspondences.reciprocal_gap_mm = get("rig_recip_gap", ro.correspondences.reciprocal_gap_mm);
   ro.correspondences.facing_search = get("facing", ro.correspondences.facing_search ? 1 : 0) != 0;
+  ro.correspondences.facing_reach_mm = get("facing_reach", ro.correspondences.facing_reach_mm);
   ro.neutral_hole_consensus = get("hole_consensus", ro.neutral_hole_consensus ? 1 : 0) != 0;
   ro.neutral_consensus_min_share = get("consensus_min", ro.neutral_consensus_min_share);
   ro.neutral_consensus_seen_share = get("consensus_seen", ro.neutral_consensus_seen_share);

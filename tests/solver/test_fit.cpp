@@ -1182,9 +1182,9 @@ TEST(Correspondences, AScanPointWhoseClosestSkinFacesAwayPullsTheSkinThatFacesIt
   solver::CorrespondenceOptions co;
   co.max_distance_mm = 3.0;
   co.reject_border = false;  // the grid's rim is not what this is about
-  auto pairs = [&](bool facing) {
+  auto pairs = [&](bool facing, const std::vector<bool>* region = nullptr) {
     co.facing_search = facing;
-    const solver::ScanToModel s2m = solver::find_scan_to_model(surface, P, NP, areas, {}, co, 1);
+    const solver::ScanToModel s2m = solver::find_scan_to_model(surface, P, NP, areas, {}, co, 1, nullptr, region);
     int below = 0, on_lid = 0;
     for (const auto& c : s2m.constraints) {
       const Eigen::Vector3d q = c.b[0] * model.V.row(c.v[0]) + c.b[1] * model.V.row(c.v[1]) + c.b[2] * model.V.row(c.v[2]);
@@ -1201,6 +1201,41 @@ TEST(Correspondences, AScanPointWhoseClosestSkinFacesAwayPullsTheSkinThatFacesIt
   EXPECT_EQ(off.first, 0) << "without the search the patch pulls nothing";
   EXPECT_EQ(on.first, patch);
   EXPECT_EQ(on.second, patch) << "every patch point pulls the lid, none the underside";
+  // Confined to a region: only where the closest face (the underside's) has a flagged vertex.
+  std::vector<bool> region(static_cast<size_t>(2 * nv), false);
+  EXPECT_EQ(pairs(true, &region).first, 0);
+  for (int v = nv; v < 2 * nv; ++v) region[static_cast<size_t>(v)] = true;
+  EXPECT_EQ(pairs(true, &region).first, patch);
+}
+
+TEST(Correspondences, NearOpeningsFlagsTheSkinAroundTheInnerBorderLoopsNotTheOuterOne) {
+  // A 21 x 21 mm grid (1 mm spacing) with a 5 x 5 mm opening in its middle: the vertices within
+  // 3 mm of the opening's rim are flagged, the outer border and the rest are not.
+  Mesh m = test::make_grid(22, 22, 1.0);
+  const Eigen::Vector3d centre(10.5, 10.5, 0.0);
+  test::remove_faces_where(m, [&](const Eigen::Vector3d& p) { return std::abs(p.x() - centre.x()) < 2.5 && std::abs(p.y() - centre.y()) < 2.5; });
+  const std::vector<bool> near = solver::near_openings(m, 3.0);
+  ASSERT_EQ(near.size(), static_cast<size_t>(m.num_vertices()));
+  std::vector<bool> used(static_cast<size_t>(m.num_vertices()), false);
+  for (Eigen::Index f = 0; f < m.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) used[static_cast<size_t>(m.F(f, k))] = true;
+  int flagged = 0, wrong = 0;
+  for (int v = 0; v < m.num_vertices(); ++v) {
+    if (!used[static_cast<size_t>(v)]) continue;
+    const Eigen::Vector3d p = m.V.row(v).transpose();
+    // Distance to the opening's rim (the square of the kept faces around the removed ones).
+    const double dx = std::max(0.0, std::abs(p.x() - centre.x()) - 2.5), dy = std::max(0.0, std::abs(p.y() - centre.y()) - 2.5);
+    const double rim = std::abs(p.x() - centre.x()) <= 2.5 + 1e-9 && std::abs(p.y() - centre.y()) <= 2.5 + 1e-9 ? 0.0 : std::hypot(dx, dy);
+    flagged += near[static_cast<size_t>(v)];
+    // Within 2 mm of the rim: flagged; beyond 4 mm: not (in between, the rim's vertices are 1 mm apart).
+    if (std::abs(rim - 3.0) > 1.0) wrong += near[static_cast<size_t>(v)] != (rim < 3.0);
+  }
+  EXPECT_EQ(wrong, 0);
+  EXPECT_GT(flagged, 60);
+  EXPECT_FALSE(near[0]) << "the outer border's corner";
+  EXPECT_EQ(std::count(near.begin(), near.end(), true), flagged);
+  const std::vector<bool> none = solver::near_openings(test::make_grid(5, 5, 1.0), 3.0);
+  EXPECT_EQ(std::count(none.begin(), none.end(), true), 0) << "a mesh whose only border is its outer one has no openings";
 }
 
 TEST(FitRig, TheNeutralRefinementAveragesNoisierScansOverALongerLength) {

@@ -50,10 +50,14 @@ struct CorrespondenceOptions {
   // scan of a lid closing over the eye found the curl's underside first (ict-dev AU43_L: the
   // closest model point of the scan points over the neutral's eye opening 1.3 mm away, normals 53
   // degrees apart at the median, none on the border) and the lid moved half as far as the truth's.
+  // Only where the closest model face has a vertex within facing_reach_mm of an opening (the
+  // template's border loops but the longest; near_openings): everywhere, the folds of the ears
+  // paired ict-demo's AU15_L with the wrong fold (a patch by the ear moved 2.1 mm instead of 0.9).
   // On for the fields (field_correspondence_defaults), off for the neutral fit (measured worse
   // there: refined neutral 0.167 -> 0.172 mm). The other direction (a model vertex whose closest
   // scan point faces away searched again on the scan) measured no better and is not offered.
   bool facing_search = false;
+  double facing_reach_mm = 10.0;
 };
 
 // How far to trust each scan vertex (CorrespondenceOptions::border_roughness_ratio). Roughness is
@@ -121,9 +125,17 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 // The same against a prepared model surface (positions already updated to the model's), with
 // an optional per-scan-point cache as in find_correspondences (the model moves between calls;
 // the surface's motion bound keeps the cached answers exact).
+// `facing_vertices` (optional, #V flags of the model): the facing search (options.facing_search)
+// only for scan points whose closest model face has a flagged vertex (nullptr: everywhere).
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
                                const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
-                               const CorrespondenceOptions& options, int threads = 0, ClosestPointCache* cache = nullptr);
+                               const CorrespondenceOptions& options, int threads = 0, ClosestPointCache* cache = nullptr,
+                               const std::vector<bool>* facing_vertices = nullptr);
+
+// #V flags: the vertices within `reach_mm` of one of the mesh's openings, its border loops other
+// than the longest (a face's eyes and mouth; the longest is its outer border). All false when it
+// has none or reach_mm <= 0.
+std::vector<bool> near_openings(const Mesh& mesh, double reach_mm);
 
 // A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
 struct PointConstraint {
