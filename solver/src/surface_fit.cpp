@@ -149,7 +149,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<SurfaceHit> hits(static_cast<size_t>(np));
   std::vector<double> dots(static_cast<size_t>(np), 0.0), r(static_cast<size_t>(np), 0.0);
-  std::vector<char> ok(static_cast<size_t>(np), 0), retry(static_cast<size_t>(np), 0);
+  std::vector<char> ok(static_cast<size_t>(np), 0), retry(static_cast<size_t>(np), 0), refound(static_cast<size_t>(np), 0);
   parallel_for(np, threads, [&](int i) {
     if (!usable.empty() && !usable[static_cast<size_t>(i)]) return;
     const Eigen::Vector3d p = P.row(i).transpose();
@@ -192,6 +192,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       r[k] = mn.dot(h.point - p);
       hits[k] = h;
       ok[k] = 1;
+      refound[k] = 1;
     });
   }
   for (int i = 0; i < np; ++i) {
@@ -215,7 +216,10 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     }
     const Eigen::Vector3d mn = model.normal_at(h);
     const Eigen::Vector3d on_plane = h.point - ri * mn;
-    c.target = (1.0 - o.point_to_point) * on_plane + o.point_to_point * P.row(i).transpose();
+    // A pair of the facing search pulls point to point: its scan point lies past the edge of the
+    // skin it found (a lid's rim), where that skin's tangent plane is not the scan's surface.
+    const double p2p = refound[static_cast<size_t>(i)] ? 1.0 : o.point_to_point;
+    c.target = (1.0 - p2p) * on_plane + p2p * P.row(i).transpose();
     c.weight = w * areas(i);
     out.constraints.push_back(c);
     wsum += w;

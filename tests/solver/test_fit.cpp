@@ -1192,7 +1192,10 @@ TEST(Correspondences, AScanPointWhoseClosestSkinFacesAwayPullsTheSkinThatFacesIt
       if (!from_patch) continue;
       ++below;
       on_lid += c.v[0] < nv && c.v[1] < nv && c.v[2] < nv && std::abs(q.z()) < 1e-12;
-      EXPECT_NEAR(c.target.z(), -0.7, 0.1) << "the lid is pulled to the scan point's level";
+      // Point to point: the scan point lies past the lid's edge, not on its tangent plane.
+      double nearest = 1e9;
+      for (const Eigen::Vector3d& p : pts) nearest = std::min(nearest, (c.target - p).norm());
+      EXPECT_LT(nearest, 1e-12) << "the lid is pulled to the scan point itself";
     }
     return std::make_pair(below, on_lid);
   };
