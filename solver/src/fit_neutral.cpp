@@ -51,6 +51,9 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   std::unique_ptr<MeshSurface> model;
   ClosestPointCache scan_hints(kScanSearchSlackMm), model_hints(kModelSearchSlackMm);  // most searches need no tree descent
   res.stop = "schedule complete";
+  // The facing search (off by default here) near the template's openings only, as in the fields.
+  const std::vector<bool> facing_region =
+      o.correspondences.facing_search ? near_openings(template_mesh, o.correspondences.facing_reach_mm) : std::vector<bool>();
   for (size_t s = 0; s < stages; ++s) {
     CorrespondenceOptions co = o.correspondences;
     co.max_distance_mm = o.max_distance_schedule_mm[s];
@@ -65,7 +68,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       if (o.scan_to_model) {
         if (!model) model = std::make_unique<MeshSurface>(X, template_mesh.F);
         else model->update_positions(X);
-        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, {}, co, o.threads, &model_hints);
+        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, {}, co, o.threads, &model_hints, &facing_region);
       }
       std::vector<FieldData> data(1);
       data[0].base = &X0;

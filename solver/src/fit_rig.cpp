@@ -257,9 +257,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       const RowMatrix3d X = p.bases[j] + p.coefficients[j] * D;
       auto t0 = std::chrono::steady_clock::now();
       if (o.scan_to_model || co.reciprocal_ratio > 0) {
-        if (!model_surface[j]) {
-          model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
-        }
+        if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
         else model_surface[j]->update_positions(X);
       }
       corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j],

@@ -177,7 +177,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       if (NP.row(i).squaredNorm() < 0.5) return;
       if (ok[k] && orientation * dots[k] >= cos_max) return;
       if (!ok[k] && !retry[k]) return;
-      if (facing_vertices) {
+      if (facing_vertices && !facing_vertices->empty()) {
         const SurfaceHit& first = hits[k];
         bool near = false;
         for (int c = 0; c < 3; ++c) near = near || (*facing_vertices)[static_cast<size_t>(F(first.face, c))];

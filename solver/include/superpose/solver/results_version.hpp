@@ -53,8 +53,9 @@ namespace superpose::solver {
 //   no longer left out of the scan-to-model pull; a ring rougher than the scan's inside weighs by
 //   its noise instead (check_scan_border); rig.json records scan_border_rings.
 // 2026-12-20.4: a scan point whose closest model skin faces away from it (or is the model's
-//   border) pulls the closest model skin that faces its way (CorrespondenceOptions::facing_search,
-//   on for the muscle and corrective fields).
+//   border) pulls, point to point, the closest model skin that faces its way, within 10 mm of the
+//   template's eye and mouth openings (CorrespondenceOptions::facing_search and facing_reach_mm, on
+//   for the muscle and corrective fields).
 inline constexpr const char* kFitResultsVersion = "2026-12-20.4";
 
 }  // namespace superpose::solver

@@ -126,7 +126,7 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 // an optional per-scan-point cache as in find_correspondences (the model moves between calls;
 // the surface's motion bound keeps the cached answers exact).
 // `facing_vertices` (optional, #V flags of the model): the facing search (options.facing_search)
-// only for scan points whose closest model face has a flagged vertex (nullptr: everywhere).
+// only for scan points whose closest model face has a flagged vertex (nullptr or empty: everywhere).
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
                                const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
                                const CorrespondenceOptions& options, int threads = 0, ClosestPointCache* cache = nullptr,
