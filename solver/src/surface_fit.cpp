@@ -173,10 +173,10 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   if (o.facing_search) {
     parallel_for(np, threads, [&](int i) {
       const size_t k = static_cast<size_t>(i);
-      if (!usable.empty() && !usable[k]) return;
-      if (NP.row(i).squaredNorm() < 0.5) return;
-      if (ok[k] && orientation * dots[k] >= cos_max) return;
-      if (!ok[k] && !retry[k]) return;
+      // Searched again: a pair facing away, or a point whose closest model point is on the border
+      // (unusable points and points with no model within reach have neither).
+      const bool away = ok[k] && orientation * dots[k] < cos_max;
+      if (!(away || retry[k]) || NP.row(i).squaredNorm() < 0.5) return;
       if (facing_vertices && !facing_vertices->empty()) {
         const SurfaceHit& first = hits[k];
         bool near = false;
