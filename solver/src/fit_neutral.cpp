@@ -52,8 +52,9 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   ClosestPointCache scan_hints(kScanSearchSlackMm), model_hints(kModelSearchSlackMm);  // most searches need no tree descent
   res.stop = "schedule complete";
   // The facing search (off by default here) near the template's openings only, as in the fields.
-  const std::vector<bool> facing_region =
-      o.correspondences.facing_search ? near_openings(template_mesh, o.correspondences.facing_reach_mm) : std::vector<bool>();
+  const std::vector<bool> facing_region = o.correspondences.facing_search
+                                              ? near_openings(X0, template_mesh.F, o.correspondences.facing_reach_mm)
+                                              : std::vector<bool>();
   for (size_t s = 0; s < stages; ++s) {
     CorrespondenceOptions co = o.correspondences;
     co.max_distance_mm = o.max_distance_schedule_mm[s];

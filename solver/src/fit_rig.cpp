@@ -724,7 +724,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
               " scans have borders rougher than their inside; rings weighed down by their noise: " + rough + (nrough > 4 ? ", ..." : ""));
   }
 
-  ctx.facing_region = near_openings(neutral, o.correspondences.facing_reach_mm);
+  if (o.correspondences.facing_search) ctx.facing_region = near_openings(neutral.V, neutral.F, o.correspondences.facing_reach_mm);
   if (o.ignore_unobserved && nc > 0) {
     // Within reach: within the final correspondence distance of the scan (posed), from the neutral.
     CorrespondenceOptions near = o.correspondences;

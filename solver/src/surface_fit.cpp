@@ -231,22 +231,22 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   return out;
 }
 
-std::vector<bool> near_openings(const Mesh& mesh, double reach_mm) {
-  const int nv = mesh.num_vertices();
+std::vector<bool> near_openings(const RowMatrix3d& V, const RowMatrix3i& F, double reach_mm) {
+  const int nv = static_cast<int>(V.rows());
   std::vector<bool> out(static_cast<size_t>(nv), false);
   if (!(reach_mm > 0) || nv == 0) return out;
-  const std::vector<bool> outer = longest_border_loop(nv, mesh.F);
-  const std::vector<bool> border = boundary_vertices(nv, mesh.F, border_edge_bits(mesh.F));
+  const std::vector<bool> outer = longest_border_loop(nv, F);
+  const std::vector<bool> border = boundary_vertices(nv, F);
   std::vector<int> openings;
   for (int v = 0; v < nv; ++v)
     if (border[static_cast<size_t>(v)] && !outer[static_cast<size_t>(v)]) openings.push_back(v);
   if (openings.empty()) return out;
   RowMatrix3d P(static_cast<Eigen::Index>(openings.size()), 3);
-  for (size_t k = 0; k < openings.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = mesh.V.row(openings[k]);
+  for (size_t k = 0; k < openings.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = V.row(openings[k]);
   const KdTree tree(P);
   for (int v = 0; v < nv; ++v) {
     double d2 = 0;
-    tree.nearest(mesh.V.row(v).transpose(), &d2);
+    tree.nearest(V.row(v).transpose(), &d2);
     out[static_cast<size_t>(v)] = d2 <= reach_mm * reach_mm;
   }
   return out;

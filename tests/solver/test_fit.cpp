@@ -1217,7 +1217,7 @@ TEST(Correspondences, NearOpeningsFlagsTheSkinAroundTheInnerBorderLoopsNotTheOut
   Mesh m = test::make_grid(22, 22, 1.0);
   const Eigen::Vector3d centre(10.5, 10.5, 0.0);
   test::remove_faces_where(m, [&](const Eigen::Vector3d& p) { return std::abs(p.x() - centre.x()) < 2.5 && std::abs(p.y() - centre.y()) < 2.5; });
-  const std::vector<bool> near = solver::near_openings(m, 3.0);
+  const std::vector<bool> near = solver::near_openings(m.V, m.F, 3.0);
   ASSERT_EQ(near.size(), static_cast<size_t>(m.num_vertices()));
   std::vector<bool> used(static_cast<size_t>(m.num_vertices()), false);
   for (Eigen::Index f = 0; f < m.F.rows(); ++f)
@@ -1237,7 +1237,8 @@ TEST(Correspondences, NearOpeningsFlagsTheSkinAroundTheInnerBorderLoopsNotTheOut
   EXPECT_GT(flagged, 60);
   EXPECT_FALSE(near[0]) << "the outer border's corner";
   EXPECT_EQ(std::count(near.begin(), near.end(), true), flagged);
-  const std::vector<bool> none = solver::near_openings(test::make_grid(5, 5, 1.0), 3.0);
+  const Mesh g5 = test::make_grid(5, 5, 1.0);
+  const std::vector<bool> none = solver::near_openings(g5.V, g5.F, 3.0);
   EXPECT_EQ(std::count(none.begin(), none.end(), true), 0) << "a mesh whose only border is its outer one has no openings";
 }
 

@@ -135,7 +135,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan
 // #V flags: the vertices within `reach_mm` of one of the mesh's openings, its border loops other
 // than the longest (a face's eyes and mouth; the longest is its outer border). All false when it
 // has none or reach_mm <= 0.
-std::vector<bool> near_openings(const Mesh& mesh, double reach_mm);
+std::vector<bool> near_openings(const RowMatrix3d& V, const RowMatrix3i& F, double reach_mm);
 
 // A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
 struct PointConstraint {
