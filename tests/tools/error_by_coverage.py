@@ -2,7 +2,7 @@
 """Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
 
 usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
-                            [--placement]
+                            [--placement] [--swap]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -26,6 +26,10 @@ With --placement it splits the fitted neutral's vertex error along the true norm
 skin, and the part along the skin into what an 8 mm average keeps (a slide of the whole
 parametrisation) and the rest, per landmark region beside the neutral scan's own marker error there
 (score.py charges a slide only where the surface curves).
+
+With --swap it prints, for every single-action capture, the rig's score beside the score of the
+rig's delta on the true neutral and of the true delta on the rig's neutral: which half of the error
+is the neutral's and which the action's.
 
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
@@ -83,6 +87,7 @@ def main():
     ap.add_argument("--correctives", action="store_true")
     ap.add_argument("--floor", action="store_true")
     ap.add_argument("--placement", action="store_true")
+    ap.add_argument("--swap", action="store_true")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -249,6 +254,25 @@ def main():
             f = np.array(floors)
             print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(f, 0)))
             print("%-40s %9.3f %9.3f %9.3f" % ("worst", *f.max(0)))
+    if a.swap:
+        # Which half of a single action's error is the neutral's: the rig's delta on the true
+        # neutral, and the true delta on the rig's neutral, each scored as score.py does.
+        faces_region = (np.nonzero(region[F].all(1))[0], incident[region])
+        print("%-40s %9s %9s %9s   (score surface RMS, mm)" % ("single actions", "rig", "gtN+rigD", "rigN+gtD"))
+        rows = []
+        for s in ses["scans"]:
+            if len(s["activations"]) != 1 or (want and s["name"] not in want):
+                continue
+            (nm, w), = s["activations"].items()
+            if nm not in rS:
+                continue
+            g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
+            row = [score.surface_error(V, g, F, faces_region, np.nonzero(region)[0])["rms"]
+                   for V in (evaluate(s["activations"]), gN + w * rS[nm], rN + (g - gN))]
+            rows.append(row)
+            print("%-40s %9.3f %9.3f %9.3f" % (s["name"], *row))
+        if rows:
+            print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(np.array(rows), 0)))
     for s in ses["scans"]:
         if want and s["name"] not in want:
             continue
