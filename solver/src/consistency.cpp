@@ -208,6 +208,7 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
       best.vertices = above;
       best.where = region_name(top);
       best.main_region = region_name(static_cast<int>(peak));
+      best.patch = patches[pi];
     }
     if (best.shape.empty()) continue;
     auto place = [](const std::string& r) { return r == "outside the face" ? r : "in the " + r; };

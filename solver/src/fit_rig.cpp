@@ -1,5 +1,6 @@
 #include "superpose/solver/fit_rig.hpp"
 #include "robust_stats.hpp"
+#include "superpose/solver/consistency.hpp"
 
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
@@ -649,6 +650,47 @@ std::string fmt_mm(double x) {
   return b;
 }
 
+// RigFitOptions::refit_stray_flow: the muscles (of `muscles`, fitted from their single-action
+// captures `single`) whose fit moves skin apart from its action lose their captures' flow targets
+// within two rings of that patch; returns those that lost any (to be fitted again).
+std::vector<int> drop_stray_flow(Context& ctx, const Rig& rig, const MarkerSet& neutral_markers, const std::vector<int>& muscles,
+                                 const std::vector<std::vector<size_t>>& single, double noise_mm) {
+  // The stray check places the face by the template's markers: here the fitted neutral's vertices
+  // nearest the neutral scan's markers.
+  const RowMatrix3d& V = rig.neutral.V;
+  const KdTree tree(V);
+  TemplateMarkers markers;
+  for (const auto& [name, x] : neutral_markers) markers[name] = tree.nearest(x);
+  std::vector<int> refit;
+  for (const StrayMotionFlag& flag : check_stray_motion(rig, markers, noise_mm)) {
+    int k = -1;
+    for (int m : muscles)
+      if (rig.shapes[static_cast<size_t>(m)].name == flag.shape) k = m;
+    if (k < 0) continue;
+    std::vector<bool> patch(static_cast<size_t>(V.rows()), false);
+    for (int v : flag.patch) patch[static_cast<size_t>(v)] = true;
+    patch = dilate(patch, rig.neutral.F, 2);
+    size_t dropped = 0;
+    for (size_t c : single[static_cast<size_t>(k)]) {
+      FlowTargets& ft = ctx.flow[c];
+      FlowTargets kept;
+      for (size_t q = 0; q < ft.size(); ++q) {
+        if (patch[static_cast<size_t>(ft.vertex[q])]) continue;
+        kept.vertex.push_back(ft.vertex[q]);
+        kept.position.push_back(ft.position[q]);
+        kept.confidence.push_back(ft.confidence[q]);
+      }
+      dropped += ft.size() - kept.size();
+      ft = std::move(kept);
+    }
+    if (dropped == 0) continue;
+    refit.push_back(k);
+    ctx.say("[muscles] " + flag.shape + " moved skin " + fmt_mm(flag.motion_mm) + " mm apart from its action (" + flag.where +
+            "): fitted again without the " + std::to_string(dropped) + " flow target" + (dropped == 1 ? "" : "s") + " there");
+  }
+  return refit;
+}
+
 }  // namespace
 
 std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment) {
@@ -847,6 +889,15 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
             ": " + result.muscles[static_cast<size_t>(k)].stop + " after " + std::to_string(result.muscles[static_cast<size_t>(k)].iterations) +
             " iterations, " + fmt_mm(result.muscles[static_cast<size_t>(k)].data_rms_mm) + " mm RMS");
   });
+
+  // 1a. Flow targets that pulled skin apart from the action (RigFitOptions::refit_stray_flow).
+  if (o.refit_stray_flow && !ctx.flow.empty()) {
+    const std::vector<int> refit = drop_stray_flow(ctx, rig, neutral_markers, independent, single, result.alignment_noise_mm);
+    parallel_for(static_cast<int>(refit.size()), o.threads, [&](int j) {
+      const int k = refit[static_cast<size_t>(j)];
+      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, 1);
+    });
+  }
 
   // 1b. Optional left/right symmetry prior for sided pairs (RigFitOptions::symmetry_weight):
   // each side refitted towards its partner's mirror image (both from the independent fits).

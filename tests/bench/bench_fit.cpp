@@ -214,6 +214,7 @@ static int run(int argc, char** argv) {
   if (set.count("nwin_hole")) ro.neutral_window_schedule_mm[0] = get("nwin_hole", 0.3);
   if (set.count("nwin")) for (size_t i = 1; i < ro.neutral_window_schedule_mm.size(); ++i) ro.neutral_window_schedule_mm[i] = get("nwin", 0.2);
   ro.field_membrane = get("field_membrane", ro.field_membrane);
+  ro.refit_stray_flow = get("stray_refit", ro.refit_stray_flow ? 1 : 0) != 0;
   ro.ignore_unobserved = get("unobs", 1) != 0;
   ro.outside_magnitude = get("out_mu", ro.outside_magnitude);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;

@@ -223,6 +223,16 @@ TEST(CheckStrayMotion, AShapeThatAlsoMovesAnEyeCornerIsFlaggedWhereItsOwnMotionI
   EXPECT_GT(f.vertices, 3);
   EXPECT_NE(f.reason.find("AU17 also moves skin by 2."), std::string::npos) << f.reason;
   EXPECT_NE(f.reason.find("in the eyes"), std::string::npos) << f.reason;
+  // The patch itself (fit_rig drops the flow's targets there): the eye corner's skin, none of the chin's.
+  ASSERT_GE(f.patch.size(), static_cast<size_t>(f.vertices));
+  const RowMatrix3d& V = rig.neutral.V;
+  int corner = 0;
+  (V.rowwise() - at("eye_outer_L").transpose()).rowwise().squaredNorm().minCoeff(&corner);
+  EXPECT_NE(std::find(f.patch.begin(), f.patch.end(), corner), f.patch.end());
+  for (int v : f.patch) {
+    EXPECT_LT((V.row(v).transpose() - at("eye_outer_L")).norm(), (V.row(v).transpose() - at("chin")).norm()) << v;
+    EXPECT_GT(rig.shapes[0].delta.row(v).norm(), 0.25) << v;
+  }
 
   // The same bilateral motion under a sided name is two actions' worth of motion: flagged.
   rig.shapes.clear();

@@ -80,6 +80,7 @@ struct StrayMotionFlag {
   std::string where;          // its face region ("outside the face" beyond them)
   std::string main_region;    // the main patch's region at the shape's largest displacement
   std::string reason;         // one sentence
+  std::vector<int> patch;     // the stray patch's vertices (moving more than the connection threshold)
 };
 
 // Every shape of the rig (correctives are not judged: they live where their members meet, which

@@ -184,6 +184,14 @@ struct RigFitOptions {
   // worst 0.349 / 0.975 with, 0.345 / 1.011 without, corrective deltas 0.626 / 0.463); with the
   // all-members overlap it measured 0.577 with, 0.560 without.
   bool flow_correctives = false;
+  // A muscle whose fit moves skin apart from its action (check_stray_motion, on the muscles as
+  // fitted) is fitted again without its captures' flow targets within two rings of that patch.
+  // The flow matches the edge a scan hole leaves in the capture's shape image (ict-dev: all 59
+  // kept targets of AU04_L, a brow lowerer, lay at the right mouth corner, in a hole of its scan,
+  // 8.2 mm off the truth; AU17's at the inner eye corner said 4-6 mm upwards), and such targets
+  // pulled a patch by 1.2-1.55 mm where the truth does not move. Without them those patches stay
+  // still and every score.py figure is the same.
+  bool refit_stray_flow = true;
   FlowPriorOptions flow;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)

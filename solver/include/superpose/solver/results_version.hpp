@@ -56,6 +56,9 @@ namespace superpose::solver {
 //   border) pulls, point to point, the closest model skin that faces its way, within 10 mm of the
 //   template's eye and mouth openings (CorrespondenceOptions::facing_search and facing_reach_mm, on
 //   for the muscle and corrective fields).
-inline constexpr const char* kFitResultsVersion = "2026-12-20.4";
+// 2026-12-20.5: a muscle whose fit moves skin apart from its action (check_stray_motion) is fitted
+//   again without its captures' flow targets within two rings of that patch
+//   (RigFitOptions::refit_stray_flow).
+inline constexpr const char* kFitResultsVersion = "2026-12-20.5";
 
 }  // namespace superpose::solver
