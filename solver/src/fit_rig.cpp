@@ -652,9 +652,9 @@ std::string fmt_mm(double x) {
 
 // RigFitOptions::refit_stray_flow: the muscles (of `muscles`, fitted from their single-action
 // captures `single`) whose fit moves skin apart from its action lose their captures' flow targets
-// within two rings of that patch; returns those that lost any (to be fitted again).
+// within two rings of that patch; returns those that lost any (to be fitted again) and records them.
 std::vector<int> drop_stray_flow(Context& ctx, const Rig& rig, const MarkerSet& neutral_markers, const std::vector<int>& muscles,
-                                 const std::vector<std::vector<size_t>>& single, double noise_mm) {
+                                 const std::vector<std::vector<size_t>>& single, double noise_mm, std::vector<StrayFlowRefit>& record) {
   // The stray check places the face by the template's markers: here the fitted neutral's vertices
   // nearest the neutral scan's markers.
   const RowMatrix3d& V = rig.neutral.V;
@@ -685,6 +685,7 @@ std::vector<int> drop_stray_flow(Context& ctx, const Rig& rig, const MarkerSet& 
     }
     if (dropped == 0) continue;
     refit.push_back(k);
+    record.push_back({flag.shape, flag.motion_mm, flag.where, static_cast<int>(dropped)});
     ctx.say("[muscles] " + flag.shape + " moved skin " + fmt_mm(flag.motion_mm) + " mm apart from its action (" + flag.where +
             "): fitted again without the " + std::to_string(dropped) + " flow target" + (dropped == 1 ? "" : "s") + " there");
   }
@@ -892,7 +893,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
 
   // 1a. Flow targets that pulled skin apart from the action (RigFitOptions::refit_stray_flow).
   if (o.refit_stray_flow && !ctx.flow.empty()) {
-    const std::vector<int> refit = drop_stray_flow(ctx, rig, neutral_markers, independent, single, result.alignment_noise_mm);
+    const std::vector<int> refit =
+        drop_stray_flow(ctx, rig, neutral_markers, independent, single, result.alignment_noise_mm, result.stray_flow_refits);
     parallel_for(static_cast<int>(refit.size()), o.threads, [&](int j) {
       const int k = refit[static_cast<size_t>(j)];
       solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, 1);

@@ -327,8 +327,18 @@ struct InterferenceSuggestion {
   std::string text;
 };
 
+// A muscle fitted again without the flow's targets where it moved skin apart from its action
+// (RigFitOptions::refit_stray_flow).
+struct StrayFlowRefit {
+  std::string shape;
+  double motion_mm = 0.0;   // the stray patch's largest displacement before the refit
+  std::string where;        // its face region (check_stray_motion)
+  int dropped_targets = 0;  // flow targets dropped within two rings of the patch
+};
+
 struct RigFitResult {
   Rig rig;
+  std::vector<StrayFlowRefit> stray_flow_refits;
   std::vector<double> neutral_history_mm;  // weighted RMS per neutral-refinement iteration
   double neutral_smoothness_mm = 0.0;      // the refinement's smoothing length as used (0: no refinement)
   double alignment_noise_mm = 0.0;         // the per-scan noise it was chosen for (0: not known)
