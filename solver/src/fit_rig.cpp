@@ -673,15 +673,9 @@ std::vector<int> drop_stray_flow(Context& ctx, const Rig& rig, const MarkerSet& 
     size_t dropped = 0;
     for (size_t c : single[static_cast<size_t>(k)]) {
       FlowTargets& ft = ctx.flow[c];
-      FlowTargets kept;
-      for (size_t q = 0; q < ft.size(); ++q) {
-        if (patch[static_cast<size_t>(ft.vertex[q])]) continue;
-        kept.vertex.push_back(ft.vertex[q]);
-        kept.position.push_back(ft.position[q]);
-        kept.confidence.push_back(ft.confidence[q]);
-      }
-      dropped += ft.size() - kept.size();
-      ft = std::move(kept);
+      const size_t before = ft.size();
+      ft.keep_if([&](size_t q) { return !patch[static_cast<size_t>(ft.vertex[q])]; });
+      dropped += before - ft.size();
     }
     if (dropped == 0) continue;
     refit.push_back(k);

@@ -222,18 +222,12 @@ void keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3d&
     std::nth_element(m.begin(), mid, m.end());
     noise[static_cast<size_t>(v)] = *mid;
   }
-  for (FlowTargets& t : targets) {
-    FlowTargets out;
-    for (size_t q = 0; q < t.size(); ++q) {
+  for (FlowTargets& t : targets)
+    t.keep_if([&](size_t q) {
       const int v = t.vertex[q];
       const double m = (t.position[q] - rest.row(v).transpose()).norm();
       const double noise_floor = noise[static_cast<size_t>(v)];
-      if (noise_floor < 0 || m <= min_mm || m <= factor * noise_floor) continue;
-      out.vertex.push_back(v);
-      out.position.push_back(t.position[q]);
-      out.confidence.push_back(t.confidence[q]);
-    }
-    t = std::move(out);
-  }
+      return noise_floor >= 0 && m > min_mm && m > factor * noise_floor;
+    });
 }
 }  // namespace superpose::solver

@@ -99,6 +99,11 @@ def main():
     for k in range(3):
         incident[F[:, k]] = np.arange(len(F))
     gN = load_obj_verts(os.path.join(D, "gt", "neutral.obj"))
+    # score.py's samples over the face region: its triangles and vertices.
+    score_region = ((np.nonzero(region[F].all(1))[0], incident[region]), np.nonzero(region)[0])
+
+    def surface_rms(A, B):
+        return score.surface_error(A, B, F, *score_region)["rms"]
 
     # What each scan sees: gt vertices within 1.5 mm of the scan (the scans' spacing is about 1.4 mm).
     captures = [s["name"] for s in ses["scans"]]
@@ -123,7 +128,7 @@ def main():
     X = gN - TS
     u = ~known
     X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, known] @ X[known]))
-    floor = score.surface_error(TS + X, gN, F, (np.nonzero(region[F].all(1))[0], incident[region]), np.nonzero(region)[0])
+    floor = score.surface_error(TS + X, gN, F, *score_region)
     d = score.point_to_surface(TS + X, incident, gN, F)
     print("neutral floor (gt where seen, bi-Laplacian fill where never seen): score surface RMS %.3f mm, %.3f mm over never-seen"
           % (floor["rms"], np.sqrt((d[region & never] ** 2).mean())))
@@ -244,10 +249,8 @@ def main():
                 X = (g - gN)
                 X = X.copy()
                 X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, kn] @ X[kn]))
-                row.append(score.surface_error(gN + X, g, F, (np.nonzero(region[F].all(1))[0], incident[region]),
-                                               np.nonzero(region)[0])["rms"])
-            rig = score.surface_error(evaluate(s["activations"]), g, F, (np.nonzero(region[F].all(1))[0], incident[region]),
-                                      np.nonzero(region)[0])["rms"]
+                row.append(surface_rms(gN + X, g))
+            rig = surface_rms(evaluate(s["activations"]), g)
             floors.append(row + [rig])
             print("%-40s %9.3f %9.3f %9.3f" % (s["name"], row[0], row[1], rig))
         if floors:
@@ -257,7 +260,6 @@ def main():
     if a.swap:
         # Which half of a single action's error is the neutral's: the rig's delta on the true
         # neutral, and the true delta on the rig's neutral, each scored as score.py does.
-        faces_region = (np.nonzero(region[F].all(1))[0], incident[region])
         print("%-40s %9s %9s %9s   (score surface RMS, mm)" % ("single actions", "rig", "gtN+rigD", "rigN+gtD"))
         rows = []
         for s in ses["scans"]:
@@ -267,8 +269,7 @@ def main():
             if nm not in rS:
                 continue
             g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
-            row = [score.surface_error(V, g, F, faces_region, np.nonzero(region)[0])["rms"]
-                   for V in (evaluate(s["activations"]), gN + w * rS[nm], rN + (g - gN))]
+            row = [surface_rms(V, g) for V in (evaluate(s["activations"]), gN + w * rS[nm], rN + (g - gN))]
             rows.append(row)
             print("%-40s %9.3f %9.3f %9.3f" % (s["name"], *row))
         if rows:

@@ -35,6 +35,21 @@ struct FlowTargets {
   std::vector<Eigen::Vector3d> position;
   std::vector<double> confidence;  // in (0, 1]
   size_t size() const { return vertex.size(); }
+  // Keeps the targets q with keep(q), in order.
+  template <class Keep>
+  void keep_if(Keep keep) {
+    size_t n = 0;
+    for (size_t q = 0; q < size(); ++q) {
+      if (!keep(q)) continue;
+      vertex[n] = vertex[q];
+      position[n] = position[q];
+      confidence[n] = confidence[q];
+      ++n;
+    }
+    vertex.resize(n);
+    position.resize(n);
+    confidence.resize(n);
+  }
 };
 
 // The view and the neutral's images, prepared once per fit; targets() per capture. Thread-safe
