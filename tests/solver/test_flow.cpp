@@ -1,5 +1,6 @@
 // The flow prior (solver/flow_prior.hpp): skin motion along the surface from shape images.
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/solver/consistency.hpp"
 #include "superpose/solver/fit_rig.hpp"
 #include "superpose/solver/flow_prior.hpp"
 #include "support/fixtures.hpp"
@@ -7,6 +8,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <random>
 
 namespace superpose {
@@ -16,10 +18,11 @@ namespace {
 // features a face's curvature images show), fixed by the seed.
 struct Texture {
   std::vector<Eigen::Vector3d> bumps;  // x, y, height
-  explicit Texture(unsigned seed) {
+  explicit Texture(unsigned seed, double size_mm = 100.0) {
     std::mt19937 rng(seed);
-    std::uniform_real_distribution<double> pos(0.0, 100.0), height(-1.2, 1.2);
-    for (int k = 0; k < 220; ++k) bumps.emplace_back(pos(rng), pos(rng), height(rng));
+    std::uniform_real_distribution<double> pos(0.0, size_mm), height(-1.2, 1.2);
+    const int n = static_cast<int>(std::lround(220.0 * size_mm * size_mm / 1e4));
+    for (int k = 0; k < n; ++k) bumps.emplace_back(pos(rng), pos(rng), height(rng));
   }
   double operator()(double x, double y) const {
     double z = 0;
@@ -40,18 +43,22 @@ double slide(double x, double y) {
   return d < kSlideRadius ? kSlideMm * std::pow(1.0 - (d / kSlideRadius) * (d / kSlideRadius), 2) : 0.0;
 }
 
-// A scan of the textured surface on its own grid (spacing 1.3 mm), the skin slid or not, with noise.
-Mesh scan_of(const Texture& h, bool slid, double noise, unsigned seed) {
-  Mesh m = test::make_grid(78, 78, 1.3);
-  test::displace(m, [&](const Eigen::Vector3d& p) {
-    return Eigen::Vector3d(slid ? slide(p.x(), p.y()) : 0.0, 0.0, h(p.x(), p.y()));
-  });
+// A scan of the textured surface on its own grid (spacing 1.3 mm), material point (x, y) slid by
+// slid_by(x, y) in +x, with noise.
+Mesh scan_of(const Texture& h, const std::function<double(double, double)>& slid_by, double noise, unsigned seed, int n = 78) {
+  Mesh m = test::make_grid(n, n, 1.3);
+  test::displace(m, [&](const Eigen::Vector3d& p) { return Eigen::Vector3d(slid_by(p.x(), p.y()), 0.0, h(p.x(), p.y())); });
   test::add_noise(m, noise, seed);
   return m;
 }
 
-Mesh model_of(const Texture& h) {
-  Mesh m = test::make_grid(51, 51, 2.0);
+// ... slid by slide() or not.
+Mesh scan_of(const Texture& h, bool slid, double noise, unsigned seed) {
+  return scan_of(h, [&](double x, double y) { return slid ? slide(x, y) : 0.0; }, noise, seed);
+}
+
+Mesh model_of(const Texture& h, int n = 51) {
+  Mesh m = test::make_grid(n, n, 2.0);
   test::displace(m, [&](const Eigen::Vector3d& p) { return Eigen::Vector3d(0, 0, h(p.x(), p.y())); });
   return m;
 }
@@ -183,6 +190,97 @@ TEST(FlowPrior, FitRecoversASlideThatClosestPointsMiss) {
   EXPECT_LT(e, 0.5 * e_off);
   EXPECT_LT(e, 1.5);
   EXPECT_LT(still, 1.0);
+}
+
+
+TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFittedAgain) {
+  // AU09's capture slides the skin around (40, 40) by 6 mm, and also a patch 100 mm away, around
+  // (112, 112), by 4 mm. The second motion stands in for what the flow read where it matched a
+  // scan hole's edge (ict-dev's AU04_L at the mouth corner; a hole alone does not mislead the flow
+  // on this texture: its predictions there stay under 2 mm and are not kept). Closest points
+  // barely see a slide; the flow's targets do, and pull that patch along. The fit must find the
+  // patch apart from the action, drop the capture's targets there, and fit AU09 again as if the
+  // second motion had not been there.
+  const Texture h(21, 150.0);
+  const Eigen::Vector2d centre(40, 40), apart(112, 112);
+  auto bell = [](const Eigen::Vector2d& p, const Eigen::Vector2d& c, double radius) {
+    const double d = (p - c).norm() / radius;
+    return d < 1 ? std::pow(1.0 - d * d, 2) : 0.0;
+  };
+  auto action = [&](double x, double y) { return 6.0 * bell({x, y}, centre, 22.0); };
+  auto slid_by = [&](double x, double y) { return action(x, y) + 4.0 * bell({x, y}, apart, 10.0); };
+  auto still = [](double, double) { return 0.0; };
+  const Mesh neutral = model_of(h, 76);
+  Scan neutral_scan;
+  neutral_scan.name = "neutral";
+  neutral_scan.mesh = scan_of(h, still, 0.1, 1, 116);
+  Session s;
+  const std::vector<std::string> names = {"AU01_L", "AU01_R", "AU09", "AU04_L", "AU04_R"};
+  for (const auto& n : names) s.shapes.push_back({n, n});
+  auto captures = [&](const std::function<double(double, double)>& au09) {
+    std::vector<solver::CaptureData> caps;
+    for (size_t k = 0; k < names.size(); ++k) {
+      solver::CaptureData c;
+      c.name = names[k];
+      c.activations = {{names[k], 1.0}};
+      c.scan.name = names[k];
+      c.scan.mesh = scan_of(h, names[k] == "AU09" ? au09 : still, 0.1, 30 + static_cast<unsigned>(k), 116);
+      caps.push_back(c);
+    }
+    return caps;
+  };
+  std::vector<solver::CaptureData> caps = captures(slid_by), clean_caps = captures(action);
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  solver::RigFitOptions off = o;
+  off.refit_stray_flow = false;
+  const solver::RigFitResult with = solver::fit_rig(neutral, neutral_scan, s, caps, o);
+  const solver::RigFitResult without = solver::fit_rig(neutral, neutral_scan, s, caps, off);
+  // The same action without the second motion: no stray patch, nothing to refit.
+  const solver::RigFitResult clean = solver::fit_rig(neutral, neutral_scan, s, clean_caps, o);
+  auto motion_apart = [&](const Rig& rig) {  // AU09's largest motion within 15 mm of the patch apart
+    double m = 0;
+    for (int v = 0; v < neutral.num_vertices(); ++v)
+      if ((neutral.V.row(v).head<2>().transpose() - apart).norm() < 15) m = std::max(m, rig.shapes[2].delta.row(v).norm());
+    return m;
+  };
+  auto action_error = [&](const Rig& rig) {  // AU09's RMS delta error within 15 mm of its action's centre
+    return test::delta_rms_within(neutral, rig.shapes[2].delta, centre, 15.0,
+                                  [&](int v) { return Eigen::Vector3d(action(neutral.V(v, 0), neutral.V(v, 1)), 0, 0); });
+  };
+  auto action_difference = [&](const Rig& a, const Rig& b) {  // RMS of AU09's delta difference there
+    return test::delta_rms_within(neutral, a.shapes[2].delta - b.shapes[2].delta, centre, 15.0, [](int) { return Eigen::Vector3d::Zero(); });
+  };
+  // Without the refit the flow's pull shows as stray motion of AU09, and nothing else is flagged.
+  const std::vector<solver::StrayMotionFlag> before = solver::check_stray_motion(without.rig, {}, 0.1);
+  ASSERT_EQ(before.size(), 1u);
+  EXPECT_EQ(before[0].shape, "AU09");
+  EXPECT_GT(before[0].motion_mm, 1.0);
+  int in_patch = 0;
+  for (int v : before[0].patch) in_patch += (neutral.V.row(v).head<2>().transpose() - apart).norm() < 15;
+  EXPECT_EQ(in_patch, static_cast<int>(before[0].patch.size()));
+  // The refit: recorded for AU09 alone, with the first fit's stray motion and the targets it dropped.
+  ASSERT_EQ(with.stray_flow_refits.size(), 1u);
+  const solver::StrayFlowRefit& r = with.stray_flow_refits[0];
+  EXPECT_EQ(r.shape, "AU09");
+  EXPECT_EQ(r.motion_mm, before[0].motion_mm);  // the same first fit, to the bit
+  EXPECT_GT(r.dropped_targets, 0);
+  for (size_t k = 0; k < names.size(); ++k) {
+    if (k == 2) continue;
+    EXPECT_EQ((with.rig.shapes[k].delta - without.rig.shapes[k].delta).cwiseAbs().maxCoeff(), 0.0) << names[k];
+  }
+  // After it the patch stays (nearly) still, and the action is the one fitted from a capture
+  // without the second motion (the first fit's differs from it: the stiff levels' path changes).
+  const double apart_on = motion_apart(with.rig), apart_off = motion_apart(without.rig);
+  const double diff_on = action_difference(with.rig, clean.rig), diff_off = action_difference(without.rig, clean.rig);
+  std::printf("motion apart from the action %.2f mm without the refit, %.2f with (%d targets dropped); the action's delta error %.3f / %.3f "
+              "mm (%.3f without the second motion), %.3f / %.3f mm RMS from that fit's\n",
+              apart_off, apart_on, r.dropped_targets, action_error(without.rig), action_error(with.rig), action_error(clean.rig), diff_off,
+              diff_on);
+  EXPECT_TRUE(clean.stray_flow_refits.empty());
+  EXPECT_TRUE(solver::check_stray_motion(with.rig, {}, 0.1).empty());
+  EXPECT_LT(apart_on, 0.5);
+  EXPECT_LT(diff_on, 0.05);
 }
 
 }  // namespace
