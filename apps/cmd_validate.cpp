@@ -104,6 +104,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
       caps[static_cast<size_t>(index)].use = false;
       solver::RigFitOptions ro;
       ro.threads = threads;
+      ro.template_markers = data.template_markers;
       Session refit_session = data.session;
       refit_session.rule = rig.rule;
       ro.refine_neutral = false;  // the rig's neutral is kept; only what the capture informs is refitted

@@ -328,6 +328,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   std::vector<solver::CaptureData> caps = solver::make_captures(d.scans, alignment);
   solver::RigFitOptions ropt;
   ropt.threads = threads;
+  ropt.template_markers = d.template_markers;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
   ropt.symmetry_weight = symmetry;
   ropt.corrective_sweeps = sweeps.sweeps;
@@ -400,8 +401,9 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   }
   extra["stray_motion_flags"] = stray_json;
   json refits_json = json::array();
-  for (const auto& r : fr.stray_flow_refits)
-    refits_json.push_back({{"shape", r.shape}, {"motion_mm", r.motion_mm}, {"where", r.where}, {"dropped_flow_targets", r.dropped_targets}});
+  for (const auto& r : fr.stray_motion_refits)
+    refits_json.push_back({{"shape", r.shape}, {"motion_mm", r.motion_mm}, {"where", r.where}, {"held_vertices", r.held_vertices},
+                           {"dropped_flow_targets", r.dropped_flow_targets}, {"rounds", r.rounds}});
   json identity_json = json::array();
   for (const auto& f : identity) {
     json e = {{"capture", f.capture}, {"file", mesh_file(f.capture)}, {"static_regions", f.measure.static_regions},
@@ -421,7 +423,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"pose_refinement", ropt.refine_combination_poses},
                   {"symmetry_weight", ropt.symmetry_weight},
                   {"corrective_overlap_members", ropt.overlap_members},
-                  {"stray_flow_refits", refits_json},
+                  {"stray_motion_refits", refits_json},
                   {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}}};
   io::write_rig_files(out.path(), fr.rig, extra);
   json aj;

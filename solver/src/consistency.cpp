@@ -148,8 +148,7 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
   for (const Shape& s : rig.shapes) {
     const Eigen::VectorXd d = s.delta.rowwise().norm();
     if (d.size() != nv) continue;
-    Eigen::Index peak = 0;
-    const double peak_mm = d.maxCoeff(&peak);
+    const double peak_mm = d.maxCoeff();
     const double high = std::max({o.min_motion_mm, o.motion_share * peak_mm, o.noise_sigmas * std::max(0.0, scan_noise_sigma_mm)});
     const double t = std::min(high, std::max(o.connect_min_mm, o.connect_share * peak_mm));
     if (!(peak_mm > high)) continue;
@@ -175,14 +174,29 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
         }
       }
     }
-    const int main_patch = label[static_cast<size_t>(peak)];
+    // The action's own patch is the one holding the most motion (a single vertex spiking past the
+    // action's peak elsewhere must not take its place).
+    int main_patch = 0;
+    double most = -1.0;
+    for (size_t pi = 0; pi < patches.size(); ++pi) {
+      double sum = 0;
+      for (int v : patches[pi]) sum += d(v);
+      if (sum > most) {
+        most = sum;
+        main_patch = static_cast<int>(pi);
+      }
+    }
     const std::vector<int>& main = patches[static_cast<size_t>(main_patch)];
+    int main_peak = main.front();
+    for (int v : main)
+      if (d(v) > d(main_peak)) main_peak = v;
     RowMatrix3d main_points(static_cast<Eigen::Index>(main.size()), 3);
     for (size_t i = 0; i < main.size(); ++i) main_points.row(static_cast<Eigen::Index>(i)) = neutral.V.row(main[i]);
     const KdTree tree(main_points);
     const auto parsed = parse_shape_name(s.name);
     const bool unsided = !parsed || parsed->side == Side::none;
     StrayMotionFlag best;
+    std::vector<int> stray;
     for (size_t pi = 0; pi < patches.size(); ++pi) {
       if (static_cast<int>(pi) == main_patch) continue;
       double nearest2 = std::numeric_limits<double>::infinity(), mirror2 = std::numeric_limits<double>::infinity();
@@ -201,16 +215,19 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
       }
       if (!(d(top) > high) || std::sqrt(nearest2) <= far) continue;
       if (std::sqrt(mirror2) <= mirror_tolerance) continue;  // the other half of a bilateral action
+      stray.insert(stray.end(), patches[pi].begin(), patches[pi].end());
       if (d(top) <= best.motion_mm) continue;
       best.shape = s.name;
       best.motion_mm = d(top);
       best.distance_mm = std::sqrt(nearest2);
       best.vertices = above;
       best.where = region_name(top);
-      best.main_region = region_name(static_cast<int>(peak));
+      best.main_region = region_name(main_peak);
       best.patch = patches[pi];
     }
     if (best.shape.empty()) continue;
+    std::sort(stray.begin(), stray.end());
+    best.all_patches = std::move(stray);
     auto place = [](const std::string& r) { return r == "outside the face" ? r : "in the " + r; };
     char b[400];
     std::snprintf(b, sizeof b,
@@ -218,7 +235,7 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
                   "a stray pull of the fit (skin paired with the wrong surface, a scan artefact there) or a second motion in its capture",
                   s.name.c_str(), best.motion_mm, place(best.where).c_str(), best.vertices, best.vertices == 1 ? "vertex" : "vertices",
                   best.distance_mm,
-                  place(best.main_region).c_str(), peak_mm);
+                  place(best.main_region).c_str(), d(main_peak));
     best.reason = b;
     flags.push_back(best);
   }

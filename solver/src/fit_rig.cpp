@@ -171,6 +171,9 @@ struct FieldProblem {
   bool rotation_aware = false;
   // The captures' flow targets pull the field (RigFitOptions::flow_weight).
   bool use_flow = false;
+  // Skin held still: no data, and the outside_magnitude prior (RigFitOptions::refit_stray_motion;
+  // empty: none).
+  std::vector<bool> still;
 };
 
 std::vector<int> mask_to_ids(const std::vector<bool>& m) {
@@ -182,7 +185,17 @@ std::vector<int> mask_to_ids(const std::vector<bool>& m) {
 
 // Non-rigid ICP for one field with the others fixed.
 FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
-  const Context::SkinMask skin = ctx.skin_mask(p.captures);
+  Context::SkinMask skin = ctx.skin_mask(p.captures);
+  if (!p.still.empty()) {
+    const size_t n = p.still.size();
+    if (skin.outside.empty()) skin.outside.assign(n, false);
+    if (skin.observed.empty()) skin.observed.assign(n, true);
+    for (size_t v = 0; v < n; ++v)
+      if (p.still[v]) {
+        skin.outside[v] = true;
+        skin.observed[v] = false;
+      }
+  }
   Eigen::VectorXd magnitude = p.magnitude;
   if (!skin.outside.empty()) {
     const Eigen::Index n = static_cast<Eigen::Index>(skin.outside.size());
@@ -644,23 +657,34 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
   return out;
 }
 
+// The scan points of capture c against the model X: each point's pairing with the model surface
+// (ScanToModel::robust_sigma is the scan's noise about the fit).
+ScanToModel final_scan_to_model(const Context& ctx, size_t c, const RowMatrix3d& X, const CorrespondenceOptions& co) {
+  const auto& sp = ctx.points[c];
+  return find_scan_to_model(MeshSurface(X, ctx.neutral.F), sp.P, sp.N, sp.area, {}, co, 1, nullptr, &ctx.facing_region);
+}
+
 std::string fmt_mm(double x) {
   char b[32];
   std::snprintf(b, sizeof b, "%.2f", x);
   return b;
 }
 
-// RigFitOptions::refit_stray_flow: the muscles (of `muscles`, fitted from their single-action
-// captures `single`) whose fit moves skin apart from its action lose their captures' flow targets
-// within two rings of that patch; returns those that lost any (to be fitted again) and records them.
-std::vector<int> drop_stray_flow(Context& ctx, const Rig& rig, const MarkerSet& neutral_markers, const std::vector<int>& muscles,
-                                 const std::vector<std::vector<size_t>>& single, double noise_mm, std::vector<StrayFlowRefit>& record) {
-  // The stray check places the face by the template's markers: here the fitted neutral's vertices
-  // nearest the neutral scan's markers.
+// RigFitOptions::refit_stray_motion: the muscles (of `muscles`, fitted from their single-action
+// captures `single`) whose fit moves skin apart from its action get that skin, and two rings
+// around it, held still (`still`, per shape); their captures' flow targets there go. Returns those
+// muscles (to be fitted again) and records them.
+std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet& neutral_markers, const std::vector<int>& muscles,
+                                   const std::vector<std::vector<size_t>>& single, double noise_mm, std::vector<std::vector<bool>>& still,
+                                   std::vector<StrayMotionRefit>& record) {
+  // The stray check places the face by the template's markers (without them: the fitted
+  // neutral's vertices nearest the neutral scan's markers).
   const RowMatrix3d& V = rig.neutral.V;
-  const KdTree tree(V);
-  TemplateMarkers markers;
-  for (const auto& [name, x] : neutral_markers) markers[name] = tree.nearest(x);
+  TemplateMarkers markers = ctx.o.template_markers;
+  if (markers.empty()) {
+    const KdTree tree(V);
+    for (const auto& [name, x] : neutral_markers) markers[name] = tree.nearest(x);
+  }
   std::vector<int> refit;
   for (const StrayMotionFlag& flag : check_stray_motion(rig, markers, noise_mm)) {
     int k = -1;
@@ -668,20 +692,33 @@ std::vector<int> drop_stray_flow(Context& ctx, const Rig& rig, const MarkerSet& 
       if (rig.shapes[static_cast<size_t>(m)].name == flag.shape) k = m;
     if (k < 0) continue;
     std::vector<bool> patch(static_cast<size_t>(V.rows()), false);
-    for (int v : flag.patch) patch[static_cast<size_t>(v)] = true;
+    for (int v : flag.all_patches) patch[static_cast<size_t>(v)] = true;
     patch = dilate(patch, rig.neutral.F, 2);
     size_t dropped = 0;
     for (size_t c : single[static_cast<size_t>(k)]) {
+      if (ctx.flow.empty()) break;
       FlowTargets& ft = ctx.flow[c];
       const size_t before = ft.size();
       ft.keep_if([&](size_t q) { return !patch[static_cast<size_t>(ft.vertex[q])]; });
       dropped += before - ft.size();
     }
-    if (dropped == 0) continue;
+    const int held = static_cast<int>(std::count(patch.begin(), patch.end(), true));
+    std::vector<bool>& held_k = still[static_cast<size_t>(k)];
+    if (held_k.empty()) held_k = std::move(patch);
+    else
+      for (size_t v = 0; v < held_k.size(); ++v) held_k[v] = held_k[v] || patch[v];
     refit.push_back(k);
-    record.push_back({flag.shape, flag.motion_mm, flag.where, static_cast<int>(dropped)});
+    auto r = std::find_if(record.begin(), record.end(), [&](const StrayMotionRefit& x) { return x.shape == flag.shape; });
+    if (r == record.end()) {
+      record.push_back({flag.shape, flag.motion_mm, flag.where, 0, 0, 0});
+      r = record.end() - 1;
+    }
+    r->held_vertices = static_cast<int>(std::count(held_k.begin(), held_k.end(), true));
+    r->dropped_flow_targets += static_cast<int>(dropped);
+    ++r->rounds;
     ctx.say("[muscles] " + flag.shape + " moved skin " + fmt_mm(flag.motion_mm) + " mm apart from its action (" + flag.where +
-            "): fitted again without the " + std::to_string(dropped) + " flow target" + (dropped == 1 ? "" : "s") + " there");
+            "): fitted again with " + std::to_string(held) + " vertices there held still" +
+            (dropped == 0 ? std::string() : " and without the " + std::to_string(dropped) + " flow target" + (dropped == 1 ? "" : "s") + " there"));
   }
   return refit;
 }
@@ -833,6 +870,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   }
   result.muscles.resize(static_cast<size_t>(ns));
   const Eigen::VectorXd muscle_mu = Eigen::VectorXd::Constant(1, o.muscle_magnitude);
+  std::vector<std::vector<bool>> still(static_cast<size_t>(ns));  // per muscle: skin held still (refit_stray_motion)
   // One muscle's problem over `caps`: from the neutral (single-action captures) or from the rest of
   // each capture's model; `stiff` starts with the wide smoothing and correspondence distance.
   auto muscle_problem = [&](int k, const std::vector<size_t>& caps, bool from_neutral, bool stiff) {
@@ -844,6 +882,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       p.bases.push_back(from_neutral ? neutral.V : ctx.model(c, k));
     }
     p.magnitude = muscle_mu;
+    p.still = still[static_cast<size_t>(k)];
     p.adaptive_support = true;
     p.rotation_aware = o.rotation_aware_membrane;
     p.use_flow = from_neutral;
@@ -885,10 +924,27 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
             " iterations, " + fmt_mm(result.muscles[static_cast<size_t>(k)].data_rms_mm) + " mm RMS");
   });
 
-  // 1a. Flow targets that pulled skin apart from the action (RigFitOptions::refit_stray_flow).
-  if (o.refit_stray_flow && !ctx.flow.empty()) {
+  // 1a. Skin moved apart from the action (RigFitOptions::refit_stray_motion), in rounds: a refit
+  // may show a patch the first fit's check did not count as apart. The check's noise is the one
+  // the validation's check uses: the scans' points about the fit (here the single actions').
+  double stray_noise_mm = result.alignment_noise_mm;
+  if (o.refit_stray_motion && o.scan_to_model) {
+    CorrespondenceOptions co = o.correspondences;
+    co.max_distance_mm = o.final_max_distance_mm;
+    std::vector<size_t> caps;
+    for (int k : independent) caps.insert(caps.end(), single[static_cast<size_t>(k)].begin(), single[static_cast<size_t>(k)].end());
+    std::vector<double> sigma(caps.size(), -1.0);
+    parallel_for(static_cast<int>(caps.size()), o.threads, [&](int j) {
+      const size_t c = caps[static_cast<size_t>(j)];
+      if (ctx.points[c].P.rows() > 0) sigma[static_cast<size_t>(j)] = final_scan_to_model(ctx, c, ctx.model(c), co).robust_sigma;
+    });
+    sigma.erase(std::remove(sigma.begin(), sigma.end(), -1.0), sigma.end());
+    if (!sigma.empty()) stray_noise_mm = median_of(sigma);
+  }
+  for (int round = 0; round < (o.refit_stray_motion ? o.stray_refit_rounds : 0); ++round) {
     const std::vector<int> refit =
-        drop_stray_flow(ctx, rig, neutral_markers, independent, single, result.alignment_noise_mm, result.stray_flow_refits);
+        hold_stray_motion(ctx, rig, neutral_markers, independent, single, stray_noise_mm, still, result.stray_motion_refits);
+    if (refit.empty()) break;
     parallel_for(static_cast<int>(refit.size()), o.threads, [&](int j) {
       const int k = refit[static_cast<size_t>(j)];
       solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, 1);
@@ -1134,8 +1190,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     sigmas[c] = final_corr[c].robust_sigma;
     samples[c] = Eigen::VectorXd::Zero(nv);
     if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
-      const auto& sp = ctx.points[c];
-      const ScanToModel s2m = find_scan_to_model(MeshSurface(Xc, neutral.F), sp.P, sp.N, sp.area, {}, co, 1, nullptr, &ctx.facing_region);
+      const ScanToModel s2m = final_scan_to_model(ctx, c, Xc, co);
       scan_sigmas[c] = s2m.robust_sigma;
       const double stride = std::max(1, o.scan_to_model_stride);  // each point stands for this many scan vertices
       for (const BaryConstraint& k : s2m.constraints)

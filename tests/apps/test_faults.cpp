@@ -574,11 +574,12 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
     EXPECT_GT(f["distance_mm"].get<double>(), 20.0) << f.dump();
     EXPECT_NE(f["reason"].get<std::string>().find(f["shape"].get<std::string>() + " also moves skin by"), std::string::npos) << f.dump();
   }
-  // The muscles fitted again without the flow's targets in a stray patch are recorded, each with
-  // what it lost (RigFitOptions::refit_stray_flow; the list may be empty).
-  ASSERT_TRUE(clean_json["fit"].contains("stray_flow_refits") && clean_json["fit"]["stray_flow_refits"].is_array()) << clean_json["fit"].dump();
-  for (const auto& r : clean_json["fit"]["stray_flow_refits"]) {
-    EXPECT_GT(r["dropped_flow_targets"].get<int>(), 0) << r.dump();
+  // The muscles fitted again with a stray patch held still are recorded, each with what was held
+  // and the flow targets it lost (RigFitOptions::refit_stray_motion; the list may be empty).
+  ASSERT_TRUE(clean_json["fit"].contains("stray_motion_refits") && clean_json["fit"]["stray_motion_refits"].is_array()) << clean_json["fit"].dump();
+  for (const auto& r : clean_json["fit"]["stray_motion_refits"]) {
+    EXPECT_GT(r["held_vertices"].get<int>(), 0) << r.dump();
+    EXPECT_GE(r["dropped_flow_targets"].get<int>(), 0) << r.dump();
     EXPECT_GT(r["motion_mm"].get<double>(), 0.5) << r.dump();
     EXPECT_FALSE(r["where"].get<std::string>().empty()) << r.dump();
   }

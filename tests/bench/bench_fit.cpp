@@ -175,6 +175,7 @@ static int run(int argc, char** argv) {
   if (get("gt_pose", 0) != 0)  // diagnostic: the true poses instead of the alignment's
     for (auto& c : caps) c.pose = bench::read_gt_rigid(ds + "/gt/rigid/" + c.name + ".json");
   solver::RigFitOptions ro;
+  ro.template_markers = d.template_markers;
   ro.muscle_smoothness_mm = get("muscle_mm", ro.muscle_smoothness_mm);
   ro.corrective_smoothness_mm = get("corrective_mm", ro.corrective_smoothness_mm);
   ro.initial_smoothness_mm = get("initial_mm", ro.initial_smoothness_mm);
@@ -214,7 +215,7 @@ static int run(int argc, char** argv) {
   if (set.count("nwin_hole")) ro.neutral_window_schedule_mm[0] = get("nwin_hole", 0.3);
   if (set.count("nwin")) for (size_t i = 1; i < ro.neutral_window_schedule_mm.size(); ++i) ro.neutral_window_schedule_mm[i] = get("nwin", 0.2);
   ro.field_membrane = get("field_membrane", ro.field_membrane);
-  ro.refit_stray_flow = get("stray_refit", ro.refit_stray_flow ? 1 : 0) != 0;
+  ro.refit_stray_motion = get("stray_refit", ro.refit_stray_motion ? 1 : 0) != 0;
   ro.ignore_unobserved = get("unobs", 1) != 0;
   ro.outside_magnitude = get("out_mu", ro.outside_magnitude);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;

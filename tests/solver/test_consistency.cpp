@@ -245,4 +245,27 @@ TEST(CheckStrayMotion, AShapeThatAlsoMovesAnEyeCornerIsFlaggedWhereItsOwnMotionI
   // From scans with 1 mm noise a 3.5 mm patch is within the speckle the noise leaves (4 sigmas).
   EXPECT_TRUE(solver::check_stray_motion(rig, demo().markers, 1.0).empty());
   EXPECT_EQ(solver::check_stray_motion(rig, demo().markers, 0.8).size(), 1u);
+
+  // A brow lowerer (3 mm) whose fit spikes one chin vertex past its own peak (3.5 mm) and one at
+  // the right mouth corner (2 mm): the spikes are stray, not the brow's motion; the flag names the
+  // larger and carries both.
+  rig.shapes.clear();
+  int chin = 0, corner_r = 0;
+  (V.rowwise() - at("chin").transpose()).rowwise().squaredNorm().minCoeff(&chin);
+  (V.rowwise() - at("mouth_corner_R").transpose()).rowwise().squaredNorm().minCoeff(&corner_r);
+  const Eigen::Vector3d spike = V.row(chin).transpose(), spike_r = V.row(corner_r).transpose();
+  rig.shapes.push_back(shape_of("AU04_L", [&](const Eigen::Vector3d& p) {
+    Eigen::Vector3d m = test::bump(p, at("brow_mid_L"), 20.0, -3.0 * out);
+    if ((p - spike).norm() < 1e-9) m += 3.5 * out;
+    if ((p - spike_r).norm() < 1e-9) m += 2.0 * out;
+    return m;
+  }));
+  const auto spiked = solver::check_stray_motion(rig, demo().markers, kNoise);
+  ASSERT_EQ(spiked.size(), 1u);
+  EXPECT_EQ(spiked[0].main_region, "brows");
+  EXPECT_EQ(spiked[0].where, "chin");
+  EXPECT_EQ(spiked[0].patch, std::vector<int>{chin});
+  EXPECT_EQ(spiked[0].all_patches, (std::vector<int>{std::min(chin, corner_r), std::max(chin, corner_r)}));
+  EXPECT_NEAR(spiked[0].motion_mm, 3.5, 1e-9);
+  EXPECT_NE(spiked[0].reason.find("which peaks at 3.00 mm"), std::string::npos) << spiked[0].reason;
 }

@@ -6,6 +6,7 @@
 #include "superpose/mesh/kdtree.hpp"
 #include "superpose/mesh/laplacian.hpp"
 #include "superpose/mesh/topology.hpp"
+#include "superpose/solver/consistency.hpp"
 #include "superpose/solver/fit_neutral.hpp"
 #include "superpose/solver/fit_rig.hpp"
 #include "support/fixtures.hpp"
@@ -1042,6 +1043,58 @@ TEST(FitRig, SkinBeyondTheScansAtTheOuterBorderStaysStillWhereAStraySheetWouldPu
   const double below_on = worst_below(on, -25.0), below_off = worst_below(off, -25.0);
   EXPECT_LT(below_on, 0.2);
   EXPECT_GT(below_off, 1.0);  // what the stray sheet does without it (measured: 0.000 mm with, 7.98 without)
+}
+
+TEST(FitRig, SkinAMuscleMovesApartFromItsActionIsHeldStillWhenItIsFittedAgain) {
+  // AU01_L's capture shows its action (2.5 mm at A) and, on the far side of the head, a second
+  // motion of 2 mm along the skin's normal (the actor moved something else, or the scan there is
+  // off): the scan's point data pull the first fit along. The stray check finds that patch apart
+  // from the action, and the muscle is fitted again with it held still.
+  const World w = make_world();
+  const Eigen::Vector3d far_side = test::head_surface_point(1.2, 1.2 + M_PI);
+  auto second = [&](const Eigen::Vector3d& p) { return test::bump(p, far_side, 25.0, 2.0 * far_side.normalized()); };
+  Session s;
+  s.shapes = {{"AU01_L", "a"}};
+  auto capture = [&](const Expression& e) {
+    return full_weight_captures(w, {{{"AU01_L"}, e, 2}});
+  };
+  std::vector<solver::CaptureData> caps = capture([&](const Eigen::Vector3d& p) { return Eigen::Vector3d(delta_a(p) + second(p)); });
+  std::vector<solver::CaptureData> clean_caps = capture(delta_a);
+  solver::RigFitOptions o;
+  solver::RigFitOptions off = o;
+  off.refit_stray_motion = false;
+  const solver::RigFitResult with = solver::fit_rig(w.true_neutral, w.neutral, s, caps, o);
+  const solver::RigFitResult without = solver::fit_rig(w.true_neutral, w.neutral, s, caps, off);
+  const solver::RigFitResult clean = solver::fit_rig(w.true_neutral, w.neutral, s, clean_caps, o);
+  auto motion_near = [&](const solver::RigFitResult& r, const Eigen::Vector3d& c, double radius) {
+    double m = 0;
+    for (int v = 0; v < w.true_neutral.num_vertices(); ++v)
+      if ((w.true_neutral.V.row(v).transpose() - c).norm() < radius) m = std::max(m, r.rig.shapes[0].delta.row(v).norm());
+    return m;
+  };
+  const double far_off = motion_near(without, far_side, 30.0), far_on = motion_near(with, far_side, 30.0);
+  double action = 0, elsewhere = 0;  // the largest difference from the clean fit within the action's reach, and beyond it
+  for (int v = 0; v < w.true_neutral.num_vertices(); ++v) {
+    const double e = (with.rig.shapes[0].delta - clean.rig.shapes[0].delta).row(v).norm();
+    if ((w.true_neutral.V.row(v).transpose() - kCentreA).norm() < 35.0) action = std::max(action, e);
+    else elsewhere = std::max(elsewhere, e);
+  }
+  std::printf("the second motion: %.2f mm in the first fit, %.2f with the patch held still (%d vertices); from the fit without the second "
+              "motion the action is %.3f mm at most, the rest %.3f\n",
+              far_off, far_on, with.stray_motion_refits.empty() ? 0 : with.stray_motion_refits[0].held_vertices, action, elsewhere);
+  EXPECT_GT(far_off, 1.0);  // the first fit follows the scan there
+  ASSERT_EQ(with.stray_motion_refits.size(), 1u);
+  EXPECT_EQ(with.stray_motion_refits[0].shape, "AU01_L");
+  EXPECT_NEAR(with.stray_motion_refits[0].motion_mm, far_off, 1e-9);
+  EXPECT_EQ(with.stray_motion_refits[0].dropped_flow_targets, 0);  // the flow has too few captures here
+  EXPECT_TRUE(clean.stray_motion_refits.empty());
+  EXPECT_TRUE(solver::check_stray_motion(with.rig, {}, 0.0).empty());
+  EXPECT_LT(far_on, 0.2);
+  // Measured 0.049 and 0.395 mm: a second round held a 0.57 mm rim the first refit left around
+  // the held skin; the rest is the second motion's tail beyond the held skin.
+  EXPECT_LT(action, 0.1);
+  EXPECT_LT(elsewhere, 0.6);
+  EXPECT_TRUE(without.stray_motion_refits.empty());  // off: nothing is fitted again
 }
 
 TEST(FitRig, SkinUnderAnotherSheetIsNotPulledOntoTheScanOfThatSheet) {

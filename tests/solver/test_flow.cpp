@@ -199,8 +199,8 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   // scan hole's edge (ict-dev's AU04_L at the mouth corner; a hole alone does not mislead the flow
   // on this texture: its predictions there stay under 2 mm and are not kept). Closest points
   // barely see a slide; the flow's targets do, and pull that patch along. The fit must find the
-  // patch apart from the action, drop the capture's targets there, and fit AU09 again as if the
-  // second motion had not been there.
+  // patch apart from the action, drop the capture's targets there and fit AU09 again with that
+  // skin held still, as if the second motion had not been there.
   const Texture h(21, 150.0);
   const Eigen::Vector2d centre(40, 40), apart(112, 112);
   auto bell = [](const Eigen::Vector2d& p, const Eigen::Vector2d& c, double radius) {
@@ -233,7 +233,7 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   solver::RigFitOptions o;
   o.refine_neutral = false;
   solver::RigFitOptions off = o;
-  off.refit_stray_flow = false;
+  off.refit_stray_motion = false;
   const solver::RigFitResult with = solver::fit_rig(neutral, neutral_scan, s, caps, o);
   const solver::RigFitResult without = solver::fit_rig(neutral, neutral_scan, s, caps, off);
   // The same action without the second motion: no stray patch, nothing to refit.
@@ -260,11 +260,11 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   for (int v : before[0].patch) in_patch += (neutral.V.row(v).head<2>().transpose() - apart).norm() < 15;
   EXPECT_EQ(in_patch, static_cast<int>(before[0].patch.size()));
   // The refit: recorded for AU09 alone, with the first fit's stray motion and the targets it dropped.
-  ASSERT_EQ(with.stray_flow_refits.size(), 1u);
-  const solver::StrayFlowRefit& r = with.stray_flow_refits[0];
+  ASSERT_EQ(with.stray_motion_refits.size(), 1u);
+  const solver::StrayMotionRefit& r = with.stray_motion_refits[0];
   EXPECT_EQ(r.shape, "AU09");
   EXPECT_EQ(r.motion_mm, before[0].motion_mm);  // the same first fit, to the bit
-  EXPECT_GT(r.dropped_targets, 0);
+  EXPECT_GT(r.dropped_flow_targets, 0);
   for (size_t k = 0; k < names.size(); ++k) {
     if (k == 2) continue;
     EXPECT_EQ((with.rig.shapes[k].delta - without.rig.shapes[k].delta).cwiseAbs().maxCoeff(), 0.0) << names[k];
@@ -275,9 +275,9 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   const double diff_on = action_difference(with.rig, clean.rig), diff_off = action_difference(without.rig, clean.rig);
   std::printf("motion apart from the action %.2f mm without the refit, %.2f with (%d targets dropped); the action's delta error %.3f / %.3f "
               "mm (%.3f without the second motion), %.3f / %.3f mm RMS from that fit's\n",
-              apart_off, apart_on, r.dropped_targets, action_error(without.rig), action_error(with.rig), action_error(clean.rig), diff_off,
+              apart_off, apart_on, r.dropped_flow_targets, action_error(without.rig), action_error(with.rig), action_error(clean.rig), diff_off,
               diff_on);
-  EXPECT_TRUE(clean.stray_flow_refits.empty());
+  EXPECT_TRUE(clean.stray_motion_refits.empty());
   EXPECT_TRUE(solver::check_stray_motion(with.rig, {}, 0.1).empty());
   EXPECT_LT(apart_on, 0.5);
   EXPECT_LT(diff_on, 0.05);

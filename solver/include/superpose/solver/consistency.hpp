@@ -62,7 +62,8 @@ struct StrayMotionOptions {
   double noise_sigmas = 4.0;
   double connect_min_mm = 0.25;
   double connect_share = 0.05;
-  // A moving patch counts as apart from the main one (the patch holding the largest displacement)
+  // A moving patch counts as apart from the main one (the patch holding the most motion: the
+  // largest sum of its vertices' displacements)
   // when none of its vertices comes within this many outer-eye-corner distances of it (without
   // eye corner markers: far_mm).
   double far_eye_distances = 0.25;
@@ -81,6 +82,7 @@ struct StrayMotionFlag {
   std::string main_region;    // the main patch's region at the shape's largest displacement
   std::string reason;         // one sentence
   std::vector<int> patch;     // the stray patch's vertices (moving more than the connection threshold)
+  std::vector<int> all_patches;  // every stray patch's vertices, sorted (the flag names the largest)
 };
 
 // Every shape of the rig (correctives are not judged: they live where their members meet, which

@@ -185,13 +185,26 @@ struct RigFitOptions {
   // all-members overlap it measured 0.577 with, 0.560 without.
   bool flow_correctives = false;
   // A muscle whose fit moves skin apart from its action (check_stray_motion, on the muscles as
-  // fitted) is fitted again without its captures' flow targets within two rings of that patch.
-  // The flow matches the edge a scan hole leaves in the capture's shape image (ict-dev: all 59
-  // kept targets of AU04_L, a brow lowerer, lay at the right mouth corner, in a hole of its scan,
-  // 8.2 mm off the truth; AU17's at the inner eye corner said 4-6 mm upwards), and such targets
-  // pulled a patch by 1.2-1.55 mm where the truth does not move. Without them those patches stay
-  // still and every score.py figure is the same.
-  bool refit_stray_flow = true;
+  // fitted) is fitted again with that patch and two rings around it held still: its captures' data
+  // there (scan points, flow targets) are left out and the outside_magnitude prior holds the field
+  // at zero. A muscle is one action; what its capture shows apart from that action is not part of
+  // it: a second motion of the actor, or a pull of the fit.
+  // - ict-dev (session 17, when only the flow's targets were dropped): the flow matched the edge
+  //   a scan hole leaves in the capture's shape image (all 59 kept targets of AU04_L, a brow
+  //   lowerer, lay at the right mouth corner, in a hole of its scan, 8.2 mm off the truth; AU17's
+  //   at the inner eye corner said 4-6 mm upwards), and such targets pulled a patch by 1.2-1.55 mm
+  //   where the truth does not move.
+  // - ict-demo (session 18): the scans' point data moved patches at the sides of the head and
+  //   around the eyes and mouth by 0.6-1.2 mm where the truth does not move (scans of a third of
+  //   ict-dev's density sample the ears' folds differently in each capture).
+  bool refit_stray_motion = true;
+  // Rounds of that check and refit: a refit can leave a patch the first check did not count as
+  // apart (its main patch shrinks).
+  int stray_refit_rounds = 3;
+  // The template's markers (vertex ids), where that check places the face, as the validation's
+  // check does; empty: the fitted neutral's vertices nearest the neutral scan's markers. Its noise
+  // is the validation's too: the robust spread of the single-action scans' points about the fit.
+  TemplateMarkers template_markers;
   FlowPriorOptions flow;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
@@ -327,18 +340,20 @@ struct InterferenceSuggestion {
   std::string text;
 };
 
-// A muscle fitted again without the flow's targets where it moved skin apart from its action
-// (RigFitOptions::refit_stray_flow).
-struct StrayFlowRefit {
+// A muscle fitted again with the skin it moved apart from its action held still
+// (RigFitOptions::refit_stray_motion).
+struct StrayMotionRefit {
   std::string shape;
-  double motion_mm = 0.0;   // the stray patch's largest displacement before the refit
+  double motion_mm = 0.0;   // the largest stray patch's largest displacement before the first refit
   std::string where;        // its face region (check_stray_motion)
-  int dropped_targets = 0;  // flow targets dropped within two rings of the patch
+  int held_vertices = 0;    // every stray patch and two rings around each, over all rounds
+  int dropped_flow_targets = 0;  // its captures' flow targets there
+  int rounds = 0;           // how many times it was fitted again (RigFitOptions::stray_refit_rounds)
 };
 
 struct RigFitResult {
   Rig rig;
-  std::vector<StrayFlowRefit> stray_flow_refits;
+  std::vector<StrayMotionRefit> stray_motion_refits;
   std::vector<double> neutral_history_mm;  // weighted RMS per neutral-refinement iteration
   double neutral_smoothness_mm = 0.0;      // the refinement's smoothing length as used (0: no refinement)
   double alignment_noise_mm = 0.0;         // the per-scan noise it was chosen for (0: not known)

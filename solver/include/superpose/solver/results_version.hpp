@@ -59,6 +59,11 @@ namespace superpose::solver {
 // 2026-12-20.5: a muscle whose fit moves skin apart from its action (check_stray_motion) is fitted
 //   again without its captures' flow targets within two rings of that patch
 //   (RigFitOptions::refit_stray_flow).
-inline constexpr const char* kFitResultsVersion = "2026-12-20.5";
+// 2026-12-20.6: such a muscle is fitted again with every stray patch and two rings around it held
+//   still (no data there, the outside_magnitude prior; RigFitOptions::refit_stray_motion, which
+//   replaces refit_stray_flow), and the stray check's main patch is the one holding the most motion,
+//   not the one holding the largest displacement (a single vertex spiking past the action's peak
+//   made the action itself look stray).
+inline constexpr const char* kFitResultsVersion = "2026-12-20.6";
 
 }  // namespace superpose::solver
