@@ -200,16 +200,16 @@ TEST(CheckStrayMotion, AShapeThatAlsoMovesAnEyeCornerIsFlaggedWhereItsOwnMotionI
   const Eigen::Vector3d out = outwards();
   // A chin raiser (8 mm at the chin) that also pulls 2 mm at the left eye's outer corner, as a fit
   // whose hidden eyelid skin paired with the eyelid's scan did.
-  rig.shapes.push_back(shape_of("AU17", [&](const Eigen::Vector3d& p) {
+  rig.shapes.push_back(shape_of("AU17", [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
     return test::bump(p, at("chin"), 25.0, 8.0 * out) + test::bump(p, at("eye_outer_L"), 8.0, 2.0 * out);
   }));
   // Clean actions: one patch; an unsided bilateral action (both mouth corners, 50 mm apart); a
   // sided one with a far motion below the threshold (0.15 x 6 mm).
-  rig.shapes.push_back(shape_of("AU12_L", [&](const Eigen::Vector3d& p) { return test::bump(p, at("mouth_corner_L"), 20.0, 6.0 * out); }));
-  rig.shapes.push_back(shape_of("AU20", [&](const Eigen::Vector3d& p) {
+  rig.shapes.push_back(shape_of("AU12_L", [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, at("mouth_corner_L"), 20.0, 6.0 * out); }));
+  rig.shapes.push_back(shape_of("AU20", [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
     return test::bump(p, at("mouth_corner_L"), 15.0, 4.0 * out) + test::bump(p, at("mouth_corner_R"), 15.0, 4.0 * out);
   }));
-  rig.shapes.push_back(shape_of("AU15_L", [&](const Eigen::Vector3d& p) {
+  rig.shapes.push_back(shape_of("AU15_L", [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
     return test::bump(p, at("mouth_corner_L"), 20.0, -6.0 * out) + test::bump(p, at("brow_mid_R"), 8.0, 0.8 * out);
   }));
   const auto flags = solver::check_stray_motion(rig, demo().markers, kNoise);
@@ -236,7 +236,7 @@ TEST(CheckStrayMotion, AShapeThatAlsoMovesAnEyeCornerIsFlaggedWhereItsOwnMotionI
 
   // The same bilateral motion under a sided name is two actions' worth of motion: flagged.
   rig.shapes.clear();
-  rig.shapes.push_back(shape_of("AU20_L", [&](const Eigen::Vector3d& p) {
+  rig.shapes.push_back(shape_of("AU20_L", [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
     return test::bump(p, at("mouth_corner_L"), 15.0, 4.0 * out) + test::bump(p, at("mouth_corner_R"), 15.0, 3.5 * out);
   }));
   const auto sided = solver::check_stray_motion(rig, demo().markers, kNoise);
@@ -254,7 +254,7 @@ TEST(CheckStrayMotion, AShapeThatAlsoMovesAnEyeCornerIsFlaggedWhereItsOwnMotionI
   (V.rowwise() - at("chin").transpose()).rowwise().squaredNorm().minCoeff(&chin);
   (V.rowwise() - at("mouth_corner_R").transpose()).rowwise().squaredNorm().minCoeff(&corner_r);
   const Eigen::Vector3d spike = V.row(chin).transpose(), spike_r = V.row(corner_r).transpose();
-  rig.shapes.push_back(shape_of("AU04_L", [&](const Eigen::Vector3d& p) {
+  rig.shapes.push_back(shape_of("AU04_L", [&](const Eigen::Vector3d& p) -> Eigen::Vector3d {
     Eigen::Vector3d m = test::bump(p, at("brow_mid_L"), 20.0, -3.0 * out);
     if ((p - spike).norm() < 1e-9) m += 3.5 * out;
     if ((p - spike_r).norm() < 1e-9) m += 2.0 * out;
