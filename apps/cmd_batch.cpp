@@ -331,7 +331,7 @@ pid_t spawn(const std::string& binary, const std::vector<std::string>& args, con
 
 int cmd_batch(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv, {"out", "jobs", "threads", "template", "template-markers", "symmetry", "corrective-sweeps"},
-                            {"no-pose-refinement", "force", "joint-refinement"});
+                            {"no-pose-refinement", "force", "joint-refinement", "keep-stray-motion"});
   if (a.positional.empty()) throw UsageError("batch takes one or more SESSIONS_OR_FOLDERS");
   if (!a.has("out")) throw UsageError("batch needs -o OUT_ROOT");
   const int jobs = std::max(1, a.get_int("jobs", 1));
@@ -346,6 +346,7 @@ int cmd_batch(int argc, char** argv, const Console& con) {
   // Options that change a fit's result, with their effective values (defaults included), and the
   // arguments that pass them on. Threads do not change a result: fits are deterministic.
   const bool pose_refinement = !a.flag("no-pose-refinement");
+  const bool stray_refit = !a.flag("keep-stray-motion");
   const double symmetry = a.get_double("symmetry", 0.0);
   if (!(symmetry >= 0) || !std::isfinite(symmetry))
     throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
@@ -355,9 +356,11 @@ int cmd_batch(int argc, char** argv, const Console& con) {
   const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"},
                                        {"symmetry_weight", symmetry_text},
                                        {"corrective_sweeps", std::to_string(sweeps.sweeps)},
-                                       {"joint_refinement", sweeps.joint ? "on" : "off"}};
+                                       {"joint_refinement", sweeps.joint ? "on" : "off"},
+                                       {"stray_motion_refit", stray_refit ? "on" : "off"}};
   std::vector<std::string> fit_options;
   if (!pose_refinement) fit_options.push_back("--no-pose-refinement");
+  if (!stray_refit) fit_options.push_back("--keep-stray-motion");
   if (symmetry > 0) {
     fit_options.push_back("--symmetry");
     fit_options.push_back(symmetry_text);

@@ -274,7 +274,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule", "symmetry",
                              "corrective-sweeps"},
-                            {"write-aligned", "no-pose-refinement", "no-report", "drop-bad", "joint-refinement"});
+                            {"write-aligned", "no-pose-refinement", "no-report", "drop-bad", "joint-refinement", "keep-stray-motion"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
   {
@@ -330,6 +330,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   ropt.threads = threads;
   ropt.template_markers = d.template_markers;
   if (a.flag("no-pose-refinement")) ropt.refine_combination_poses = false;
+  if (a.flag("keep-stray-motion")) ropt.refit_stray_motion = false;
   ropt.symmetry_weight = symmetry;
   ropt.corrective_sweeps = sweeps.sweeps;
   ropt.joint_refinement = sweeps.joint;
@@ -423,6 +424,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"pose_refinement", ropt.refine_combination_poses},
                   {"symmetry_weight", ropt.symmetry_weight},
                   {"corrective_overlap_members", ropt.overlap_members},
+                  {"stray_motion_refit", ropt.refit_stray_motion},
                   {"stray_motion_refits", refits_json},
                   {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}}};
   io::write_rig_files(out.path(), fr.rig, extra);

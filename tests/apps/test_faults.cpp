@@ -25,6 +25,7 @@
 #include <functional>
 #include <iterator>
 #include <map>
+#include <set>
 #include <string>
 #include <sys/wait.h>
 #include <thread>
@@ -565,8 +566,9 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   // The clean session raises no flag.
   const auto clean_json = io::read_json(clean_rig() + "/rig.json");
   EXPECT_TRUE(clean_json["activation_flags"].empty()) << clean_json["activation_flags"].dump();
-  // The stray-motion check's list is recorded with every field (on this sparse session the clean fit
-  // does move skin apart from its actions: docs/robustness.md).
+  // The stray-motion check's list is recorded with every field (on this sparse session the first
+  // muscle fits move skin apart from their actions; the refit holds it still, so the list may be
+  // empty: Faults.KeepStrayMotionLeavesTheFirstFitsAndIsRecorded, docs/robustness.md).
   ASSERT_TRUE(clean_json.contains("stray_motion_flags") && clean_json["stray_motion_flags"].is_array()) << clean_json.dump();
   for (const auto& f : clean_json["stray_motion_flags"]) {
     EXPECT_TRUE(f["shape"] == "AU01_L" || f["shape"] == "AU01_R") << f.dump();
@@ -612,5 +614,35 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   const double moved = target_difference_mm(clean_rig(), d + "/rig", "shapes/AU01_L.obj");
   EXPECT_GT(moved, 1e-3);
   std::printf("joint refinement moved AU01_L by %.4f mm RMS\n", moved);
+  fs::remove_all(d);
+}
+
+// Not a fault either: --keep-stray-motion leaves every muscle as its first fit left it (no stray
+// patch held still) and rig.json records it; on this sparse session the default fit holds stray
+// skin still in some muscles, whose shapes then differ, and the others are the same to the bit.
+TEST_F(Faults, KeepStrayMotionLeavesTheFirstFitsAndIsRecorded) {
+  const std::string d = test::temp_dir("faults-keep-stray");
+  const Proc r = run("fit " + clean() + "/session.json --out " + d + "/rig --keep-stray-motion" + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_FALSE(has(r.err, "held still")) << r.err;
+  const json kept = io::read_json(d + "/rig/rig.json");
+  const json plain = io::read_json(clean_rig() + "/rig.json");
+  EXPECT_FALSE(kept["fit"].value("stray_motion_refit", true));
+  EXPECT_TRUE(plain["fit"].value("stray_motion_refit", false));
+  EXPECT_TRUE(kept["fit"]["stray_motion_refits"].empty());
+  const json& refits = plain["fit"]["stray_motion_refits"];
+  ASSERT_FALSE(refits.empty()) << "the default fit held nothing still on this session: the test shows nothing";
+  std::set<std::string> refitted;
+  for (const auto& x : refits) refitted.insert(x["shape"].get<std::string>());
+  for (const auto& shape : plain["shapes"]) {
+    const std::string name = shape["name"].get<std::string>();
+    const double diff = target_difference_mm(clean_rig(), d + "/rig", "shapes/" + name + ".obj");
+    if (refitted.count(name)) EXPECT_GT(diff, 1e-3) << name;
+    else EXPECT_EQ(diff, 0.0) << name;
+  }
+  std::printf("the default fit held stray skin still in %zu muscles; stray-motion warnings %zu with it, %zu without\n", refits.size(),
+              plain["stray_motion_flags"].size(), kept["stray_motion_flags"].size());
+  // What the refit held still shows again as stray motion in the validation's check.
+  EXPECT_GT(kept["stray_motion_flags"].size(), plain["stray_motion_flags"].size()) << kept["stray_motion_flags"].dump();
   fs::remove_all(d);
 }
