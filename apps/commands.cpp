@@ -464,6 +464,9 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     st.thresholds.max_rms_mm = a.get_double("max-rms", 0.0);
     st.thresholds.max_p95_mm = a.get_double("max-p95", 0.0);
     for (const auto& sg : fr.suggestions) st.interference_suggestions.push_back(sg.text);
+    for (const auto& r : fr.stray_motion_refits)
+      st.notes.push_back("shape " + r.shape + ": its first fit moved skin " + fmt("%.2f", r.motion_mm) + " mm apart from its action (" + r.where +
+                         "); fitted again with " + std::to_string(r.held_vertices) + " vertices there held still (--keep-stray-motion keeps the first fit)");
     for (const auto& f : stray) st.notes.push_back("shape " + f.shape + ": " + f.reason);
     io::make_directories(out.path() + "/report");
     violations = write_validation_report(out.path() + "/report", d, fr.rig, vr, st);

@@ -644,5 +644,16 @@ TEST_F(Faults, KeepStrayMotionLeavesTheFirstFitsAndIsRecorded) {
               plain["stray_motion_flags"].size(), kept["stray_motion_flags"].size());
   // What the refit held still shows again as stray motion in the validation's check.
   EXPECT_GT(kept["stray_motion_flags"].size(), plain["stray_motion_flags"].size()) << kept["stray_motion_flags"].dump();
+  // The default fit's report names each muscle fitted again, and the fit is the clean one to the bit.
+  const Proc with_report = run("fit " + clean() + "/session.json --out " + d + "/reported --export none --threads 2", d);
+  ASSERT_EQ(with_report.code, 0) << with_report.err;
+  const json notes = io::read_json(d + "/reported/report/report.json")["notes"];
+  for (const auto& name : refitted) {
+    bool named = false;
+    for (const auto& n : notes) named = named || (n.get<std::string>().rfind("shape " + name + ": its first fit moved skin", 0) == 0 &&
+                                                  has(n.get<std::string>(), "held still"));
+    EXPECT_TRUE(named) << name << " in " << notes.dump();
+    EXPECT_EQ(target_difference_mm(clean_rig(), d + "/reported", "shapes/" + name + ".obj"), 0.0) << name;
+  }
   fs::remove_all(d);
 }
