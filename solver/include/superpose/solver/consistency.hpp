@@ -79,7 +79,7 @@ struct StrayMotionFlag {
   double distance_mm = 0.0;   // from the main patch
   int vertices = 0;           // in the stray patch, moving more than the higher threshold
   std::string where;          // its face region ("outside the face" beyond them)
-  std::string main_region;    // the main patch's region at the shape's largest displacement
+  std::string main_region;    // the main patch's region at its largest displacement
   std::string reason;         // one sentence
   std::vector<int> patch;     // the stray patch's vertices (moving more than the connection threshold)
   std::vector<int> all_patches;  // every stray patch's vertices, sorted (the flag names the largest)

@@ -185,7 +185,7 @@ struct RigFitOptions {
   // all-members overlap it measured 0.577 with, 0.560 without.
   bool flow_correctives = false;
   // A muscle whose fit moves skin apart from its action (check_stray_motion, on the muscles as
-  // fitted) is fitted again with that patch and two rings around it held still: its captures' data
+  // fitted) is fitted again with every stray patch and two rings around each held still: its captures' data
   // there (scan points, flow targets) are left out and the outside_magnitude prior holds the field
   // at zero. A muscle is one action; what its capture shows apart from that action is not part of
   // it: a second motion of the actor, or a pull of the fit.
