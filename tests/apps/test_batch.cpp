@@ -177,6 +177,15 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
   ASSERT_EQ(run(batch(" --no-pose-refinement")), 6) << superpose::io::read_file((t / "batch1.txt").string());
   rows = read_summary(out / "summary.csv");
   EXPECT_EQ(rows["good"][2], "skipped");
+  // --keep-stray-motion reaches each fit: refitted for the option, and its rig records it.
+  EXPECT_TRUE(superpose::io::read_json((out / "good" / "rig.json").string())["fit"].value("stray_motion_refit", false));
+  ASSERT_EQ(run(batch(" --no-pose-refinement --keep-stray-motion")), 6) << superpose::io::read_file((t / "batch1.txt").string());
+  rows = read_summary(out / "summary.csv");
+  EXPECT_EQ(rows["good"][2], "ok");
+  EXPECT_NE(rows["good"][6].find("option stray_motion_refit"), std::string::npos) << rows["good"][6];
+  const json kept = superpose::io::read_json((out / "good" / "rig.json").string())["fit"];
+  EXPECT_FALSE(kept.value("stray_motion_refit", true));
+  EXPECT_TRUE(kept["stray_motion_refits"].empty());
 
   // Bad command lines.
   EXPECT_EQ(run(std::string(SUPERPOSE_BINARY) + " batch " + (t / "good").string() + " > /dev/null 2>&1"), 2);  // no -o
