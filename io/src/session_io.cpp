@@ -273,7 +273,15 @@ Session parse_session(const std::string& text, const std::string& file, const st
   return s;
 }
 
-Session read_session(const std::string& path, std::vector<std::string>* warnings) {
+Session read_session(const std::string& path_or_folder, std::vector<std::string>* warnings) {
+  std::error_code ec;
+  std::string path = path_or_folder;
+  if (fs::is_directory(path_or_folder, ec)) {
+    path = (fs::path(path_or_folder) / "session.json").string();
+    if (!fs::is_regular_file(path, ec))
+      throw InvalidInputError(path_or_folder + ": a folder without a session.json (expected a session.json, or a folder holding one; "
+                              "`superpose init` builds one from a folder of scans)");
+  }
   const std::string folder = fs::absolute(fs::path(path)).parent_path().lexically_normal().string();
   return parse_session(read_file(path), path, folder, warnings);
 }

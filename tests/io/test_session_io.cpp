@@ -78,6 +78,20 @@ TEST(SessionIo, BundledDemoSessionReads) {
   EXPECT_EQ(s.scans.size(), 36u);
   EXPECT_EQ(s.correctives.size(), 16u);
   EXPECT_EQ(s.rule, Rule::product);
+  // The folder stands for its session.json: the same session, the same resolved paths.
+  const Session f = io::read_session(std::string(SUPERPOSE_DATASETS) + "/ict-demo");
+  EXPECT_EQ(f.scans.size(), 36u);
+  EXPECT_EQ(f.template_mesh_path, s.template_mesh_path);
+  EXPECT_EQ(f.scans[3].mesh_path, s.scans[3].mesh_path);
+  // A folder without one is refused, saying what was expected.
+  const std::string empty = test::temp_dir("no-session");
+  try {
+    io::read_session(empty);
+    ADD_FAILURE() << "a folder without session.json read";
+  } catch (const InvalidInputError& e) {
+    EXPECT_NE(std::string(e.what()).find("a folder without a session.json"), std::string::npos) << e.what();
+  }
+  std::filesystem::remove_all(empty);
 }
 
 TEST(SessionIo, ValidManifestFieldsAndDefaults) {

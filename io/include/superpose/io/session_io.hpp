@@ -13,7 +13,8 @@ namespace superpose::io {
 // Checks: required fields and types, units and rule values, duplicate shape/scan names, unknown
 // shape names in activations or correctives, activations outside [0, 1], a corrective with fewer
 // than two or repeated members or the same member set twice, files that do not exist.
-// Non-fatal findings (a shape name not in the FACS table) go to `warnings`.
+// Non-fatal findings (a shape name not in the FACS table) go to `warnings`. A folder stands for
+// the session.json inside it (none there: an InvalidInputError saying so).
 Session read_session(const std::string& path, std::vector<std::string>* warnings = nullptr);
 Session parse_session(const std::string& text, const std::string& file, const std::string& folder,
                       std::vector<std::string>* warnings = nullptr, bool check_files = true);
