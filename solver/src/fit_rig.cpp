@@ -76,7 +76,7 @@ struct Context {
   std::vector<bool> facing_region;           // template vertices near its openings (CorrespondenceOptions::facing_reach_mm)
   struct SkinMask {
     std::vector<bool> observed;  // gets data (empty: every vertex)
-    std::vector<bool> outside;   // beyond the scans at the outer border: held at zero (empty: none)
+    std::vector<bool> outside;   // held at zero: beyond the scans at the outer border, or `still` (empty: none)
   };
   // Where a field fitted to `caps` may take data: everywhere but the skin beyond the reach of the
   // neutral scan and of those captures that is connected to the template's outer border (its
@@ -84,20 +84,27 @@ struct Context {
   // trimmed borders. That skin gets no data and a magnitude prior that holds it at zero. Holes
   // enclosed by seen skin keep their data (a capture may see them once the skin has moved), and so
   // do the eye and mouth openings' insides: leaving them out too measured worse (ict-dev captures
-  // mean 0.391 against 0.388, novel 0.388 against 0.381).
-  SkinMask skin_mask(const std::vector<size_t>& caps) const {
+  // mean 0.391 against 0.388, novel 0.388 against 0.381). Skin marked `still` (FieldProblem::still)
+  // is held the same way.
+  SkinMask skin_mask(const std::vector<size_t>& caps, const std::vector<bool>& still) const {
     SkinMask m;
-    if (seen_neutral.empty()) return m;
-    const size_t nv = seen_neutral.size();
-    std::vector<bool> unseen(nv);
-    for (size_t v = 0; v < nv; ++v) {
-      bool seen = seen_neutral[v] != 0;
-      for (size_t c : caps) seen = seen || seen_by[c][v] != 0;
-      unseen[v] = !seen;
+    if (!seen_neutral.empty()) {
+      const size_t nv = seen_neutral.size();
+      std::vector<bool> unseen(nv);
+      for (size_t v = 0; v < nv; ++v) {
+        bool seen = seen_neutral[v] != 0;
+        for (size_t c : caps) seen = seen || seen_by[c][v] != 0;
+        unseen[v] = !seen;
+      }
+      m.outside = flood_fill(outer_border, unseen, neutral.F);
     }
-    m.outside = flood_fill(outer_border, unseen, neutral.F);
-    m.observed.resize(nv);
-    for (size_t v = 0; v < nv; ++v) m.observed[v] = !m.outside[v];
+    if (!still.empty()) {
+      if (m.outside.empty()) m.outside.assign(still.size(), false);
+      for (size_t v = 0; v < still.size(); ++v) m.outside[v] = m.outside[v] || still[v];
+    }
+    if (m.outside.empty()) return m;
+    m.observed.resize(m.outside.size());
+    for (size_t v = 0; v < m.outside.size(); ++v) m.observed[v] = !m.outside[v];
     return m;
   }
   void build_points(size_t c) {
@@ -185,17 +192,7 @@ std::vector<int> mask_to_ids(const std::vector<bool>& m) {
 
 // Non-rigid ICP for one field with the others fixed.
 FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
-  Context::SkinMask skin = ctx.skin_mask(p.captures);
-  if (!p.still.empty()) {
-    const size_t n = p.still.size();
-    if (skin.outside.empty()) skin.outside.assign(n, false);
-    if (skin.observed.empty()) skin.observed.assign(n, true);
-    for (size_t v = 0; v < n; ++v)
-      if (p.still[v]) {
-        skin.outside[v] = true;
-        skin.observed[v] = false;
-      }
-  }
+  const Context::SkinMask skin = ctx.skin_mask(p.captures, p.still);
   Eigen::VectorXd magnitude = p.magnitude;
   if (!skin.outside.empty()) {
     const Eigen::Index n = static_cast<Eigen::Index>(skin.outside.size());
@@ -672,8 +669,8 @@ std::string fmt_mm(double x) {
 
 // RigFitOptions::refit_stray_motion: the muscles (of `muscles`, fitted from their single-action
 // captures `single`) whose fit moves skin apart from its action get that skin, and two rings
-// around it, held still (`still`, per shape); their captures' flow targets there go. Returns those
-// muscles (to be fitted again) and records them.
+// around it, held still (`still`, per shape: no data there, their captures' flow targets included).
+// Returns those muscles (to be fitted again) and records them.
 std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet& neutral_markers, const std::vector<int>& muscles,
                                    const std::vector<std::vector<size_t>>& single, double noise_mm, std::vector<std::vector<bool>>& still,
                                    std::vector<StrayMotionRefit>& record) {
@@ -694,16 +691,13 @@ std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet
     std::vector<bool> patch(static_cast<size_t>(V.rows()), false);
     for (int v : flag.all_patches) patch[static_cast<size_t>(v)] = true;
     patch = dilate(patch, rig.neutral.F, 2);
-    size_t dropped = 0;
-    for (size_t c : single[static_cast<size_t>(k)]) {
-      if (ctx.flow.empty()) break;
-      FlowTargets& ft = ctx.flow[c];
-      const size_t before = ft.size();
-      ft.keep_if([&](size_t q) { return !patch[static_cast<size_t>(ft.vertex[q])]; });
-      dropped += before - ft.size();
-    }
-    const int held = static_cast<int>(std::count(patch.begin(), patch.end(), true));
     std::vector<bool>& held_k = still[static_cast<size_t>(k)];
+    size_t dropped = 0;  // the flow targets the newly held skin no longer takes
+    if (!ctx.flow.empty())
+      for (size_t c : single[static_cast<size_t>(k)])
+        for (int v : ctx.flow[c].vertex)
+          dropped += patch[static_cast<size_t>(v)] && (held_k.empty() || !held_k[static_cast<size_t>(v)]) ? 1 : 0;
+    const int held = static_cast<int>(std::count(patch.begin(), patch.end(), true));
     if (held_k.empty()) held_k = std::move(patch);
     else
       for (size_t v = 0; v < held_k.size(); ++v) held_k[v] = held_k[v] || patch[v];
