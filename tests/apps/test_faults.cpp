@@ -581,7 +581,8 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   ASSERT_TRUE(clean_json["fit"].contains("stray_motion_refits") && clean_json["fit"]["stray_motion_refits"].is_array()) << clean_json["fit"].dump();
   for (const auto& r : clean_json["fit"]["stray_motion_refits"]) {
     EXPECT_GT(r["held_vertices"].get<int>(), 0) << r.dump();
-    EXPECT_GE(r["dropped_flow_targets"].get<int>(), 0) << r.dump();
+    EXPECT_TRUE(r["dropped_flow_targets"].is_number_integer()) << r.dump();
+    EXPECT_GE(r["rounds"].get<int>(), 1) << r.dump();
     EXPECT_GT(r["motion_mm"].get<double>(), 0.5) << r.dump();
     EXPECT_FALSE(r["where"].get<std::string>().empty()) << r.dump();
   }
