@@ -35,6 +35,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   Mesh scan = neutral.mesh;
   if (!scan.has_normals()) compute_normals(scan);
   MeshSurface surface(scan.V, scan.F);
+  const std::vector<bool> template_border = boundary_vertices(template_mesh.num_vertices(), template_mesh.F);
   // Scan points pull by their area times the scan's trust there (rough border rings weigh less).
   const ScanBorder border = check_scan_border(scan, o.correspondences);
   border.mark(surface);
@@ -62,7 +63,9 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
     for (int it = 0; it < o.iterations_per_stage; ++it) {
       check_interrupt();
       const RowMatrix3d X = X0 + D;
-      corr = find_correspondences(X, vertex_normals(X, template_mesh.F), surface, {}, co, o.threads, &scan_hints);
+      const RowMatrix3d NX = vertex_normals(X, template_mesh.F);
+      const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, template_mesh.F, template_border) : Eigen::VectorXd();
+      corr = find_correspondences(X, NX, surface, {}, co, o.threads, &scan_hints, nullptr, co.chord_lift > 0 ? &kx : nullptr);
       if (corr.num_valid < 10) throw SolverError("neutral fit: the template found no scan surface within " +
                                                  std::to_string(co.max_distance_mm) + " mm (are the landmarks right?)");
       ScanToModel s2m;

@@ -73,6 +73,8 @@ struct Context {
   std::vector<char> seen_neutral;            // per vertex: within reach of the neutral scan (empty: off)
   std::vector<std::vector<char>> seen_by;    // per capture, per vertex: within reach of its scan
   std::vector<bool> outer_border;            // the template's longest border loop
+  const std::vector<bool> template_border{boundary_vertices(neutral.num_vertices(), neutral.F)};  // every border (mean_curvature)
+  const Eigen::VectorXd neutral_curvature{mean_curvature(neutral.V, neutral.F, template_border)};  // CorrespondenceOptions::chord_lift
   std::vector<bool> facing_region;           // template vertices near its openings (CorrespondenceOptions::facing_reach_mm)
   struct SkinMask {
     std::vector<bool> observed;  // gets data (empty: every vertex)
@@ -272,7 +274,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
         else model_surface[j]->update_positions(X);
       }
       corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j],
-                                     model_surface[j].get());
+                                     model_surface[j].get(), &ctx.neutral_curvature);
       rep.seconds_closest += seconds_since(t0);
       data[j].coefficient = p.coefficients[j];
       data[j].base = &p.bases[j];
@@ -562,6 +564,7 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
                     const std::vector<std::unique_ptr<MeshSurface>>& surfaces, const RigFitOptions& o, double smoothness_mm,
                     std::vector<double>& history) {
   const FieldSolver solver(neutral.V, neutral.F, o.neutral_membrane);
+  const std::vector<bool> template_border = boundary_vertices(neutral.num_vertices(), neutral.F);
   const int nv = neutral.num_vertices();
   const VertexAdjacency adj = vertex_adjacency(nv, neutral.F);
   const Eigen::VectorXd mu = Eigen::VectorXd::Constant(1, 1e-6);
@@ -585,9 +588,11 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
     std::vector<Eigen::VectorXd> means(used.size());
     std::unique_ptr<MeshSurface> model;
     if (co.reciprocal_ratio > 0) model = std::make_unique<MeshSurface>(X, neutral.F);
-    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads, nullptr, model.get());
+    const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, neutral.F, template_border) : Eigen::VectorXd();
+    const Eigen::VectorXd* kp = co.chord_lift > 0 ? &kx : nullptr;
+    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads, nullptr, model.get(), kp);
     parallel_for(static_cast<int>(used.size()), o.threads, [&](int j) {
-      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1, nullptr, model.get());
+      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1, nullptr, model.get(), kp);
       // Coherent residual over a few rings: motion of the skin, not noise.
       Eigen::VectorXd s = c.residual, cnt = (c.weight.array() > 0).cast<double>().matrix();
       for (int ring = 0; ring < o.neutral_neighbourhood_rings; ++ring) {

@@ -61,9 +61,36 @@ void ScanBorder::mark(MeshSurface& surface) const {
   if (rough_rings > 0) surface.set_vertex_weights(weight);
 }
 
+Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<bool>& border) {
+  const RowMatrix3d N = vertex_normals(X, F);
+  Eigen::VectorXd kappa_sum = Eigen::VectorXd::Zero(X.rows()), edges = Eigen::VectorXd::Zero(X.rows());
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int i = F(f, k), j = F(f, (k + 1) % 3);
+      const Eigen::RowVector3d e = X.row(i) - X.row(j);
+      const double len2 = e.squaredNorm();
+      if (!(len2 > 1e-300)) continue;
+      const double kappa = (N.row(i) - N.row(j)).dot(e) / len2;
+      kappa_sum(i) += kappa;
+      kappa_sum(j) += kappa;
+      edges(i) += 1;
+      edges(j) += 1;
+    }
+  // A border vertex's normal sees one side only: no curvature on it or on its neighbours.
+  std::vector<char> near_border(static_cast<size_t>(X.rows()), 0);
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int a = 0; a < 3; ++a)
+      if (border[static_cast<size_t>(F(f, a))])
+        for (int b = 0; b < 3; ++b) near_border[static_cast<size_t>(F(f, b))] = 1;
+  Eigen::VectorXd k(X.rows());
+  for (Eigen::Index i = 0; i < X.rows(); ++i)
+    k(i) = edges(i) > 0 && !near_border[static_cast<size_t>(i)] ? std::clamp(kappa_sum(i) / edges(i), -1.0, 1.0) : 0.0;
+  return k;
+}
+
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& o, int threads,
-                                     ClosestPointCache* cache, const MeshSurface* model) {
+                                     ClosestPointCache* cache, const MeshSurface* model, const Eigen::VectorXd* curvature) {
   const int nv = static_cast<int>(X.rows());
   if (cache) scan.prepare_cache(*cache, static_cast<size_t>(nv));
   Correspondences c;
@@ -91,6 +118,16 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     const Eigen::Vector3d mn = NX.row(i).transpose();
     dots[static_cast<size_t>(i)] = mn.squaredNorm() > 0.5 ? sn.dot(mn) : 1.0;
     q[static_cast<size_t>(i)] = h.point;
+    if (o.chord_lift > 0 && curvature && mn.squaredNorm() > 0.5) {  // the chord's sagitta (CorrespondenceOptions::chord_lift)
+      double s2 = 0, longest2 = 0;
+      for (int k = 0; k < 3; ++k) {
+        const auto pk = scan.vertices().row(scan.faces()(h.face, k));
+        s2 += h.barycentric(k) * (pk.transpose() - h.point).squaredNorm();
+        longest2 = std::max(longest2, (pk - scan.vertices().row(scan.faces()(h.face, (k + 1) % 3))).squaredNorm());
+      }
+      const double kv = (*curvature)(i);
+      if (kv * kv * longest2 <= o.chord_lift_max_bend * o.chord_lift_max_bend) q[static_cast<size_t>(i)] += o.chord_lift * 0.5 * kv * s2 * mn;
+    }
     trust[static_cast<size_t>(i)] = scan.weight_at(h);
     n[static_cast<size_t>(i)] = sn;
     ok[static_cast<size_t>(i)] = 1;

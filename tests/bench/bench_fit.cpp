@@ -114,6 +114,7 @@ static int run(int argc, char** argv) {
   no.correspondences.max_normal_angle_deg = get("angle", no.correspondences.max_normal_angle_deg);
   if (set.count("maxd")) for (auto& x : no.max_distance_schedule_mm) x = std::max(x, get("maxd", 3));
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
+  no.correspondences.chord_lift = get("chord_neutral", get("chord", no.correspondences.chord_lift));
   no.correspondences.reciprocal_ratio = get("recip", no.correspondences.reciprocal_ratio);
   no.correspondences.reciprocal_gap_mm = get("recip_gap", no.correspondences.reciprocal_gap_mm);
   no.correspondences.facing_search = get("nfacing", no.correspondences.facing_search ? 1 : 0) != 0;
@@ -216,6 +217,7 @@ static int run(int argc, char** argv) {
   if (set.count("nwin")) for (size_t i = 1; i < ro.neutral_window_schedule_mm.size(); ++i) ro.neutral_window_schedule_mm[i] = get("nwin", 0.2);
   ro.field_membrane = get("field_membrane", ro.field_membrane);
   ro.refit_stray_motion = get("stray_refit", ro.refit_stray_motion ? 1 : 0) != 0;
+  ro.correspondences.chord_lift = get("chord_rig", get("chord", ro.correspondences.chord_lift));
   ro.ignore_unobserved = get("unobs", 1) != 0;
   ro.outside_magnitude = get("out_mu", ro.outside_magnitude);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;

@@ -1045,6 +1045,98 @@ TEST(FitRig, SkinBeyondTheScansAtTheOuterBorderStaysStillWhereAStraySheetWouldPu
   EXPECT_GT(below_off, 1.0);  // what the stray sheet does without it (measured: 0.000 mm with, 7.98 without)
 }
 
+TEST(Correspondences, ChordLiftPutsTheClosestPointOfACoarseSphereOnTheSphere) {
+  // A model sphere (fine) and a scan sphere (coarse, flat triangles inside the sphere): with the
+  // model's own curvature the lifted closest points lie on the true sphere.
+  const double R = 40.0;
+  const Mesh model = test::make_sphere(R, 4), scan = test::make_sphere(R, 2);
+  const Eigen::VectorXd k = solver::mean_curvature(model.V, model.F, std::vector<bool>(model.V.rows(), false));
+  double kmean = k.mean();
+  std::printf("sphere of radius %.0f mm: mean curvature %.4f (1/R %.4f)\n", R, kmean, 1.0 / R);
+  EXPECT_NEAR(kmean, 1.0 / R, 0.05 / R);
+  const RowMatrix3d grown = 1.1 * model.V;  // a field that moved the skin out by 10 %
+  EXPECT_NEAR(solver::mean_curvature(grown, model.F, std::vector<bool>(model.V.rows(), false)).mean(), 1.0 / (1.1 * R), 0.05 / R);
+  const MeshSurface surface(scan.V, scan.F);
+  solver::CorrespondenceOptions co;
+  co.max_distance_mm = 10.0;
+  co.robust_scale_factor = 1e6;
+  co.point_to_point = 1.0;  // the target is the (lifted) closest point itself
+  const RowMatrix3d N = vertex_normals(model.V, model.F);
+  auto off_sphere = [&](const solver::Correspondences& c) {
+    double s2 = 0;
+    int n = 0;
+    for (int i = 0; i < model.num_vertices(); ++i)
+      if (c.weight(i) > 0) {
+        const double d = c.target.row(i).norm() - R;
+        s2 += d * d;
+        ++n;
+      }
+    return std::sqrt(s2 / n);
+  };
+  const double flat = off_sphere(solver::find_correspondences(model.V, N, surface, {}, co, 1));
+  co.chord_lift = 1.0;
+  const double lifted = off_sphere(solver::find_correspondences(model.V, N, surface, {}, co, 1, nullptr, nullptr, &k));
+  std::printf("closest points off the sphere: %.4f mm on the flat triangles, %.4f lifted\n", flat, lifted);
+  EXPECT_LT(lifted, 0.2 * flat);
+  // A scan too coarse for the curvature (an icosahedron: each edge spans 63 degrees of the sphere,
+  // past chord_lift_max_bend) is not lifted: the chord's sagitta no longer describes the skin.
+  const Mesh ico = test::make_sphere(R, 0);
+  const MeshSurface coarse(ico.V, ico.F);
+  const solver::Correspondences lifted_coarse = solver::find_correspondences(model.V, N, coarse, {}, co, 1, nullptr, nullptr, &k);
+  co.chord_lift = 0.0;
+  const solver::Correspondences flat_coarse = solver::find_correspondences(model.V, N, coarse, {}, co, 1);
+  EXPECT_LT((lifted_coarse.target - flat_coarse.target).cwiseAbs().maxCoeff(), 1e-12);
+}
+
+TEST(Correspondences, MeanCurvatureHoldsOnThePoleFansOfALatitudeLongitudeSphere) {
+  // Rings of thin triangles meet in fans of 48 at the poles; jittered, the cotangent weights there
+  // swing by orders of magnitude. The edges' normal curvatures stay within the skew of the
+  // vertex normals.
+  const double R = 30.0;
+  const int rings = 24, segments = 48;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-0.3, 0.3);
+  Mesh m;
+  m.V.resize(2 + (rings - 1) * segments, 3);
+  m.V.row(0) = Eigen::RowVector3d(0, 0, R);
+  m.V.row(m.V.rows() - 1) = Eigen::RowVector3d(0, 0, -R);
+  for (int i = 1; i < rings; ++i)
+    for (int j = 0; j < segments; ++j) {
+      const double th = M_PI * (i + u(rng)) / rings, ph = 2 * M_PI * (j + u(rng)) / segments;
+      m.V.row(1 + (i - 1) * segments + j) = R * Eigen::RowVector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+    }
+  std::vector<Eigen::Vector3i> faces;
+  auto at = [&](int i, int j) { return 1 + (i - 1) * segments + (j % segments); };
+  const int south = static_cast<int>(m.V.rows()) - 1;
+  for (int j = 0; j < segments; ++j) {
+    faces.emplace_back(0, at(1, j), at(1, j + 1));
+    faces.emplace_back(south, at(rings - 1, j + 1), at(rings - 1, j));
+    for (int i = 1; i + 1 < rings; ++i) {
+      faces.emplace_back(at(i, j), at(i + 1, j), at(i + 1, j + 1));
+      faces.emplace_back(at(i, j), at(i + 1, j + 1), at(i, j + 1));
+    }
+  }
+  m.F.resize(static_cast<Eigen::Index>(faces.size()), 3);
+  for (size_t f = 0; f < faces.size(); ++f) m.F.row(static_cast<Eigen::Index>(f)) = faces[f].transpose();
+  const Eigen::VectorXd k = solver::mean_curvature(m.V, m.F, std::vector<bool>(static_cast<size_t>(m.V.rows()), false));
+  const double worst = (k.array() - 1.0 / R).abs().maxCoeff();
+  std::printf("mean curvature on the jittered latitude-longitude sphere: worst %.4f off 1/R = %.4f (poles %.4f, %.4f)\n", worst, 1.0 / R,
+              k(0), k(south));
+  // The cotangent Laplacian's mean curvature on the same mesh, for comparison.
+  const RowMatrix3d LV = cotangent_laplacian(m.V, m.F) * m.V;
+  const RowMatrix3d NV = vertex_normals(m.V, m.F);
+  const Eigen::VectorXd A = vertex_areas(m.V, m.F);
+  double worst_cotan = 0;
+  for (Eigen::Index i = 0; i < m.V.rows(); ++i) worst_cotan = std::max(worst_cotan, std::abs(std::abs(LV.row(i).dot(NV.row(i))) / (2.0 * A(i)) - 1.0 / R));
+  std::vector<double> sorted(k.data(), k.data() + k.size());
+  std::sort(sorted.begin(), sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  std::printf("the cotangent Laplacian's worst: %.4f off; the edges' median %.4f\n", worst_cotan, median);
+  EXPECT_LT(worst, 1.5 / R);  // measured 1.24 / R (next to a pole: short edges whose vertex normals lean)
+  EXPECT_NEAR(median, 1.0 / R, 0.05 / R);  // measured 0.0329
+  EXPECT_GT(worst_cotan, 5.0 / R);  // the fixture is the one that breaks the cotangents (measured 13 / R)
+}
+
 TEST(FitRig, SkinAMuscleMovesApartFromItsActionIsHeldStillWhenItIsFittedAgain) {
   // AU01_L's capture shows its action (2.5 mm at A) and, on the far side of the head, a second
   // motion of 2 mm along the skin's normal (the actor moved something else, or the scan there is
@@ -1087,10 +1179,32 @@ TEST(FitRig, SkinAMuscleMovesApartFromItsActionIsHeldStillWhenItIsFittedAgain) {
   EXPECT_EQ(with.stray_motion_refits[0].shape, "AU01_L");
   EXPECT_NEAR(with.stray_motion_refits[0].motion_mm, far_off, 1e-9);
   EXPECT_EQ(with.stray_motion_refits[0].dropped_flow_targets, 0);  // the flow has too few captures here
-  EXPECT_TRUE(clean.stray_motion_refits.empty());
+  // Without the second motion a refit holds at most a few vertices of the outer border that the
+  // first fit moved where the truth is still (no scan data there: the template's border and the
+  // scans' coincide), and it never takes the fit further from the truth.
+  const solver::RigFitResult clean_off = solver::fit_rig(w.true_neutral, w.neutral, s, clean_caps, off);
+  auto errors = [&](const solver::RigFitResult& r) {  // largest motion beyond the action's reach; largest error
+    std::pair<double, double> e{0.0, 0.0};
+    for (int v = 0; v < w.true_neutral.num_vertices(); ++v) {
+      const Eigen::Vector3d p = w.true_neutral.V.row(v).transpose();
+      if ((p - kCentreA).norm() > 40.0) e.first = std::max(e.first, r.rig.shapes[0].delta.row(v).norm());
+      e.second = std::max(e.second, (r.rig.shapes[0].delta.row(v).transpose() - delta_a(p - identity_field(p))).norm());
+    }
+    return e;
+  };
+  const auto [far_clean, error_clean] = errors(clean);
+  const auto [far_clean_off, error_clean_off] = errors(clean_off);
+  std::printf("clean capture: %zu refits; beyond the action %.3f mm (%.3f without refits), largest error %.3f (%.3f)\n",
+              clean.stray_motion_refits.size(), far_clean, far_clean_off, error_clean, error_clean_off);
+  for (const auto& r : clean.stray_motion_refits) {
+    EXPECT_LT(r.motion_mm, 0.6) << r.where;
+    EXPECT_LT(r.held_vertices, 30) << r.where;
+  }
+  EXPECT_LE(far_clean, far_clean_off + 1e-3);
+  EXPECT_LE(error_clean, error_clean_off + 1e-3);
   EXPECT_TRUE(solver::check_stray_motion(with.rig, {}, 0.0).empty());
   EXPECT_LT(far_on, 0.2);
-  // Measured 0.049 and 0.395 mm: a second round held a 0.57 mm rim the first refit left around
+  // Measured 0.062 and 0.235 mm: a second round held a 0.57 mm rim the first refit left around
   // the held skin; the rest is the second motion's tail beyond the held skin.
   EXPECT_LT(action, 0.1);
   EXPECT_LT(elsewhere, 0.6);

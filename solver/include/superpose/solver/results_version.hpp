@@ -64,6 +64,9 @@ namespace superpose::solver {
 //   replaces refit_stray_flow), and the stray check's main patch is the one holding the most motion,
 //   not the one holding the largest displacement (a single vertex spiking past the action's peak
 //   made the action itself look stray).
-inline constexpr const char* kFitResultsVersion = "2026-12-20.6";
+// 2026-12-20.7: the model-to-scan closest points of the neutral fit, the neutral's refinement and
+//   the fields are lifted off the scan's flat triangle by half the chord's sagitta at the model's
+//   mean curvature (CorrespondenceOptions::chord_lift, mean_curvature).
+inline constexpr const char* kFitResultsVersion = "2026-12-20.7";
 
 }  // namespace superpose::solver

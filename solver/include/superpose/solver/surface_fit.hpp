@@ -58,6 +58,22 @@ struct CorrespondenceOptions {
   // scan point faces away searched again on the scan) measured no better and is not offered.
   bool facing_search = false;
   double facing_reach_mm = 10.0;
+  // A scan's flat triangles are chords of the skin: at barycentric b in a triangle (p_0, p_1, p_2)
+  // the skin of mean curvature k lies (k/2) sum_j b_j |p_j - q|^2 off the chord (outside where it
+  // curves away from its normal). The model-to-scan closest point is lifted by this share of that,
+  // along the model's normal, with k the model's curvature at the vertex (find_correspondences'
+  // `curvature`, mean_curvature; none given: no lift): the template's as it stands in the neutral
+  // fit and the neutral's refinement, the refined neutral's in the fields (a field's own
+  // curvature could feed its lift; measured the same on ict-dev). The model's own flat triangles
+  // err the other way against the scan points, so half the lift balances the two (fitting.md
+  // section 2: refined neutral on ict-dev 0.167 -> 0.159 mm; the whole lift 0.171). The scan's
+  // normals are not used: they carry its noise (session 17's blend of the scan's tangent planes:
+  // 0.160 on ict-dev, but the noise copies' neutrals got worse).
+  double chord_lift = 0.5;
+  // No lift where the scan triangle's longest edge spans more than this angle (radians) of the
+  // model's curvature: there the chord no longer samples the skin finely enough for its sagitta
+  // to describe it (the pole of a coarse scan, a sharp lip or eyelid rim).
+  double chord_lift_max_bend = 0.5;
 };
 
 // How far to trust each scan vertex (CorrespondenceOptions::border_roughness_ratio). Roughness is
@@ -99,7 +115,17 @@ struct Correspondences {
 // (ClosestPointCache). The result does not depend on it, only the time does.
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& options, int threads = 0,
-                                     ClosestPointCache* cache = nullptr, const MeshSurface* model = nullptr);
+                                     ClosestPointCache* cache = nullptr, const MeshSurface* model = nullptr,
+                                     const Eigen::VectorXd* curvature = nullptr);
+// Per vertex, the mean curvature of (X, F) in 1/mm, positive where the surface curves away from
+// its normals, clamped to +-1 / mm: each edge's normal curvature from its end normals,
+// (n_i - n_j).(x_i - x_j) / |x_i - x_j|^2 (1/R on a sphere, any edge), averaged over a vertex's
+// edges. No cotangents: they blow up on the thin, high-valence fans of poles and seams (a jittered
+// latitude-longitude sphere: 13 / R off at worst, this 1.2 / R, where short edges' vertex normals
+// lean; weighting the edges by their squared length there gave 0.4 / R but measured worse on the
+// scans, fitting.md section 2). 0 on the `border` vertices and their neighbours (a border vertex's
+// normal sees one side only).
+Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<bool>& border);
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
