@@ -64,8 +64,8 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       check_interrupt();
       const RowMatrix3d X = X0 + D;
       const RowMatrix3d NX = vertex_normals(X, template_mesh.F);
-      const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, template_mesh.F, template_border) : Eigen::VectorXd();
-      corr = find_correspondences(X, NX, surface, {}, co, o.threads, &scan_hints, nullptr, co.chord_lift > 0 ? &kx : nullptr);
+      const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, NX, template_mesh.F, template_border) : Eigen::VectorXd();
+      corr = find_correspondences(X, NX, surface, {}, co, o.threads, &scan_hints, nullptr, &kx);
       if (corr.num_valid < 10) throw SolverError("neutral fit: the template found no scan surface within " +
                                                  std::to_string(co.max_distance_mm) + " mm (are the landmarks right?)");
       ScanToModel s2m;

@@ -74,7 +74,7 @@ struct Context {
   std::vector<std::vector<char>> seen_by;    // per capture, per vertex: within reach of its scan
   std::vector<bool> outer_border;            // the template's longest border loop
   const std::vector<bool> template_border{boundary_vertices(neutral.num_vertices(), neutral.F)};  // every border (mean_curvature)
-  const Eigen::VectorXd neutral_curvature{mean_curvature(neutral.V, neutral.F, template_border)};  // CorrespondenceOptions::chord_lift
+  const Eigen::VectorXd neutral_curvature{mean_curvature(neutral.V, vertex_normals(neutral.V, neutral.F), neutral.F, template_border)};  // CorrespondenceOptions::chord_lift
   std::vector<bool> facing_region;           // template vertices near its openings (CorrespondenceOptions::facing_reach_mm)
   struct SkinMask {
     std::vector<bool> observed;  // gets data (empty: every vertex)
@@ -588,11 +588,10 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
     std::vector<Eigen::VectorXd> means(used.size());
     std::unique_ptr<MeshSurface> model;
     if (co.reciprocal_ratio > 0) model = std::make_unique<MeshSurface>(X, neutral.F);
-    const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, neutral.F, template_border) : Eigen::VectorXd();
-    const Eigen::VectorXd* kp = co.chord_lift > 0 ? &kx : nullptr;
-    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads, nullptr, model.get(), kp);
+    const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, NX, neutral.F, template_border) : Eigen::VectorXd();
+    corr[0] = find_correspondences(X, NX, neutral_surface, {}, co, o.threads, nullptr, model.get(), &kx);
     parallel_for(static_cast<int>(used.size()), o.threads, [&](int j) {
-      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1, nullptr, model.get(), kp);
+      Correspondences c = find_correspondences(X, NX, *surfaces[used[static_cast<size_t>(j)]], {}, co, 1, nullptr, model.get(), &kx);
       // Coherent residual over a few rings: motion of the skin, not noise.
       Eigen::VectorXd s = c.residual, cnt = (c.weight.array() > 0).cast<double>().matrix();
       for (int ring = 0; ring < o.neutral_neighbourhood_rings; ++ring) {

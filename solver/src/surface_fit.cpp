@@ -61,8 +61,7 @@ void ScanBorder::mark(MeshSurface& surface) const {
   if (rough_rings > 0) surface.set_vertex_weights(weight);
 }
 
-Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<bool>& border) {
-  const RowMatrix3d N = vertex_normals(X, F);
+Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const RowMatrix3i& F, const std::vector<bool>& border) {
   Eigen::VectorXd kappa_sum = Eigen::VectorXd::Zero(X.rows()), edges = Eigen::VectorXd::Zero(X.rows());
   for (Eigen::Index f = 0; f < F.rows(); ++f)
     for (int k = 0; k < 3; ++k) {
@@ -118,7 +117,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     const Eigen::Vector3d mn = NX.row(i).transpose();
     dots[static_cast<size_t>(i)] = mn.squaredNorm() > 0.5 ? sn.dot(mn) : 1.0;
     q[static_cast<size_t>(i)] = h.point;
-    if (o.chord_lift > 0 && curvature && mn.squaredNorm() > 0.5) {  // the chord's sagitta (CorrespondenceOptions::chord_lift)
+    if (o.chord_lift > 0 && curvature && curvature->size() == nv && mn.squaredNorm() > 0.5) {  // the chord's sagitta (CorrespondenceOptions::chord_lift)
       double s2 = 0, longest2 = 0;
       for (int k = 0; k < 3; ++k) {
         const auto pk = scan.vertices().row(scan.faces()(h.face, k));

@@ -1050,12 +1050,12 @@ TEST(Correspondences, ChordLiftPutsTheClosestPointOfACoarseSphereOnTheSphere) {
   // model's own curvature the lifted closest points lie on the true sphere.
   const double R = 40.0;
   const Mesh model = test::make_sphere(R, 4), scan = test::make_sphere(R, 2);
-  const Eigen::VectorXd k = solver::mean_curvature(model.V, model.F, std::vector<bool>(model.V.rows(), false));
+  const Eigen::VectorXd k = solver::mean_curvature(model.V, vertex_normals(model.V, model.F), model.F, std::vector<bool>(model.V.rows(), false));
   double kmean = k.mean();
   std::printf("sphere of radius %.0f mm: mean curvature %.4f (1/R %.4f)\n", R, kmean, 1.0 / R);
   EXPECT_NEAR(kmean, 1.0 / R, 0.05 / R);
   const RowMatrix3d grown = 1.1 * model.V;  // a field that moved the skin out by 10 %
-  EXPECT_NEAR(solver::mean_curvature(grown, model.F, std::vector<bool>(model.V.rows(), false)).mean(), 1.0 / (1.1 * R), 0.05 / R);
+  EXPECT_NEAR(solver::mean_curvature(grown, vertex_normals(grown, model.F), model.F, std::vector<bool>(model.V.rows(), false)).mean(), 1.0 / (1.1 * R), 0.05 / R);
   const MeshSurface surface(scan.V, scan.F);
   solver::CorrespondenceOptions co;
   co.max_distance_mm = 10.0;
@@ -1118,7 +1118,7 @@ TEST(Correspondences, MeanCurvatureHoldsOnThePoleFansOfALatitudeLongitudeSphere)
   }
   m.F.resize(static_cast<Eigen::Index>(faces.size()), 3);
   for (size_t f = 0; f < faces.size(); ++f) m.F.row(static_cast<Eigen::Index>(f)) = faces[f].transpose();
-  const Eigen::VectorXd k = solver::mean_curvature(m.V, m.F, std::vector<bool>(static_cast<size_t>(m.V.rows()), false));
+  const Eigen::VectorXd k = solver::mean_curvature(m.V, vertex_normals(m.V, m.F), m.F, std::vector<bool>(static_cast<size_t>(m.V.rows()), false));
   const double worst = (k.array() - 1.0 / R).abs().maxCoeff();
   std::printf("mean curvature on the jittered latitude-longitude sphere: worst %.4f off 1/R = %.4f (poles %.4f, %.4f)\n", worst, 1.0 / R,
               k(0), k(south));

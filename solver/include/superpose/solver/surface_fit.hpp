@@ -62,7 +62,7 @@ struct CorrespondenceOptions {
   // the skin of mean curvature k lies (k/2) sum_j b_j |p_j - q|^2 off the chord (outside where it
   // curves away from its normal). The model-to-scan closest point is lifted by this share of that,
   // along the model's normal, with k the model's curvature at the vertex (find_correspondences'
-  // `curvature`, mean_curvature; none given: no lift): the template's as it stands in the neutral
+  // `curvature`, mean_curvature; none given or empty: no lift): the template's as it stands in the neutral
   // fit and the neutral's refinement, the refined neutral's in the fields (a field's own
   // curvature could feed its lift; measured the same on ict-dev). The model's own flat triangles
   // err the other way against the scan points, so half the lift balances the two (fitting.md
@@ -118,14 +118,14 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
                                      ClosestPointCache* cache = nullptr, const MeshSurface* model = nullptr,
                                      const Eigen::VectorXd* curvature = nullptr);
 // Per vertex, the mean curvature of (X, F) in 1/mm, positive where the surface curves away from
-// its normals, clamped to +-1 / mm: each edge's normal curvature from its end normals,
+// its vertex normals N (vertex_normals), clamped to +-1 / mm: each edge's normal curvature from its end normals,
 // (n_i - n_j).(x_i - x_j) / |x_i - x_j|^2 (1/R on a sphere, any edge), averaged over a vertex's
 // edges. No cotangents: they blow up on the thin, high-valence fans of poles and seams (a jittered
 // latitude-longitude sphere: 13 / R off at worst, this 1.2 / R, where short edges' vertex normals
 // lean; weighting the edges by their squared length there gave 0.4 / R but measured worse on the
 // scans, fitting.md section 2). 0 on the `border` vertices and their neighbours (a border vertex's
 // normal sees one side only).
-Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3i& F, const std::vector<bool>& border);
+Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const RowMatrix3i& F, const std::vector<bool>& border);
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
