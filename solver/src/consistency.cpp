@@ -51,14 +51,6 @@ EyeFrame eye_frame(const Mesh& neutral, const TemplateMarkers& markers) {
   return e;
 }
 
-// face_regions(), or empty when the landmarks to place them are missing.
-std::vector<int> regions_if_placed(const Mesh& neutral, const TemplateMarkers& markers) {
-  try {
-    return face_regions(neutral, markers);
-  } catch (const std::exception&) {
-    return {};
-  }
-}
 
 }  // namespace
 
@@ -73,7 +65,7 @@ std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMark
   const bool have_sides = eyes.valid;
   const Eigen::Vector3d mid = eyes.mid, left = eyes.left;
   const double eye_distance = eyes.distance;
-  const std::vector<int> region = regions_if_placed(neutral, markers);  // empty: the region check is skipped
+  const std::vector<int> region = face_regions_if_placed(neutral, markers);  // empty: the region check is skipped
   for (size_t k = 0; k < rig.shapes.size(); ++k) {
     const Shape& s = rig.shapes[k];
     // The single-action capture(s) this shape was fitted from.
@@ -138,7 +130,7 @@ std::vector<StrayMotionFlag> check_stray_motion(const Rig& rig, const TemplateMa
   const double far = eyes.valid ? o.far_eye_distances * eyes.distance : o.far_mm;
   const double mirror_tolerance = eyes.valid ? o.mirror_eye_distances * eyes.distance : -1.0;
   const Eigen::Vector3d mid = eyes.mid, left = eyes.left;
-  const std::vector<int> region = regions_if_placed(neutral, markers);
+  const std::vector<int> region = face_regions_if_placed(neutral, markers);
   auto region_name = [&](int v) {
     if (region.empty()) return std::string("face");
     const int r = region[static_cast<size_t>(v)];
@@ -277,7 +269,7 @@ std::vector<IdentityFlag> check_identity(const Mesh& neutral_in, const TemplateM
   std::vector<IdentityMeasure> out(captures.size());
   for (size_t c = 0; c < captures.size(); ++c) out[c].capture = captures[c].name;
   std::vector<IdentityFlag> flags;
-  const std::vector<int> region = regions_if_placed(neutral_in, markers);  // empty: nothing is judged
+  const std::vector<int> region = face_regions_if_placed(neutral_in, markers);  // empty: nothing is judged
   const int nv = neutral_in.num_vertices();
   if (region.size() != static_cast<size_t>(nv) || neutral_in.num_faces() == 0) {
     if (measures) *measures = out;

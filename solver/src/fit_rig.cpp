@@ -1,6 +1,7 @@
 #include "superpose/solver/fit_rig.hpp"
 #include "robust_stats.hpp"
 #include "superpose/solver/consistency.hpp"
+#include "superpose/solver/validate.hpp"
 
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
@@ -66,6 +67,7 @@ struct Context {
   // Skin motion along the surface from shape images (RigFitOptions::flow_weight).
   std::unique_ptr<FlowPrior> flow_prior;
   std::vector<FlowTargets> flow_all;         // per capture: every prediction of the flow
+  std::vector<char> flow_face;               // per vertex: may take flow targets (RigFitOptions::flow_face_only; empty: all)
   std::vector<FlowTargets> flow;             // ... and those that stand out of its noise (empty: off)
   // Which template skin the scans reach (RigFitOptions::ignore_unobserved): beyond a field's scans
   // the stiff levels' wide search would pair a vertex with some other part of a scan (ict-dev:
@@ -671,6 +673,17 @@ std::string fmt_mm(double x) {
   return b;
 }
 
+// The template's markers on `neutral` (RigFitOptions::template_markers), or without them the
+// vertices nearest the neutral scan's markers: what places the face regions.
+TemplateMarkers face_markers(const Mesh& neutral, const RigFitOptions& o, const MarkerSet& neutral_markers) {
+  TemplateMarkers markers = o.template_markers;
+  if (markers.empty()) {
+    const KdTree tree(neutral.V);
+    for (const auto& [name, x] : neutral_markers) markers[name] = tree.nearest(x);
+  }
+  return markers;
+}
+
 // RigFitOptions::refit_stray_motion: the muscles (of `muscles`, fitted from their single-action
 // captures `single`) whose fit moves skin apart from its action get that skin, and two rings
 // around it, held still (`still`, per shape: no data there, their captures' flow targets included).
@@ -678,16 +691,10 @@ std::string fmt_mm(double x) {
 std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet& neutral_markers, const std::vector<int>& muscles,
                                    const std::vector<std::vector<size_t>>& single, double noise_mm, std::vector<std::vector<bool>>& still,
                                    std::vector<StrayMotionRefit>& record) {
-  // The stray check places the face by the template's markers (without them: the fitted
-  // neutral's vertices nearest the neutral scan's markers).
+  // The stray check places the face by face_markers.
   const RowMatrix3d& V = rig.neutral.V;
-  TemplateMarkers markers = ctx.o.template_markers;
-  if (markers.empty()) {
-    const KdTree tree(V);
-    for (const auto& [name, x] : neutral_markers) markers[name] = tree.nearest(x);
-  }
   std::vector<int> refit;
-  for (const StrayMotionFlag& flag : check_stray_motion(rig, markers, noise_mm)) {
+  for (const StrayMotionFlag& flag : check_stray_motion(rig, face_markers(rig.neutral, ctx.o, neutral_markers), noise_mm)) {
     int k = -1;
     for (int m : muscles)
       if (rig.shapes[static_cast<size_t>(m)].name == flag.shape) k = m;
@@ -831,12 +838,21 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     ctx.flow = ctx.flow_all;
     if (o.flow_significance > 0 || o.flow_min_motion_mm > 0)
       keep_significant_flow(ctx.flow, neutral.V, o.flow_significance, o.flow_min_motion_mm);
+    if (!ctx.flow_face.empty())
+      for (FlowTargets& t : ctx.flow) t.keep_if([&](size_t q) { return ctx.flow_face[static_cast<size_t>(t.vertex[q])] != 0; });
   };
   if (o.flow_weight > 0 && nc > 0) {
     std::vector<Eigen::Vector3d> landmarks;
     for (const auto& [name, x] : neutral_markers)
       if (!is_physical_marker(name)) landmarks.push_back(x);
     ctx.flow_prior = std::make_unique<FlowPrior>(neutral, neutral_scan.mesh, landmarks, ctx.seen_neutral, o.flow);
+    if (o.flow_face_only) {
+      const std::vector<int> region = face_regions_if_placed(neutral, face_markers(neutral, o, neutral_markers));
+      if (!region.empty()) {
+        ctx.flow_face.assign(static_cast<size_t>(nv), 0);
+        for (int v = 0; v < nv; ++v) ctx.flow_face[static_cast<size_t>(v)] = region[static_cast<size_t>(v)] >= 0;
+      }
+    }
     compute_flow({});
     size_t n = 0, with = 0;
     for (const auto& f : ctx.flow) {

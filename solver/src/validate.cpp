@@ -95,6 +95,14 @@ std::vector<bool> front_visible(const RowMatrix3d& V, const RowMatrix3i& F, cons
 
 // ------------------------------------------------------------------------------------ face regions
 
+std::vector<int> face_regions_if_placed(const Mesh& neutral, const TemplateMarkers& markers, const RegionOptions& options) {
+  try {
+    return face_regions(neutral, markers, options);
+  } catch (const std::exception&) {
+    return {};
+  }
+}
+
 std::vector<int> face_regions(const Mesh& neutral, const TemplateMarkers& markers, const RegionOptions& options) {
   const int nv = neutral.num_vertices();
   for (const auto& [name, idx] : markers)

@@ -3,6 +3,7 @@
 #include "superpose/solver/consistency.hpp"
 #include "superpose/solver/fit_rig.hpp"
 #include "superpose/solver/flow_prior.hpp"
+#include "superpose/solver/validate.hpp"
 #include "support/fixtures.hpp"
 
 #include <gtest/gtest.h>
@@ -193,6 +194,50 @@ TEST(FlowPrior, FitRecoversASlideThatClosestPointsMiss) {
 }
 
 
+// AU09's capture slides the skin around `centre` by 6 mm and, 100 mm away, a patch around
+// `apart` by 4 mm; the other four muscles' captures are still.
+struct SlideApart {
+  const Texture h{21, 150.0};
+  const Eigen::Vector2d centre{40, 40}, apart{112, 112};
+  const std::vector<std::string> names = {"AU01_L", "AU01_R", "AU09", "AU04_L", "AU04_R"};
+  Mesh neutral = model_of(h, 76);
+  Scan neutral_scan;
+  Session s;
+  SlideApart() {
+    neutral_scan.name = "neutral";
+    neutral_scan.mesh = scan_of(h, still, 0.1, 1, 116);
+    for (const auto& n : names) s.shapes.push_back({n, n});
+  }
+  static double bell(const Eigen::Vector2d& p, const Eigen::Vector2d& c, double radius) {
+    const double d = (p - c).norm() / radius;
+    return d < 1 ? std::pow(1.0 - d * d, 2) : 0.0;
+  }
+  static double still(double, double) { return 0.0; }
+  double action(double x, double y) const { return 6.0 * bell({x, y}, centre, 22.0); }
+  double slid_by(double x, double y) const { return action(x, y) + 4.0 * bell({x, y}, apart, 10.0); }
+  // With the second motion or without it.
+  std::vector<solver::CaptureData> captures(bool second) const {
+    std::vector<solver::CaptureData> caps;
+    for (size_t k = 0; k < names.size(); ++k) {
+      solver::CaptureData c;
+      c.name = names[k];
+      c.activations = {{names[k], 1.0}};
+      c.scan.name = names[k];
+      std::function<double(double, double)> f = still;
+      if (names[k] == "AU09") f = [&](double x, double y) { return second ? slid_by(x, y) : action(x, y); };
+      c.scan.mesh = scan_of(h, f, 0.1, 30 + static_cast<unsigned>(k), 116);
+      caps.push_back(c);
+    }
+    return caps;
+  }
+  double motion_apart(const Rig& rig) const {  // AU09's largest motion within 15 mm of the patch apart
+    double m = 0;
+    for (int v = 0; v < neutral.num_vertices(); ++v)
+      if ((neutral.V.row(v).head<2>().transpose() - apart).norm() < 15) m = std::max(m, rig.shapes[2].delta.row(v).norm());
+    return m;
+  }
+};
+
 TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFittedAgain) {
   // AU09's capture slides the skin around (40, 40) by 6 mm, and also a patch 100 mm away, around
   // (112, 112), by 4 mm. The second motion stands in for what the flow read where it matched a
@@ -201,35 +246,14 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   // barely see a slide; the flow's targets do, and pull that patch along. The fit must find the
   // patch apart from the action, drop the capture's targets there and fit AU09 again with that
   // skin held still, as if the second motion had not been there.
-  const Texture h(21, 150.0);
-  const Eigen::Vector2d centre(40, 40), apart(112, 112);
-  auto bell = [](const Eigen::Vector2d& p, const Eigen::Vector2d& c, double radius) {
-    const double d = (p - c).norm() / radius;
-    return d < 1 ? std::pow(1.0 - d * d, 2) : 0.0;
-  };
-  auto action = [&](double x, double y) { return 6.0 * bell({x, y}, centre, 22.0); };
-  auto slid_by = [&](double x, double y) { return action(x, y) + 4.0 * bell({x, y}, apart, 10.0); };
-  auto still = [](double, double) { return 0.0; };
-  const Mesh neutral = model_of(h, 76);
-  Scan neutral_scan;
-  neutral_scan.name = "neutral";
-  neutral_scan.mesh = scan_of(h, still, 0.1, 1, 116);
-  Session s;
-  const std::vector<std::string> names = {"AU01_L", "AU01_R", "AU09", "AU04_L", "AU04_R"};
-  for (const auto& n : names) s.shapes.push_back({n, n});
-  auto captures = [&](const std::function<double(double, double)>& au09) {
-    std::vector<solver::CaptureData> caps;
-    for (size_t k = 0; k < names.size(); ++k) {
-      solver::CaptureData c;
-      c.name = names[k];
-      c.activations = {{names[k], 1.0}};
-      c.scan.name = names[k];
-      c.scan.mesh = scan_of(h, names[k] == "AU09" ? au09 : still, 0.1, 30 + static_cast<unsigned>(k), 116);
-      caps.push_back(c);
-    }
-    return caps;
-  };
-  std::vector<solver::CaptureData> caps = captures(slid_by), clean_caps = captures(action);
+  const SlideApart w;
+  const Mesh& neutral = w.neutral;
+  const Eigen::Vector2d centre = w.centre, apart = w.apart;
+  const std::vector<std::string>& names = w.names;
+  const Session& s = w.s;
+  const Scan& neutral_scan = w.neutral_scan;
+  auto action = [&](double x, double y) { return w.action(x, y); };
+  std::vector<solver::CaptureData> caps = w.captures(true), clean_caps = w.captures(false);
   solver::RigFitOptions o;
   o.refine_neutral = false;
   solver::RigFitOptions off = o;
@@ -238,12 +262,7 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   const solver::RigFitResult without = solver::fit_rig(neutral, neutral_scan, s, caps, off);
   // The same action without the second motion: no stray patch, nothing to refit.
   const solver::RigFitResult clean = solver::fit_rig(neutral, neutral_scan, s, clean_caps, o);
-  auto motion_apart = [&](const Rig& rig) {  // AU09's largest motion within 15 mm of the patch apart
-    double m = 0;
-    for (int v = 0; v < neutral.num_vertices(); ++v)
-      if ((neutral.V.row(v).head<2>().transpose() - apart).norm() < 15) m = std::max(m, rig.shapes[2].delta.row(v).norm());
-    return m;
-  };
+  auto motion_apart = [&](const Rig& rig) { return w.motion_apart(rig); };
   auto action_error = [&](const Rig& rig) {  // AU09's RMS delta error within 15 mm of its action's centre
     return test::delta_rms_within(neutral, rig.shapes[2].delta, centre, 15.0,
                                   [&](int v) { return Eigen::Vector3d(action(neutral.V(v, 0), neutral.V(v, 1)), 0, 0); });
@@ -281,6 +300,55 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   EXPECT_TRUE(solver::check_stray_motion(with.rig, {}, 0.1).empty());
   EXPECT_LT(apart_on, 0.5);
   EXPECT_LT(diff_on, 0.05);
+}
+
+TEST(FlowPrior, TargetsOutsideTheFaceAreNotTaken) {
+  // The same captures, with template markers that place the face around AU09's action: the patch
+  // apart lies outside it, where a real head has the neck, the scalp or the sides of the head,
+  // whose smooth shape image leaves the flow to follow whatever else moves in the image (the
+  // held-out-like copy of ict-dev: 12.6 mm predicted for a lone neck vertex in a brow lowerer).
+  const SlideApart w;
+  auto at = [&](double x, double y) {
+    int best = 0;
+    for (int v = 1; v < w.neutral.num_vertices(); ++v)
+      if ((w.neutral.V.row(v).head<2>() - Eigen::RowVector2d(x, y)).norm() < (w.neutral.V.row(best).head<2>() - Eigen::RowVector2d(x, y)).norm()) best = v;
+    return best;
+  };
+  const TemplateMarkers markers = {{"eye_outer_R", at(25, 58)},    {"eye_inner_R", at(35, 58)},    {"eye_inner_L", at(45, 58)},
+                                   {"eye_outer_L", at(55, 58)},    {"nose_tip", at(40, 42)},       {"mouth_corner_R", at(30, 28)},
+                                   {"mouth_corner_L", at(50, 28)}, {"chin", at(40, 15)}};
+  const std::vector<int> region = solver::face_regions(w.neutral, markers);
+  int apart_inside = 0, centre_inside = 0, centre_all = 0;
+  for (int v = 0; v < w.neutral.num_vertices(); ++v) {
+    const Eigen::Vector2d p = w.neutral.V.row(v).head<2>().transpose();
+    if ((p - w.apart).norm() < 15) apart_inside += region[static_cast<size_t>(v)] >= 0;
+    if ((p - w.centre).norm() < 15) {
+      centre_inside += region[static_cast<size_t>(v)] >= 0;
+      ++centre_all;
+    }
+  }
+  ASSERT_EQ(apart_inside, 0);  // the fixture: the patch apart is outside the face, the action inside
+  ASSERT_EQ(centre_inside, centre_all);
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  o.refit_stray_motion = false;  // what the flow alone does
+  o.template_markers = markers;
+  solver::RigFitOptions everywhere = o;
+  everywhere.flow_face_only = false;
+  std::vector<solver::CaptureData> caps = w.captures(true);
+  const solver::RigFitResult face = solver::fit_rig(w.neutral, w.neutral_scan, w.s, caps, o);
+  const solver::RigFitResult all = solver::fit_rig(w.neutral, w.neutral_scan, w.s, caps, everywhere);
+  // The action is the one fitted from a capture without the second motion.
+  std::vector<solver::CaptureData> clean_caps = w.captures(false);
+  const solver::RigFitResult clean = solver::fit_rig(w.neutral, w.neutral_scan, w.s, clean_caps, everywhere);
+  const double difference = test::delta_rms_within(w.neutral, face.rig.shapes[2].delta - clean.rig.shapes[2].delta, w.centre, 15.0,
+                                                   [](int) { return Eigen::Vector3d::Zero(); });
+  std::printf("AU09's motion apart from its action: %.2f mm with the flow everywhere, %.2f on the face only; its action %.3f mm RMS "
+              "from the fit without the second motion\n",
+              w.motion_apart(all.rig), w.motion_apart(face.rig), difference);
+  EXPECT_GT(w.motion_apart(all.rig), 1.0);
+  EXPECT_LT(w.motion_apart(face.rig), 0.5);
+  EXPECT_LT(difference, 0.05);
 }
 
 }  // namespace

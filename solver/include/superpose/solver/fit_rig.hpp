@@ -177,6 +177,14 @@ struct RigFitOptions {
   double flow_final_share = 1.0;
   double flow_significance = 5.0;
   double flow_min_motion_mm = 2.0;
+  // Flow targets only on the face's skin (face_regions, placed by template_markers or, without
+  // them, by the neutral scan's markers; no face landmark: everywhere). Outside the face (the
+  // neck, the scalp, the sides of the head) the shape image is smooth and the flow follows
+  // whatever else moves in the image: on the held-out-like copy of ict-dev a lone neck vertex
+  // 90 mm below the chin was predicted to move 12.6 mm in AU04_L and 7.7 mm in AU15_R, and the
+  // muscles followed it by 8.0 and 3.7 mm until the stray refit held the skin there. Its scores
+  // are the same to the third decimal either way (docs/fitting.md section 5).
+  bool flow_face_only = true;
   // The correctives' fits use their captures' flow too. Off since session 13: with the correctives
   // living where any two members move (overlap_members) the flow's targets at the lips pulled the
   // hidden inner mouth of the lip-stretcher combinations 3-6 mm off (ict-dev, 1 mm corrective

@@ -67,6 +67,8 @@ namespace superpose::solver {
 // 2026-12-20.7: the model-to-scan closest points of the neutral fit, the neutral's refinement and
 //   the fields are lifted off the scan's flat triangle by half the chord's sagitta at the model's
 //   mean curvature (CorrespondenceOptions::chord_lift, mean_curvature).
-inline constexpr const char* kFitResultsVersion = "2026-12-20.7";
+// 2026-12-21.1: the flow's targets only on the face regions (RigFitOptions::flow_face_only): the
+//   muscles no longer follow flow predictions on the neck, the scalp or the sides of the head.
+inline constexpr const char* kFitResultsVersion = "2026-12-21.1";
 
 }  // namespace superpose::solver

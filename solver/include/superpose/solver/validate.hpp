@@ -66,6 +66,8 @@ struct RegionOptions {
 // #V labels: static_cast<int>(FaceRegion) or -1 (outside the face). Throws InvalidInputError when a
 // marker index is out of range or no face landmark is present.
 std::vector<int> face_regions(const Mesh& neutral, const TemplateMarkers& markers, const RegionOptions& options = {});
+// The same, or empty when the markers cannot place them (no face landmark, an index out of range).
+std::vector<int> face_regions_if_placed(const Mesh& neutral, const TemplateMarkers& markers, const RegionOptions& options = {});
 
 // The face's own frame from its landmarks, for cameras: `forward` points out of the face (towards a
 // viewer in front), `up` from chin to forehead, `left` towards the actor's left. Falls back to the
