@@ -51,7 +51,6 @@ EyeFrame eye_frame(const Mesh& neutral, const TemplateMarkers& markers) {
   return e;
 }
 
-
 }  // namespace
 
 std::vector<ActivationFlag> check_activations(const Rig& rig, const TemplateMarkers& markers, const std::vector<CaptureData>& captures,
