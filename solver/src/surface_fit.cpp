@@ -76,11 +76,7 @@ Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const
       edges(j) += 1;
     }
   // A border vertex's normal sees one side only: no curvature on it or on its neighbours.
-  std::vector<char> near_border(static_cast<size_t>(X.rows()), 0);
-  for (Eigen::Index f = 0; f < F.rows(); ++f)
-    for (int a = 0; a < 3; ++a)
-      if (border[static_cast<size_t>(F(f, a))])
-        for (int b = 0; b < 3; ++b) near_border[static_cast<size_t>(F(f, b))] = 1;
+  const std::vector<bool> near_border = dilate(border, F, 1);
   Eigen::VectorXd k(X.rows());
   for (Eigen::Index i = 0; i < X.rows(); ++i)
     k(i) = edges(i) > 0 && !near_border[static_cast<size_t>(i)] ? std::clamp(kappa_sum(i) / edges(i), -1.0, 1.0) : 0.0;
