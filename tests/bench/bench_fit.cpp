@@ -2,7 +2,8 @@
 // peak memory, and the errors against gt/ (vertex RMS of the neutral and of every delta).
 // usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|refine|muscles|all] [--set key=value ...]
 //   refine: the neutral fit and its refinement from the captures, no field iterations
-//   keys: neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, pose(0/1), single_pose(0/1), joint(0/1)
+//   gt/ may be ict-dev's or ict-demo's lighter one (vertex lists, no face region or capture surfaces)
+//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, pose(0/1), single_pose(0/1), joint(0/1)
 #include "bench_util.hpp"
 
 #include <array>
@@ -17,6 +18,8 @@
 #include "superpose/solver/fit_rig.hpp"
 
 #include <cstring>
+#include <filesystem>
+#include <stdexcept>
 #include <map>
 #include <set>
 
@@ -124,8 +127,28 @@ static int run(int argc, char** argv) {
   no.factor_reuse_tolerance = get("neutral_reuse", no.factor_reuse_tolerance);
   const auto nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, no);
   const double t_neutral = t.seconds();
-  const Mesh gN = io::read_obj(ds + "/gt/neutral.obj");
-  const auto region = bench::read_face_region(ds + "/gt/face_region.json");
+  // gt/ as ict-dev has it; a lighter one (ict-demo's: vertex lists in template topology, no face
+  // region, no capture surfaces) is read too, with the template's faces and the whole mesh as region.
+  io::ReadMeshOptions vertex_lists;
+  vertex_lists.allow_empty = true;
+  auto read_gt = [&](const std::string& path) {
+    Mesh m = io::read_obj(path, vertex_lists);
+    if (m.num_vertices() != d.template_mesh.num_vertices())
+      throw std::runtime_error(path + ": " + std::to_string(m.num_vertices()) + " vertices, expected the template's " +
+                               std::to_string(d.template_mesh.num_vertices()));
+    if (m.F.rows() == 0) m.F = d.template_mesh.F;
+    return m;
+  };
+  const Mesh gN = read_gt(ds + "/gt/neutral.obj");
+  const bool have_region = std::filesystem::exists(ds + "/gt/face_region.json");
+  const bool have_surfaces = std::filesystem::is_directory(ds + "/gt/surfaces");
+  std::vector<int> region;
+  if (have_region) region = bench::read_face_region(ds + "/gt/face_region.json");
+  else for (int v = 0; v < gN.num_vertices(); ++v) region.push_back(v);
+  if (!have_region || !have_surfaces)
+    std::printf("gt/ without%s%s: errors over the whole template%s\n", have_region ? "" : " face_region.json",
+                have_surfaces ? "" : " surfaces/", have_surfaces ? "" : ", no per-capture or pose errors");
+  const bool diag = get("diag", 0) != 0;  // per-vertex errors into /tmp/neutral_diag*.txt, /tmp/capdiag_*.txt
   auto vrms = [&](const RowMatrix3d& E) {
     double s2 = 0;
     for (int v : region) s2 += E.row(v).squaredNorm();
@@ -154,7 +177,7 @@ static int run(int argc, char** argv) {
       const double e = gs.closest(nf.neutral.V.row(v).transpose()).squared_distance;
       if (cc.weight(v) > 0) { s2v += e; ++nvld; } else { s2i += e; ++ninv; }
     }
-    if (FILE* f = std::fopen("/tmp/neutral_diag.txt", "w")) {
+    if (FILE* f = diag ? std::fopen("/tmp/neutral_diag.txt", "w") : nullptr) {
       for (int v = 0; v < nf.neutral.num_vertices(); ++v)
         std::fprintf(f, "%d %g %g\n", v, std::sqrt(gs.closest(nf.neutral.V.row(v).transpose()).squared_distance), cc.weight(v));
       std::fclose(f);
@@ -233,6 +256,8 @@ static int run(int argc, char** argv) {
   ro.symmetry_seen_share = get("symmetry_seen", ro.symmetry_seen_share);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
   ro.overlap_scale_mm = get("overlap_mm", ro.overlap_scale_mm);
+  ro.corrective_flow_share = get("cflow_share", ro.corrective_flow_share);
+  ro.corrective_flow_floor_mm = get("cflow_floor", ro.corrective_flow_floor_mm);
   ro.overlap_members = static_cast<int>(get("overlap_members", ro.overlap_members));
   if (stage == "muscles") ro.corrective_sweeps = 0;
   if (stage == "refine") ro.max_iterations = 0;
@@ -250,7 +275,7 @@ static int run(int argc, char** argv) {
   });
   const double t_rig = t.seconds();
   if (!out.empty()) io::write_obj(out + "/neutral_refined.obj", fr.rig.neutral);
-  {
+  if (diag) {
     const MeshSurface gs(gN.V, gN.F);
     if (FILE* f = std::fopen("/tmp/neutral_diag_refined.txt", "w")) {
       for (int v = 0; v < fr.rig.neutral.num_vertices(); ++v)
@@ -263,7 +288,7 @@ static int run(int argc, char** argv) {
   std::printf(")\n");
   double sum = 0;
   for (const auto& sh : fr.rig.shapes) {
-    const Mesh g = io::read_obj(ds + "/gt/shapes/" + sh.name + ".obj");
+    const Mesh g = read_gt(ds + "/gt/shapes/" + sh.name + ".obj");
     const double e = vrms(sh.delta - (g.V - gN.V));
     sum += e;
     const auto& rep = fr.muscles[static_cast<size_t>(fr.rig.shape_index(sh.name))];
@@ -288,11 +313,11 @@ static int run(int argc, char** argv) {
   }
   for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
     const auto& c = fr.rig.correctives[k];
-    const Mesh g = io::read_obj(ds + "/gt/correctives/" + c.name() + ".obj");
+    const Mesh g = read_gt(ds + "/gt/correctives/" + c.name() + ".obj");
     std::printf("  corrective %-40s err %.4f gt %.4f  it %d %s\n", c.name().c_str(), vrms(c.delta - (g.V - gN.V)), vrms(g.V - gN.V),
                 fr.correctives[k].iterations, fr.correctives[k].stop.c_str());
   }
-  for (size_t ci = 0; ci < caps.size(); ++ci) {
+  for (size_t ci = 0; have_surfaces && ci < caps.size(); ++ci) {
     const auto& cd = caps[ci];
     const Mesh gsurf = io::read_obj(ds + "/gt/surfaces/" + cd.name + ".obj");
     const RowMatrix3d X = evaluate(fr.rig, cd.activations);
@@ -312,7 +337,7 @@ static int run(int argc, char** argv) {
     }
     std::printf("  capture %-40s rig->gt: with data %d rms %.4f, without %d rms %.4f, all %.4f\n", cd.name.c_str(), nvld,
                 std::sqrt(s2v / std::max(1, nvld)), ninv, std::sqrt(s2i / std::max(1, ninv)), std::sqrt((s2v + s2i) / std::max(1, nvld + ninv)));
-    if (FILE* f = std::fopen(("/tmp/capdiag_" + cd.name + ".txt").c_str(), "w")) {
+    if (FILE* f = diag ? std::fopen(("/tmp/capdiag_" + cd.name + ".txt").c_str(), "w") : nullptr) {
       for (int v = 0; v < X.rows(); ++v) std::fprintf(f, "%d %g %g\n", v, ev[static_cast<size_t>(v)], cc.weight(v));
       std::fclose(f);
     }
@@ -320,7 +345,7 @@ static int run(int argc, char** argv) {
   for (const auto& c : fr.captures) std::printf("  capture %-40s pure %.4f corrected %.4f pose %.4f\n", c.name.c_str(), c.pure_sum_rms_mm, c.corrected_rms_mm, c.pose_change_mm);
   // Pose error against gt/rigid over the face region (mean displacement), from the alignment and
   // after the fit's pose refinement (combination captures are re-posed against their muscles).
-  if (!set.count("only")) {
+  if (have_surfaces && !set.count("only")) {
     std::vector<double> before, after;
     for (size_t ci = 0; ci < caps.size(); ++ci) {
       const RigidTransform gt = bench::read_gt_rigid(ds + "/gt/rigid/" + caps[ci].name + ".json");

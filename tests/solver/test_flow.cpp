@@ -140,6 +140,24 @@ TEST(FlowPrior, SignificanceKeepsTheMotionAndDropsTheFlowsNoise) {
   EXPECT_LT(wrong, static_cast<int>(targets[2].size() / 50 + 1));
 }
 
+TEST(FlowPrior, ACorrectivesTargetIsKeptWithinHalfItsMembersMotionAndDroppedBeyond) {
+  // The members' sum moved this vertex 4 mm up; interference of up to half that is believed, in
+  // any direction, and a mismatch farther from the sum than that is not.
+  const Eigen::Vector3d rest(10, 20, 30), base = rest + Eigen::Vector3d(0, 0, 4);
+  const Eigen::Vector3d along(0.6, 0.8, 0), back(0, 0, -1);
+  EXPECT_TRUE(solver::flow_within_motion(base + 1.9 * along, base, rest, 0.5, 1.0));
+  EXPECT_FALSE(solver::flow_within_motion(base + 2.1 * along, base, rest, 0.5, 1.0));
+  EXPECT_TRUE(solver::flow_within_motion(base + 1.9 * back, base, rest, 0.5, 1.0));
+  EXPECT_FALSE(solver::flow_within_motion(base + 12.0 * along, base, rest, 0.5, 1.0));  // a lip matched to the wrong line
+  // Where the sum barely moves, the floor sets the scale: 0.5 x 1 mm.
+  const Eigen::Vector3d still = rest + Eigen::Vector3d(0.1, 0, 0);
+  EXPECT_TRUE(solver::flow_within_motion(still + 0.45 * along, still, rest, 0.5, 1.0));
+  EXPECT_FALSE(solver::flow_within_motion(still + 0.55 * along, still, rest, 0.5, 1.0));
+  // The share scales the bound.
+  EXPECT_TRUE(solver::flow_within_motion(base + 2.9 * along, base, rest, 0.75, 1.0));
+  EXPECT_FALSE(solver::flow_within_motion(base + 3.1 * along, base, rest, 0.75, 1.0));
+}
+
 TEST(FlowPrior, NoNeutralScanOrNoFacingSkinGivesNoTargets) {
   const Texture h(3);
   const Mesh model = model_of(h);

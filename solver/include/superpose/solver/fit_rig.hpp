@@ -185,13 +185,19 @@ struct RigFitOptions {
   // muscles followed it by 8.0 and 3.7 mm until the stray refit held the skin there. Its scores
   // are the same to the third decimal either way (docs/fitting.md section 5).
   bool flow_face_only = true;
-  // The correctives' fits use their captures' flow too. Off since session 13: with the correctives
-  // living where any two members move (overlap_members) the flow's targets at the lips pulled the
-  // hidden inner mouth of the lip-stretcher combinations 3-6 mm off (ict-dev, 1 mm corrective
-  // smoothing: AU20_L+AU20_R+AU15_L+AU15_R+AU17 0.975 with, 0.700 without; all captures mean /
-  // worst 0.349 / 0.975 with, 0.345 / 1.011 without, corrective deltas 0.626 / 0.463); with the
-  // all-members overlap it measured 0.577 with, 0.560 without.
-  bool flow_correctives = false;
+  // The correctives' fits use their captures' flow too, but only the targets within
+  // corrective_flow_share of the motion their base (the members' sum and the smaller correctives)
+  // has at the vertex, at least corrective_flow_floor_mm (flow_within_motion): interference is a
+  // part of the members' motion, and a target farther from their sum than that is the flow's
+  // mismatch. Off from session 13 to 20: every target then pulled (on ict-dev the five-way
+  // AU20_L+AU20_R+AU15_L+AU15_R+AU17's predictions are 19 mm off at the median while the members'
+  // sum is 1.5 mm off; that capture went 0.611 -> 0.694 mm with them). With the bound (session 20,
+  // docs/fitting.md section 5) every copy's captures gain (ict-dev mean / worst 0.305 / 0.901 ->
+  // 0.301 / 0.814) and the corrective deltas lose 0.007-0.033 mm: they now also hold what the
+  // muscles miss along the skin.
+  bool flow_correctives = true;
+  double corrective_flow_share = 0.5;
+  double corrective_flow_floor_mm = 1.0;
   // A muscle whose fit moves skin apart from its action (check_stray_motion, on the muscles as
   // fitted) is fitted again with every stray patch and two rings around each held still: its captures' data
   // there (scan points, flow targets) are left out and the outside_magnitude prior holds the field

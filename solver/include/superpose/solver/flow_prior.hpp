@@ -14,6 +14,7 @@
 #pragma once
 #include "superpose/mesh/mesh.hpp"
 
+#include <algorithm>
 #include <vector>
 
 namespace superpose::solver {
@@ -89,4 +90,15 @@ class FlowPrior {
 // and more than `min_mm`. Where fewer than four captures predict a vertex that median says
 // nothing, and none of its predictions is kept.
 void keep_significant_flow(std::vector<FlowTargets>& targets, const RowMatrix3d& rest, double factor, double min_mm);
+// Whether a target asks a field for no more than `share` of the motion its base already has
+// there: |target - base| <= share * max(|base - rest|, floor_mm). A corrective's fit starts from
+// its members' sum (the base) and holds their interference, a part of their motion; a target
+// farther from that sum than the sum moved the skin is a mismatch of the flow (on ict-dev's lip
+// combinations some predictions are 10-20 mm off while the members' sum is within 2 mm), not
+// interference.
+inline bool flow_within_motion(const Eigen::Vector3d& target, const Eigen::Vector3d& base, const Eigen::Vector3d& rest, double share,
+                               double floor_mm) {
+  return (target - base).norm() <= share * std::max((base - rest).norm(), floor_mm);
+}
+
 }  // namespace superpose::solver

@@ -69,6 +69,8 @@ namespace superpose::solver {
 //   mean curvature (CorrespondenceOptions::chord_lift, mean_curvature).
 // 2026-12-21.1: the flow's targets only on the face regions (RigFitOptions::flow_face_only): the
 //   muscles no longer follow flow predictions on the neck, the scalp or the sides of the head.
-inline constexpr const char* kFitResultsVersion = "2026-12-21.1";
+// 2026-12-21.2: the correctives' fits take their captures' flow targets again, those within half
+//   the motion of the members' sum (RigFitOptions::flow_correctives, corrective_flow_share).
+inline constexpr const char* kFitResultsVersion = "2026-12-21.2";
 
 }  // namespace superpose::solver
