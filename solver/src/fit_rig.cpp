@@ -182,10 +182,9 @@ struct FieldProblem {
   bool rotation_aware = false;
   // The captures' flow targets pull the field (RigFitOptions::flow_weight).
   bool use_flow = false;
-  // ... only those within this share of the base's own motion of the base (flow_within_motion;
-  // RigFitOptions::corrective_flow_share; 0: all).
-  double flow_deviation_share = 0.0;
-  double flow_deviation_floor_mm = 1.0;
+  // ... only those near the base, within RigFitOptions::corrective_flow_share of the base's own
+  // motion (flow_within_motion; a share of 0 or less: all).
+  bool flow_within_base = false;
   // Skin held still: no data, and the outside_magnitude prior (RigFitOptions::refit_stray_motion;
   // empty: none).
   std::vector<bool> still;
@@ -293,8 +292,9 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           for (size_t q = 0; q < ft.size(); ++q) {
             const int v = ft.vertex[q];
             if (!active.empty() && !active[static_cast<size_t>(v)]) continue;
-            if (p.flow_deviation_share > 0 && !flow_within_motion(ft.position[q], p.bases[j].row(v).transpose(), ctx.neutral.V.row(v).transpose(),
-                                                                  p.flow_deviation_share, p.flow_deviation_floor_mm))
+            if (p.flow_within_base && o.corrective_flow_share > 0 &&
+                !flow_within_motion(ft.position[q], p.bases[j].row(v).transpose(), ctx.neutral.V.row(v).transpose(), o.corrective_flow_share,
+                                    o.corrective_flow_floor_mm))
               continue;
             data[j].points.push_back({v, ft.position[q], w * area(v) * ft.confidence[q]});
           }
@@ -1121,8 +1121,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         FieldProblem p;
         p.name = rig.correctives[static_cast<size_t>(k)].name();
         p.use_flow = o.flow_correctives;
-        p.flow_deviation_share = o.corrective_flow_share;
-        p.flow_deviation_floor_mm = o.corrective_flow_floor_mm;
+        p.flow_within_base = true;
         for (size_t c = 0; c < nc; ++c) {
           if (!captures[c].use) continue;
           const Eigen::VectorXd a = ctx.plan.activations(ctx.weights[c]);
