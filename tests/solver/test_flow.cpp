@@ -64,6 +64,20 @@ Mesh model_of(const Texture& h, int n = 51) {
   return m;
 }
 
+// The neutral scan of the textured skin: nothing slid, 0.1 mm noise.
+Scan neutral_scan_of(const Texture& h, int n = 78) {
+  Scan scan;
+  scan.name = "neutral";
+  scan.mesh = scan_of(h, [](double, double) { return 0.0; }, 0.1, 1, n);
+  return scan;
+}
+
+// A smooth bump of height 1 at c, zero beyond `radius`.
+double bell(const Eigen::Vector2d& p, const Eigen::Vector2d& c, double radius) {
+  const double d = (p - c).norm() / radius;
+  return d < 1 ? std::pow(1.0 - d * d, 2) : 0.0;
+}
+
 TEST(FlowPrior, FindsSkinSlidingAlongItselfWhereClosestPointsCannot) {
   const Texture h(5);
   const Mesh model = model_of(h);
@@ -174,9 +188,7 @@ TEST(FlowPrior, NoNeutralScanOrNoFacingSkinGivesNoTargets) {
 TEST(FlowPrior, FitRecoversASlideThatClosestPointsMiss) {
   const Texture h(21);
   const Mesh neutral = model_of(h);
-  Scan neutral_scan;
-  neutral_scan.name = "neutral";
-  neutral_scan.mesh = scan_of(h, false, 0.1, 1);
+  const Scan neutral_scan = neutral_scan_of(h);
   Session s;
   const std::vector<std::string> names = {"AU01_L", "AU01_R", "AU09", "AU04_L", "AU04_R"};
   std::vector<solver::CaptureData> caps;
@@ -212,6 +224,64 @@ TEST(FlowPrior, FitRecoversASlideThatClosestPointsMiss) {
 }
 
 
+// Two actions slide overlapping patches of the textured skin 4 mm along +x; their combination
+// slides 2.5 mm further where they overlap (interference along the skin, which closest points
+// cannot see). The corrective takes it from the combination's flow targets, which lie within half
+// the members' motion of their sum; without them it cannot, nor with a bound that believes almost
+// no interference (share 0.05).
+TEST(FlowPrior, ACorrectiveTakesInterferenceAlongTheSkinFromItsCapturesFlow) {
+  const Texture h(33);
+  const Mesh neutral = model_of(h);
+  const Scan neutral_scan = neutral_scan_of(h);
+  const Eigen::Vector2d ca(40, 50), cb(60, 50), mid(50, 50);
+  auto a = [&](double x, double y) { return 4.0 * bell({x, y}, ca, 35.0); };
+  auto b = [&](double x, double y) { return 4.0 * bell({x, y}, cb, 35.0); };
+  auto extra = [&](double x, double y) { return 2.5 * bell({x, y}, mid, 14.0); };
+  Session s;
+  // Most captures hold this skin still, as on a face, so that the flow's noise there is measurable.
+  const std::vector<std::string> names = {"AU01_L", "AU01_R", "AU04_L", "AU04_R", "AU09", "AU10_L", "AU10_R", "AU15_L", "AU15_R"};
+  for (const auto& n : names) s.shapes.push_back({n, n});
+  s.correctives = {{"AU01_L", "AU01_R"}};
+  std::vector<solver::CaptureData> caps;
+  for (size_t k = 0; k <= names.size(); ++k) {
+    solver::CaptureData c;
+    std::function<double(double, double)> f = [](double, double) { return 0.0; };
+    if (k < names.size()) {
+      c.name = names[k];
+      c.activations = {{names[k], 1.0}};
+      if (k == 0) f = a;
+      if (k == 1) f = b;
+    } else {
+      c.name = "AU01_L+AU01_R";
+      c.activations = {{"AU01_L", 1.0}, {"AU01_R", 1.0}};
+      f = [&](double x, double y) { return a(x, y) + b(x, y) + extra(x, y); };
+    }
+    c.scan.name = c.name;
+    c.scan.mesh = scan_of(h, f, 0.1, 50 + static_cast<unsigned>(k));
+    caps.push_back(c);
+  }
+  auto error = [&](const Rig& rig) {  // the corrective's RMS error within 12 mm of the overlap's centre
+    return test::delta_rms_within(neutral, rig.correctives[0].delta, mid, 12.0, [&](int v) {
+      return Eigen::Vector3d(extra(neutral.V(v, 0), neutral.V(v, 1)), 0, 0);
+    });
+  };
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  o.refine_combination_poses = false;
+  const double e = error(solver::fit_rig(neutral, neutral_scan, s, caps, o).rig);
+  solver::RigFitOptions off = o;
+  off.flow_correctives = false;
+  const double e_off = error(solver::fit_rig(neutral, neutral_scan, s, caps, off).rig);
+  solver::RigFitOptions tight = o;
+  tight.corrective_flow_share = 0.05;
+  const double e_tight = error(solver::fit_rig(neutral, neutral_scan, s, caps, tight).rig);
+  std::printf("interference of 2.5 mm along the skin: corrective RMS error %.2f mm with its flow, %.2f without, %.2f with a 0.05 bound\n",
+              e, e_off, e_tight);
+  EXPECT_LT(e, 0.6 * e_off);
+  EXPECT_LT(e, 0.6 * e_tight);
+  EXPECT_GT(e_tight, 0.8 * e_off);
+}
+
 // AU09's capture slides the skin around `centre` by 6 mm and, 100 mm away, a patch around
 // `apart` by 4 mm; the other four muscles' captures are still.
 struct SlideApart {
@@ -219,16 +289,10 @@ struct SlideApart {
   const Eigen::Vector2d centre{40, 40}, apart{112, 112};
   const std::vector<std::string> names = {"AU01_L", "AU01_R", "AU09", "AU04_L", "AU04_R"};
   Mesh neutral = model_of(h, 76);
-  Scan neutral_scan;
+  Scan neutral_scan = neutral_scan_of(h, 116);
   Session s;
   SlideApart() {
-    neutral_scan.name = "neutral";
-    neutral_scan.mesh = scan_of(h, still, 0.1, 1, 116);
     for (const auto& n : names) s.shapes.push_back({n, n});
-  }
-  static double bell(const Eigen::Vector2d& p, const Eigen::Vector2d& c, double radius) {
-    const double d = (p - c).norm() / radius;
-    return d < 1 ? std::pow(1.0 - d * d, 2) : 0.0;
   }
   static double still(double, double) { return 0.0; }
   double action(double x, double y) const { return 6.0 * bell({x, y}, centre, 22.0); }
