@@ -192,10 +192,9 @@ struct RigFitOptions {
   // their sum than that is the flow's mismatch. Off from session 13 to 19, when every target pulled
   // (on ict-dev the five-way AU20_L+AU20_R+AU15_L+AU15_R+AU17's predictions are 19 mm off at the
   // median while the members' sum is 1.5 mm off; that capture went 0.611 -> 0.694 mm with them).
-  // With the bound (session 20,
-  // docs/fitting.md section 5) every copy's captures gain (ict-dev mean / worst 0.305 / 0.901 ->
-  // 0.301 / 0.814) and the corrective deltas lose 0.007-0.033 mm: they now also hold what the
-  // muscles miss along the skin.
+  // With the bound (session 20, docs/fitting.md section 5) every copy's captures gain (ict-dev
+  // mean / worst 0.305 / 0.901 -> 0.301 / 0.814) and the corrective deltas lose 0.007-0.033 mm:
+  // they now also hold what the muscles miss along the skin.
   bool flow_correctives = true;
   double corrective_flow_share = 0.5;
   double corrective_flow_floor_mm = 1.0;
