@@ -330,7 +330,8 @@ pid_t spawn(const std::string& binary, const std::vector<std::string>& args, con
 }  // namespace
 
 int cmd_batch(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "jobs", "threads", "template", "template-markers", "symmetry", "corrective-sweeps"},
+  const Args a = parse_args(argc, argv,
+                            {"out", "jobs", "threads", "template", "template-markers", "symmetry", "corrective-sweeps", "scan-spacing"},
                             {"no-pose-refinement", "force", "joint-refinement", "keep-stray-motion"});
   if (a.positional.empty()) throw UsageError("batch takes one or more SESSIONS_OR_FOLDERS");
   if (!a.has("out")) throw UsageError("batch needs -o OUT_ROOT");
@@ -353,11 +354,14 @@ int cmd_batch(int argc, char** argv, const Console& con) {
   char symmetry_text[32];
   std::snprintf(symmetry_text, sizeof symmetry_text, "%.17g", symmetry);
   const CorrectiveSweeps sweeps = corrective_sweeps_from(a);
+  std::string scan_spacing;
+  scan_spacing_from(a, &scan_spacing);
   const std::vector<Record> options = {{"pose_refinement", pose_refinement ? "on" : "off"},
                                        {"symmetry_weight", symmetry_text},
                                        {"corrective_sweeps", std::to_string(sweeps.sweeps)},
                                        {"joint_refinement", sweeps.joint ? "on" : "off"},
-                                       {"stray_motion_refit", stray_refit ? "on" : "off"}};
+                                       {"stray_motion_refit", stray_refit ? "on" : "off"},
+                                       {"scan_spacing", scan_spacing}};
   std::vector<std::string> fit_options;
   if (!pose_refinement) fit_options.push_back("--no-pose-refinement");
   if (!stray_refit) fit_options.push_back("--keep-stray-motion");
@@ -370,6 +374,10 @@ int cmd_batch(int argc, char** argv, const Console& con) {
     fit_options.push_back(std::to_string(sweeps.sweeps));
   }
   if (sweeps.joint) fit_options.push_back("--joint-refinement");
+  if (scan_spacing != "auto") {
+    fit_options.push_back("--scan-spacing");
+    fit_options.push_back(scan_spacing);
+  }
 
   // Resolve each input to a session and a unique actor name; failures here are that actor's failure.
   std::vector<Actor> actors;

@@ -48,7 +48,7 @@ std::vector<std::string> suggestions_from(const json& rig_json) {
 int cmd_validate(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "jobs", "max-rms", "max-p95", "alignment", "colour-max", "max-distance",
-                             "coverage-mm"},
+                             "coverage-mm", "scan-spacing"},
                             {"holdout", "realign"});
   if (a.positional.size() != 2) throw UsageError("validate takes SESSION and RIG_DIR");
   const int threads = a.has("threads") ? a.get_int("threads", 0) : a.get_int("jobs", 0);
@@ -69,7 +69,9 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   for (const auto& w : warnings) con.warn(w);
   io::LoadOptions lo;
   lo.threads = threads;
+  lo.scan_spacing = scan_spacing_from(a);
   const io::SessionData data = io::load_session(session, lo);
+  if (const std::string line = describe_scan_reduction(data); !line.empty()) con.progress(line);
   json rig_json;
   const Rig rig = io::read_rig(rig_path, &rig_json);
   if (rig.neutral.num_vertices() != data.template_mesh.num_vertices())

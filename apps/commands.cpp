@@ -50,17 +50,20 @@ std::string fmt(const char* f, double x) {
   return b;
 }
 
-io::SessionData load(const std::string& session_path, const Console& con, int threads) {
+io::SessionData load(const std::string& session_path, const Console& con, int threads, double scan_spacing) {
   std::vector<std::string> warnings;
   const Session s = io::read_session(session_path, &warnings);
   for (const auto& w : warnings) con.warn(w);
   io::LoadOptions lo;
   lo.threads = threads;
+  lo.scan_spacing = scan_spacing;
   int n = 0;
   const int total = static_cast<int>(s.scans.size()) + 2;
   lo.progress = [&](const std::string& f) { con.progress("[read " + std::to_string(++n) + "/" + std::to_string(total) + "] " + f); };
   lo.warn = [&](const std::string& w) { con.warn(w); };
-  return io::load_session(s, lo);
+  io::SessionData d = io::load_session(s, lo);
+  if (const std::string line = describe_scan_reduction(d); !line.empty()) con.progress(line);
+  return d;
 }
 
 // Median ratio of pairwise marker distances scan/neutral: about 1 when the units agree.
@@ -147,12 +150,12 @@ json alignment_json(const solver::AlignmentResult& r) {
 
 // ---------------------------------------------------------------------------------------- info
 int cmd_info(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"threads"}, {"json"});
+  const Args a = parse_args(argc, argv, {"threads", "scan-spacing"}, {"json"});
   if (a.positional.size() != 1) throw UsageError("info takes one SESSION (session.json)");
   const auto t0 = std::chrono::steady_clock::now();
   Console quiet = con;
   quiet.quiet = true;
-  const io::SessionData d = load(a.positional[0], quiet, a.get_int("threads", 0));
+  const io::SessionData d = load(a.positional[0], quiet, a.get_int("threads", 0), scan_spacing_from(a));
   const Session& s = d.session;
   std::ostringstream o;
   std::vector<std::string> problems;
@@ -223,11 +226,11 @@ int cmd_info(int argc, char** argv, const Console& con) {
 
 // ---------------------------------------------------------------------------------------- align
 int cmd_align(int argc, char** argv, const Console& con) {
-  const Args a = parse_args(argc, argv, {"out", "threads"}, {"markers-only"});
+  const Args a = parse_args(argc, argv, {"out", "threads", "scan-spacing"}, {"markers-only"});
   if (a.positional.size() != 1) throw UsageError("align takes one SESSION");
   if (!a.has("out")) throw UsageError("align needs -o OUT");
   const int threads = a.get_int("threads", 0);
-  const io::SessionData d = load(a.positional[0], con, threads);
+  const io::SessionData d = load(a.positional[0], con, threads, scan_spacing_from(a));
   io::StagedDirectory out(a.get("out"));
   solver::AlignOptions opt;
   opt.threads = threads;
@@ -254,6 +257,37 @@ int cmd_align(int argc, char** argv, const Console& con) {
   return kOk;
 }
 
+double scan_spacing_from(const Args& a, std::string* text) {
+  const std::string v = a.get("scan-spacing", "auto");
+  double spacing = 0.0;
+  if (v == "full") spacing = -1.0;
+  else if (v != "auto") {
+    spacing = a.get_double("scan-spacing", 0.0);
+    if (!(spacing > 0) || !std::isfinite(spacing))
+      throw UsageError("--scan-spacing: expected auto, full or a spacing > 0 in the session's units, got " + v);
+  }
+  if (text) *text = spacing == 0 ? "auto" : spacing < 0 ? "full" : fmt("%.17g", spacing);
+  return spacing;
+}
+
+std::string describe_scan_reduction(const io::SessionData& d) {
+  std::vector<int> before, after;
+  for (const DecimateReport& r : d.scan_reductions)
+    if (r.vertices_after != r.vertices_before) {
+      before.push_back(r.vertices_before);
+      after.push_back(r.vertices_after);
+    }
+  if (before.empty()) return "";
+  auto median = [](std::vector<int> x) {
+    std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(x.size() / 2), x.end());
+    return x[x.size() / 2];
+  };
+  return "[read] " + std::to_string(before.size()) + " of " + std::to_string(d.scan_reductions.size()) +
+         " scans reduced to a working spacing of " + fmt("%.2f", d.scan_spacing) + " " + to_string(d.session.units) + " (" +
+         std::to_string(median(before)) + " -> " + std::to_string(median(after)) +
+         " vertices at the median; --scan-spacing full keeps them as scanned)";
+}
+
 CorrectiveSweeps corrective_sweeps_from(const Args& a) {
   CorrectiveSweeps c;
   c.joint = a.flag("joint-refinement");
@@ -273,7 +307,7 @@ CorrectiveSweeps corrective_sweeps_from(const Args& a) {
 int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule", "symmetry",
-                             "corrective-sweeps"},
+                             "corrective-sweeps", "scan-spacing"},
                             {"write-aligned", "no-pose-refinement", "no-report", "drop-bad", "joint-refinement", "keep-stray-motion"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
@@ -294,12 +328,13 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   if (!(symmetry >= 0) || !std::isfinite(symmetry))
     throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
   const CorrectiveSweeps sweeps = corrective_sweeps_from(a);
+  const double scan_spacing = scan_spacing_from(a);
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   std::vector<std::string> notes;
   const std::string session_path = session_from_folder_if_needed(a.positional[0], a, notes);
   for (const auto& n : notes) con.progress(n);
-  io::SessionData d = load(session_path, con, threads);
+  io::SessionData d = load(session_path, con, threads, scan_spacing);
   refuse_scans_in_other_units(d);
   if (const TopologyReport tt = check_topology(d.template_mesh); !tt.manifold())
     con.warn(d.session.template_mesh_path + ": the template is not a manifold surface (" + tt.summary() +

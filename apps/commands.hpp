@@ -2,6 +2,8 @@
 #pragma once
 #include "cli.hpp"
 
+#include "superpose/io/session_io.hpp"
+
 #include <string>
 #include <vector>
 
@@ -34,6 +36,14 @@ struct CorrectiveSweeps {
   bool joint = false;
 };
 CorrectiveSweeps corrective_sweeps_from(const Args& a);
+// `--scan-spacing auto|full|S`: the working resolution scans are read at (io::LoadOptions::
+// scan_spacing): auto (the default, 0) reduces scans much denser than the template to half its
+// median edge, full (-1) keeps every scan as it is, S > 0 is that spacing in session units. A
+// bad value is a UsageError naming the option. `text` gets the canonical spelling (auto, full or
+// the number) for records and child processes.
+double scan_spacing_from(const Args& a, std::string* text = nullptr);
+// "[read] ..." lines: what the reduction did (nothing when every scan kept its own resolution).
+std::string describe_scan_reduction(const io::SessionData& d);
 // apps/cmd_batch.cpp: many actors, one child process each, summary.csv/html, unchanged ones skipped
 int cmd_batch(int argc, char** argv, const Console& con);
 // apps/cmd_view.cpp: the rig viewer (apps/viewer), served on 127.0.0.1 or written with --out

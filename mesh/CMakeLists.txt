@@ -1,5 +1,6 @@
 add_library(superpose_mesh
   src/closest_point.cpp
+  src/decimate.cpp
   src/facs.cpp
   src/geometry.cpp
   src/kdtree.cpp

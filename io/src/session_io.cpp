@@ -6,8 +6,11 @@
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
+#include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <map>
 #include <mutex>
@@ -308,6 +311,36 @@ void write_session(const std::string& path, const Session& s) {
   write_json(path, j);
 }
 
+namespace {
+// How much larger the neutral scan is than the template, from their shared markers (the median
+// ratio of pairwise distances; 1 when fewer than two markers are shared or readable: the check
+// after reading names the file then). The template may be in other units than the scans (the
+// neutral fit finds the scale), and the scans' working spacing follows the template's edges.
+double template_to_scan_scale(const SessionData& d, const std::string& neutral_markers_path) {
+  MarkerSet neutral;
+  try {
+    neutral = read_markers(neutral_markers_path);
+  } catch (const std::exception&) {
+    return 1.0;
+  }
+  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> pairs;
+  for (const auto& [name, v] : d.template_markers) {
+    const auto it = neutral.find(name);
+    if (it != neutral.end() && v >= 0 && v < d.template_mesh.num_vertices()) pairs.push_back({d.template_mesh.vertex(v), it->second});
+  }
+  std::vector<double> ratio;
+  for (size_t a = 0; a < pairs.size(); ++a)
+    for (size_t b = a + 1; b < pairs.size(); ++b) {
+      const double t = (pairs[a].first - pairs[b].first).norm();
+      if (t > 0) ratio.push_back((pairs[a].second - pairs[b].second).norm() / t);
+    }
+  if (ratio.empty()) return 1.0;
+  std::nth_element(ratio.begin(), ratio.begin() + static_cast<std::ptrdiff_t>(ratio.size() / 2), ratio.end());
+  const double r = ratio[ratio.size() / 2];
+  return r > 0 && std::isfinite(r) ? r : 1.0;
+}
+}  // namespace
+
 SessionData load_session(const Session& s, const LoadOptions& opt) {
   SessionData d;
   d.session = s;
@@ -331,9 +364,14 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
   if (d.template_markers.size() < 3)
     throw InvalidInputError(s.template_markers_path + ": " + std::to_string(d.template_markers.size()) +
                             " markers; at least three are needed to place the template");
-  // Neutral and scans in parallel; each slot written by one task.
+  // Neutral and scans in parallel; each slot written by one task. A dense scan is reduced as soon
+  // as it is read, so at most one full-resolution scan per thread is held at a time.
   const int n = static_cast<int>(s.scans.size()) + 1;
   d.scans.resize(s.scans.size());
+  d.scan_reductions.resize(static_cast<size_t>(n));
+  const double spacing = opt.scan_spacing > 0    ? opt.scan_spacing
+                         : opt.scan_spacing == 0 ? scan_working_spacing(d.template_mesh) * template_to_scan_scale(d, s.neutral.markers_path)
+                                                 : 0.0;
   parallel_for(n, opt.threads, [&](int i) {
     check_interrupt();
     const ScanRef& r = i == 0 ? s.neutral : s.scans[static_cast<size_t>(i - 1)];
@@ -341,12 +379,19 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
     scan.name = r.name;
     scan.activations = r.activations;
     scan.mesh = read_mesh_warning(r.mesh_path);
+    DecimateReport& reduced = d.scan_reductions[static_cast<size_t>(i)];
+    reduced.vertices_before = reduced.vertices_after = scan.mesh.num_vertices();
+    reduced.faces_before = reduced.faces_after = scan.mesh.num_faces();
+    if (spacing > 0 && median_edge_length(scan.mesh.V, scan.mesh.F) < kDecimateBelow * spacing)
+      scan.mesh = decimate_to_spacing(scan.mesh, spacing, &reduced);
     scan.markers = read_markers(r.markers_path);
     if (i == 0) d.neutral = std::move(scan);
     else d.scans[static_cast<size_t>(i - 1)] = std::move(scan);
     std::lock_guard<std::mutex> lock(progress_mutex);
     note(r.mesh_path);
   });
+  for (const DecimateReport& r : d.scan_reductions)
+    if (r.vertices_after != r.vertices_before) d.scan_spacing = spacing;
   const auto tm = shared_marker_names(d.neutral.markers, d.template_markers);
   if (tm.size() < 3)
     throw InvalidInputError(s.neutral.markers_path + ": the neutral's markers match " + std::to_string(tm.size()) +

@@ -1,11 +1,15 @@
 // Reading benchmark: reads the template and every scan of a session serially with io::read_mesh.
 // usage: bench_read DATASET_DIR [--repeat N]
 // Prints per-file size, vertices, time, MB/s and vertices/s (best of N reads, files already in the page
-// cache), the totals with and without normal computation, and peak memory.
+// cache), the totals with and without normal computation, and peak memory. Scans much denser than
+// the template (io::LoadOptions::scan_spacing, auto) are also reduced to the working spacing, once
+// each: the time of that and the vertices left.
 #include "bench_util.hpp"
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/io/session_io.hpp"
+#include "superpose/mesh/decimate.hpp"
+#include "superpose/mesh/geometry.hpp"
 
 #include <algorithm>
 #include <cstring>
@@ -32,9 +36,15 @@ static int run(int argc, char** argv) {
   // Warm the page cache so that the figures are the parser's, not the disk's.
   for (const auto& f : files) (void)io::read_file(f.path);
 
-  std::printf("%-40s %8s %8s %8s %9s %8s %9s\n", "file", "MB", "verts", "faces", "time_ms", "MB/s", "Mverts/s");
-  double total_mb = 0, total_s = 0, total_raw_s = 0, ply_mb = 0, ply_s = 0;
-  long long total_v = 0;
+  // The working spacing as load_session computes it (the template's markers against the neutral's
+  // give the scale; bench datasets share the template's units, so the template's edges are used).
+  const Mesh template_mesh = io::read_mesh(s.template_mesh_path);
+  const double spacing = scan_working_spacing(template_mesh);
+  std::printf("working spacing (auto): %.3f, scans reduced below a median edge of %.3f\n\n", spacing, kDecimateBelow * spacing);
+  std::printf("%-40s %8s %8s %8s %9s %8s %9s %10s %8s\n", "file", "MB", "verts", "faces", "time_ms", "MB/s", "Mverts/s", "reduce_ms",
+              "verts");
+  double total_mb = 0, total_s = 0, total_raw_s = 0, ply_mb = 0, ply_s = 0, reduce_s = 0;
+  long long total_v = 0, reduced_v = 0, reduced_from = 0;
   io::ReadMeshOptions raw;
   raw.compute_normals = false;
   for (const auto& f : files) {
@@ -49,8 +59,18 @@ static int run(int argc, char** argv) {
       const Mesh r = io::read_mesh(f.path, raw);
       best_raw = std::min(best_raw, t.seconds());
     }
-    std::printf("%-40s %8.2f %8d %8d %9.2f %8.0f %9.2f\n", f.name.c_str(), mb, m.num_vertices(), m.num_faces(), 1e3 * best,
-                mb / best, static_cast<double>(m.num_vertices()) / best / 1e6);
+    double reduce = 0;
+    int after = m.num_vertices();
+    if (f.name != "template" && median_edge_length(m.V, m.F) < kDecimateBelow * spacing) {
+      bench::Timer t;
+      after = decimate_to_spacing(m, spacing).num_vertices();
+      reduce = t.seconds();
+      reduce_s += reduce;
+      reduced_v += after;
+      reduced_from += m.num_vertices();
+    }
+    std::printf("%-40s %8.2f %8d %8d %9.2f %8.0f %9.2f %10.1f %8d\n", f.name.c_str(), mb, m.num_vertices(), m.num_faces(), 1e3 * best,
+                mb / best, static_cast<double>(m.num_vertices()) / best / 1e6, 1e3 * reduce, after);
     total_mb += mb;
     total_s += best;
     total_raw_s += best_raw;
@@ -66,6 +86,11 @@ static int run(int argc, char** argv) {
   std::printf("read_mesh (parse only):      %.3f s  %.0f MB/s  %.1f Mverts/s\n", total_raw_s, total_mb / total_raw_s,
               static_cast<double>(total_v) / total_raw_s / 1e6);
   if (ply_s > 0) std::printf("binary PLY scans (parse only): %.1f MB in %.3f s = %.0f MB/s\n", ply_mb, ply_s, ply_mb / ply_s);
+  if (reduced_from > 0)
+    std::printf("reduced to the working spacing: %lld -> %lld vertices in %.3f s (one thread) = %.2f Mverts/s\n", reduced_from, reduced_v,
+                reduce_s, static_cast<double>(reduced_from) / reduce_s / 1e6);
+  else
+    std::printf("reduced to the working spacing: no scan is dense enough\n");
   std::printf("peak memory: %.0f MB\nmachine: %s, %u threads available\n", bench::peak_rss_mb(), bench::machine_line().c_str(),
               std::thread::hardware_concurrency());
   return 0;

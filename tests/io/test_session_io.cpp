@@ -3,6 +3,7 @@
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/io/session_io.hpp"
 #include "superpose/mesh/errors.hpp"
+#include "superpose/mesh/geometry.hpp"
 #include "support/fixtures.hpp"
 
 #include <gtest/gtest.h>
@@ -404,6 +405,54 @@ TEST(SessionIo, LoadSessionCrossChecks) {
     io::write_ply(d + "/scans/a.ply", test::make_grid(3, 3, 1.0));
     expect_error<IoError>([&] { io::load_session(io::read_session(d + "/session.json")); },
                           {d + "/scans/a.markers.json", "markers.p0: expected [x, y, z]"});
+  }
+}
+
+// A scan four times as dense as the template's edges (a grid of 0.5 mm against 10 mm) is read at
+// the working spacing, half the template's median edge; --scan-spacing full and a given spacing
+// are honoured; a template in other units than the scans (centimetres) gives the same spacing in
+// the scans' units.
+TEST(SessionIo, DenseScansAreReadAtTheTemplatesWorkingSpacing) {
+  const std::string d = session_on_disk({"p0", "p1", "p2"}, kTemplateMarkers);
+  const int dense = 101 * 101;
+  io::write_ply(d + "/scans/a.ply", test::make_grid(101, 101, 0.5));
+  const Mesh grid = test::make_grid(6, 6, 10.0);
+  const double expected = 0.5 * median_edge_length(grid.V, grid.F);
+  const Session s = io::read_session(d + "/session.json");
+  auto reduced_edge = [](const io::SessionData& data) { return median_edge_length(data.scans[0].mesh.V, data.scans[0].mesh.F); };
+  {
+    const io::SessionData data = io::load_session(s);
+    EXPECT_DOUBLE_EQ(data.scan_spacing, expected);
+    ASSERT_EQ(data.scan_reductions.size(), 2u);
+    EXPECT_EQ(data.scan_reductions[0].vertices_after, 36);  // the neutral: as coarse as the template
+    EXPECT_EQ(data.neutral.mesh.num_vertices(), 36);
+    EXPECT_EQ(data.scan_reductions[1].vertices_before, dense);
+    EXPECT_EQ(data.scan_reductions[1].vertices_after, data.scans[0].mesh.num_vertices());
+    EXPECT_LT(data.scans[0].mesh.num_vertices(), dense / 40);
+    EXPECT_GE(reduced_edge(data), 0.8 * expected);
+    EXPECT_LE(reduced_edge(data), 4.0 / 3.0 * expected);
+  }
+  {
+    io::LoadOptions lo;
+    lo.scan_spacing = -1.0;
+    const io::SessionData data = io::load_session(s, lo);
+    EXPECT_EQ(data.scan_spacing, 0.0);
+    EXPECT_EQ(data.scans[0].mesh.num_vertices(), dense);
+  }
+  {
+    io::LoadOptions lo;
+    lo.scan_spacing = 2.0;
+    const io::SessionData data = io::load_session(s, lo);
+    EXPECT_EQ(data.scan_spacing, 2.0);
+    EXPECT_GE(reduced_edge(data), 0.8 * 2.0);
+    EXPECT_LE(reduced_edge(data), 4.0 / 3.0 * 2.0);
+  }
+  {
+    Mesh cm = grid;
+    cm.V *= 0.1;
+    io::write_obj(d + "/template.obj", cm);
+    const io::SessionData data = io::load_session(io::read_session(d + "/session.json"));
+    EXPECT_NEAR(data.scan_spacing, expected, 1e-9);
   }
 }
 

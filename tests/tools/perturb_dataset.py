@@ -1,7 +1,13 @@
 #!/usr/bin/python3
 """Make a copy of a capture session that is harder in a known way: a stand-in for held-out sessions.
 
-usage: perturb_dataset.py DATASET OUT [--noise MM] [--motion DEG,MM] [--identity MM] [--border MM] [--seed N]
+usage: perturb_dataset.py DATASET OUT [--densify N] [--noise MM] [--motion DEG,MM] [--identity MM] [--border MM]
+                          [--seed N]
+
+  --densify N       denser scans, as other scanners give them: every scan triangle split in four at its
+                    edge midpoints, N times (4^N times the vertices; ict-dev's 35k become 140k at 1, 560k
+                    at 2). The new vertices lie on the old flat triangles (the surface is the same, so gt/
+                    stays the truth), their noise is what --noise adds. For the scan-density benchmark.
 
   --noise MM        Gaussian noise of MM per axis added to every scan vertex (on top of the scan's own)
   --motion DEG,MM   every expression scan (and its markers) moved by a further rigid motion: a turn of
@@ -22,7 +28,7 @@ binary little-endian PLY with float x, y, z vertices (the layout of the bundled 
 
 A diagnostic for development: the product never reads gt/, and nothing here is an input of a fit.
 """
-import argparse, glob, json, os, shutil, sys
+import argparse, glob, json, os, re, shutil, sys
 import numpy as np
 
 
@@ -57,6 +63,31 @@ def ply_triangles(path, head, tail):
     if nf and (rec["n"] != 3).any():
         raise SystemExit("%s: --border needs a triangle mesh" % path)
     return rec["v"].astype(np.int64)
+
+
+def split_triangles(V, F):
+    """One midpoint split of a triangle mesh: (V', F') with each triangle in four."""
+    nv = len(V)
+    E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    edges, inverse = np.unique(E, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    m = len(F)
+    a, b, c = F[:, 0], F[:, 1], F[:, 2]
+    ab, bc, ca = nv + inverse[:m], nv + inverse[m:2 * m], nv + inverse[2 * m:]
+    W = np.concatenate([V, 0.5 * (V[edges[:, 0]] + V[edges[:, 1]])])
+    G = np.concatenate([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1), np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1)])
+    return W, G
+
+
+def ply_with(head, V, F):
+    """A PLY header and face block for new vertices and triangles (the header's other lines kept)."""
+    h = head.decode("ascii")
+    h = re.sub(r"element vertex \d+", "element vertex %d" % len(V), h)
+    h = re.sub(r"element face \d+", "element face %d" % len(F), h)
+    rec = np.empty(len(F), dtype=np.dtype([("n", "u1"), ("v", "<i4", 3)]))
+    rec["n"] = 3
+    rec["v"] = F
+    return h.encode("ascii"), rec.tobytes()
 
 
 def border_rings(F, nv):
@@ -106,6 +137,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset")
     ap.add_argument("out")
+    ap.add_argument("--densify", type=int, default=0)
     ap.add_argument("--noise", type=float, default=0.0)
     ap.add_argument("--motion", default="")
     ap.add_argument("--identity", type=float, default=0.0)
@@ -143,7 +175,7 @@ def main():
         return Q
 
     mot = [float(x) for x in a.motion.split(",")] if a.motion else [0.0, 0.0]
-    log = {"seed": a.seed, "noise_mm": a.noise, "border_mm": a.border, "motion": mot, "identity_mm": a.identity, "scans": {}}
+    log = {"seed": a.seed, "densify": a.densify, "noise_mm": a.noise, "border_mm": a.border, "motion": mot, "identity_mm": a.identity, "scans": {}}
     scans = [("neutral", ses["neutral"])] + [(s["name"], s) for s in ses["scans"]]
     for name, s in scans:
         rig_path = os.path.join(a.out, "gt", "rigid", name + ".json")
@@ -166,6 +198,11 @@ def main():
         def move(P):
             return apply(X, apply(Tinv, warp(apply(T, P))))
         head, V, tail = read_ply(os.path.join(a.dataset, s["mesh"]))
+        if a.densify > 0:
+            F = ply_triangles(s["mesh"], head, tail)
+            for _ in range(a.densify):
+                V, F = split_triangles(V, F)
+            head, tail = ply_with(head, V, F)
         V = move(V)
         if a.noise > 0:
             V = V + rng.normal(scale=a.noise, size=V.shape)
@@ -192,7 +229,8 @@ def main():
     readme = os.path.join(a.out, "README.md")
     with open(readme, "a") as f:
         f.write("\n\nPerturbed copy (tests/tools/perturb_dataset.py): noise %g mm, motion %s, identity warp %g mm, "
-                "border noise %g mm, seed %d. Not a capture: a development check of the fit's generality.\n" % (a.noise, a.motion or "none", a.identity, a.border, a.seed))
+                "border noise %g mm, scan triangles split %d times, seed %d. Not a capture: a development check of the fit's "
+                "generality.\n" % (a.noise, a.motion or "none", a.identity, a.border, a.densify, a.seed))
 
 
 if __name__ == "__main__":

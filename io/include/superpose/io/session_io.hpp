@@ -1,5 +1,6 @@
 // The session manifest (session.json, see docs/session-format.md) and loading what it names.
 #pragma once
+#include "superpose/mesh/decimate.hpp"
 #include "superpose/mesh/session.hpp"
 
 #include <functional>
@@ -29,12 +30,23 @@ struct SessionData {
   TemplateMarkers template_markers;
   Scan neutral;
   std::vector<Scan> scans;  // session order
+  // The working resolution the scans were read at (LoadOptions::scan_spacing), in session units:
+  // 0 when every scan kept its own. Per scan (neutral first, then session order), what reducing
+  // it did; vertices_before == vertices_after for a scan left as it was.
+  double scan_spacing = 0.0;
+  std::vector<DecimateReport> scan_reductions;
 };
 
 struct LoadOptions {
   int threads = 0;                                         // 0: all cores
   std::function<void(const std::string&)> progress;        // called once per file read
   std::function<void(const std::string&)> warn;            // what a reader repaired (dropped degenerate faces), naming the file
+  // Scans much denser than the template can hold are reduced to a working resolution as they are
+  // read (decimate_to_spacing), so that time and memory follow the template, not the scanner.
+  // > 0: that spacing in session units; 0: scan_working_spacing of the template (half its median
+  // edge); < 0: every scan at full resolution. Either way only a scan whose median edge is below
+  // kDecimateBelow times the spacing is reduced.
+  double scan_spacing = 0.0;
 };
 
 // Reads the template, its markers, the neutral and every scan with their markers, in parallel.
