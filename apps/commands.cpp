@@ -461,7 +461,10 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"corrective_overlap_members", ropt.overlap_members},
                   {"stray_motion_refit", ropt.refit_stray_motion},
                   {"stray_motion_refits", refits_json},
-                  {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}}};
+                  {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}},
+                  {"scan_spacing", {{"spacing", d.scan_spacing}, {"scans_reduced", std::count_if(d.scan_reductions.begin(), d.scan_reductions.end(), [](const DecimateReport& r) {
+                                      return r.vertices_after != r.vertices_before;
+                                    })}}}};
   io::write_rig_files(out.path(), fr.rig, extra);
   json aj;
   aj["convention"] = "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)";

@@ -19,9 +19,8 @@ class Collapser {
   Collapser(const Mesh& mesh, double spacing)
       : V_(mesh.V), faces_(static_cast<size_t>(mesh.num_faces())), face_alive_(faces_.size(), 1),
         vertex_faces_(static_cast<size_t>(mesh.num_vertices())), border_(vertex_faces_.size(), 0), locked_(vertex_faces_.size(), 0),
-        // Botsch and Kobbelt's remeshing bounds for a target edge L: collapse what is shorter
-        // than 4/5 L unless that makes an edge longer than 4/3 L. Here L is chosen so that the
-        // result's edges centre on `spacing`.
+        // Botsch and Kobbelt's remeshing bounds for a target edge L (here the spacing): collapse
+        // what is shorter than 4/5 L unless that makes an edge longer than 4/3 L.
         short2_(square(0.8 * spacing)), long2_(square(4.0 / 3.0 * spacing)), min_cos_(std::cos(45.0 * M_PI / 180.0)) {
     for (int f = 0; f < mesh.num_faces(); ++f) {
       faces_[static_cast<size_t>(f)] = {mesh.F(f, 0), mesh.F(f, 1), mesh.F(f, 2)};
@@ -65,8 +64,8 @@ class Collapser {
         if (const double l2 = shortest_edge2(u, bound2).first; l2 < bound2) order.emplace_back(l2, u);
       std::sort(order.begin(), order.end());
       int collapsed = 0;
-      for (const auto& [l2, u] : order) {
-        const auto [now2, w] = shortest_edge2(u, bound2);
+      for (const auto& entry : order) {
+        const int u = entry.second, w = shortest_edge2(u, bound2).second;  // it may have changed since
         if (w >= 0 && collapse_edge(u, w)) ++collapsed;
       }
       if (collapsed == 0 && bound2 == short2_) break;
@@ -82,11 +81,9 @@ class Collapser {
     for (size_t f = 0; f < faces_.size(); ++f)
       if (face_alive_[f]) {
         ++nf;
-        for (int v : faces_[f])
-          if (index[static_cast<size_t>(v)] < 0) index[static_cast<size_t>(v)] = nv++;
+        for (int v : faces_[f]) index[static_cast<size_t>(v)] = 0;  // used
       }
-    // Kept vertices in their input order (the result does not depend on the queue's ties).
-    nv = 0;
+    // Kept vertices in their input order.
     for (size_t v = 0; v < index.size(); ++v)
       if (index[v] >= 0) index[v] = nv++;
     out.V.resize(nv, 3);
@@ -173,14 +170,13 @@ class Collapser {
       }
     }
     if (common != shared) return false;
-    // A border edge's collapse must not leave a vertex with one face: a triangle whose other
-    // two edges are both border edges.
+    // An isolated triangle is not collapsed away (both ends of its border edge have it alone).
     if (border_edge && vertex_faces_[static_cast<size_t>(u)].size() == 1 && faces_of(v).size() == 1) return false;
     longest2 = 0;
     for (int w : nu)
       if (w != v) longest2 = std::max(longest2, length2(v, w));
     if (longest2 > long2_) return false;
-    // No face turns by more than 45 degrees or collapses to a sliver.
+    // No face turns by more than 45 degrees or degenerates.
     for (int f : vertex_faces_[static_cast<size_t>(u)]) {
       const auto& t = faces_[static_cast<size_t>(f)];
       if (has(t, v)) continue;

@@ -34,6 +34,11 @@ TEST(Cli, HelpVersionAndUsageErrors) {
     EXPECT_EQ(r.code, 2) << bad;
     EXPECT_NE(r.out.find("--corrective-sweeps"), std::string::npos) << r.out;
   }
+  for (const char* bad : {"0", "-1", "abc", "nan", "inf", "ful"}) {
+    const CmdResult r = run("fit " + demo + " --scan-spacing " + bad);
+    EXPECT_EQ(r.code, 2) << bad;
+    EXPECT_NE(r.out.find("--scan-spacing"), std::string::npos) << r.out;
+  }
   // Joint refinement happens in the sweeps after the first: one sweep cannot hold it.
   const CmdResult j = run("fit " + demo + " --joint-refinement --corrective-sweeps 1");
   EXPECT_EQ(j.code, 2);

@@ -3,15 +3,18 @@
 // Prints per-file size, vertices, time, MB/s and vertices/s (best of N reads, files already in the page
 // cache), the totals with and without normal computation, and peak memory. Scans much denser than
 // the template (io::LoadOptions::scan_spacing, auto) are also reduced to the working spacing, once
-// each: the time of that and the vertices left.
+// each: the time of that, the vertices left and how far the scan's own vertices lie from the
+// reduced surface (RMS, the dataset's units; the noise of one sample and the chords' sagitta).
 #include "bench_util.hpp"
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/io/session_io.hpp"
+#include "superpose/mesh/closest_point.hpp"
 #include "superpose/mesh/decimate.hpp"
 #include "superpose/mesh/geometry.hpp"
 
 #include <algorithm>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <thread>
@@ -41,9 +44,10 @@ static int run(int argc, char** argv) {
   const Mesh template_mesh = io::read_mesh(s.template_mesh_path);
   const double spacing = scan_working_spacing(template_mesh);
   std::printf("working spacing (auto): %.3f, scans reduced below a median edge of %.3f\n\n", spacing, kDecimateBelow * spacing);
-  std::printf("%-40s %8s %8s %8s %9s %8s %9s %10s %8s\n", "file", "MB", "verts", "faces", "time_ms", "MB/s", "Mverts/s", "reduce_ms",
-              "verts");
-  double total_mb = 0, total_s = 0, total_raw_s = 0, ply_mb = 0, ply_s = 0, reduce_s = 0;
+  std::printf("%-40s %8s %8s %8s %9s %8s %9s %10s %8s %7s\n", "file", "MB", "verts", "faces", "time_ms", "MB/s", "Mverts/s", "reduce_ms",
+              "verts", "off");
+  double total_mb = 0, total_s = 0, total_raw_s = 0, ply_mb = 0, ply_s = 0, reduce_s = 0, off_sum = 0;
+  int off_count = 0;
   long long total_v = 0, reduced_v = 0, reduced_from = 0;
   io::ReadMeshOptions raw;
   raw.compute_normals = false;
@@ -59,18 +63,24 @@ static int run(int argc, char** argv) {
       const Mesh r = io::read_mesh(f.path, raw);
       best_raw = std::min(best_raw, t.seconds());
     }
-    double reduce = 0;
+    double reduce = 0, off = 0;
     int after = m.num_vertices();
     if (f.name != "template" && median_edge_length(m.V, m.F) < kDecimateBelow * spacing) {
       bench::Timer t;
-      after = decimate_to_spacing(m, spacing).num_vertices();
+      const Mesh reduced = decimate_to_spacing(m, spacing);
       reduce = t.seconds();
+      after = reduced.num_vertices();
+      const std::vector<SurfaceHit> hits = MeshSurface(reduced.V, reduced.F).closest_all(m.V);
+      for (const SurfaceHit& h : hits) off += h.squared_distance;
+      off = std::sqrt(off / static_cast<double>(hits.size()));
+      off_sum += off;
+      ++off_count;
       reduce_s += reduce;
       reduced_v += after;
       reduced_from += m.num_vertices();
     }
-    std::printf("%-40s %8.2f %8d %8d %9.2f %8.0f %9.2f %10.1f %8d\n", f.name.c_str(), mb, m.num_vertices(), m.num_faces(), 1e3 * best,
-                mb / best, static_cast<double>(m.num_vertices()) / best / 1e6, 1e3 * reduce, after);
+    std::printf("%-40s %8.2f %8d %8d %9.2f %8.0f %9.2f %10.1f %8d %7.3f\n", f.name.c_str(), mb, m.num_vertices(), m.num_faces(), 1e3 * best,
+                mb / best, static_cast<double>(m.num_vertices()) / best / 1e6, 1e3 * reduce, after, off);
     total_mb += mb;
     total_s += best;
     total_raw_s += best_raw;
@@ -87,8 +97,9 @@ static int run(int argc, char** argv) {
               static_cast<double>(total_v) / total_raw_s / 1e6);
   if (ply_s > 0) std::printf("binary PLY scans (parse only): %.1f MB in %.3f s = %.0f MB/s\n", ply_mb, ply_s, ply_mb / ply_s);
   if (reduced_from > 0)
-    std::printf("reduced to the working spacing: %lld -> %lld vertices in %.3f s (one thread) = %.2f Mverts/s\n", reduced_from, reduced_v,
-                reduce_s, static_cast<double>(reduced_from) / reduce_s / 1e6);
+    std::printf("reduced to the working spacing: %lld -> %lld vertices in %.3f s (one thread) = %.2f Mverts/s; the scans' vertices lie "
+                "%.3f from the reduced surfaces (RMS, mean over the scans)\n",
+                reduced_from, reduced_v, reduce_s, static_cast<double>(reduced_from) / reduce_s / 1e6, off_sum / off_count);
   else
     std::printf("reduced to the working spacing: no scan is dense enough\n");
   std::printf("peak memory: %.0f MB\nmachine: %s, %u threads available\n", bench::peak_rss_mb(), bench::machine_line().c_str(),

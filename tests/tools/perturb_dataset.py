@@ -6,8 +6,9 @@ usage: perturb_dataset.py DATASET OUT [--densify N] [--noise MM] [--motion DEG,M
 
   --densify N       denser scans, as other scanners give them: every scan triangle split in four at its
                     edge midpoints, N times (4^N times the vertices; ict-dev's 35k become 140k at 1, 560k
-                    at 2). The new vertices lie on the old flat triangles (the surface is the same, so gt/
-                    stays the truth), their noise is what --noise adds. For the scan-density benchmark.
+                    at 2). A new vertex lies on the arc its edge's vertex normals give, not on the old flat
+                    triangle (so the copy samples the skin and gt/ stays its truth); its noise is the
+                    average of its ends' plus what --noise adds. For the scan-density benchmark.
 
   --noise MM        Gaussian noise of MM per axis added to every scan vertex (on top of the scan's own)
   --motion DEG,MM   every expression scan (and its markers) moved by a further rigid motion: a turn of
@@ -65,8 +66,20 @@ def ply_triangles(path, head, tail):
     return rec["v"].astype(np.int64)
 
 
+def vertex_normals(V, F):
+    N = np.zeros_like(V)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    for k in range(3):
+        np.add.at(N, F[:, k], fn)
+    return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+
+
 def split_triangles(V, F):
-    """One midpoint split of a triangle mesh: (V', F') with each triangle in four."""
+    """One midpoint split of a triangle mesh: (V', F') with each triangle in four. A new vertex
+    sits on the arc through its edge's ends that meets their vertex normals, not on the chord: the
+    midpoint lifted by (n_a - n_b).(a - b) / 8 along the mean normal (the sagitta of a circle of
+    the curvature the two normals give), so a denser copy samples the skin, not the old flat
+    triangles."""
     nv = len(V)
     E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     edges, inverse = np.unique(E, axis=0, return_inverse=True)
@@ -74,7 +87,12 @@ def split_triangles(V, F):
     m = len(F)
     a, b, c = F[:, 0], F[:, 1], F[:, 2]
     ab, bc, ca = nv + inverse[:m], nv + inverse[m:2 * m], nv + inverse[2 * m:]
-    W = np.concatenate([V, 0.5 * (V[edges[:, 0]] + V[edges[:, 1]])])
+    N = vertex_normals(V, F)
+    pa, pb, na, nb = V[edges[:, 0]], V[edges[:, 1]], N[edges[:, 0]], N[edges[:, 1]]
+    mean = na + nb
+    mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
+    lift = ((na - nb) * (pa - pb)).sum(1) / 8.0
+    W = np.concatenate([V, 0.5 * (pa + pb) + lift[:, None] * mean])
     G = np.concatenate([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1), np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1)])
     return W, G
 

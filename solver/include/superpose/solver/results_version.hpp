@@ -71,6 +71,9 @@ namespace superpose::solver {
 //   muscles no longer follow flow predictions on the neck, the scalp or the sides of the head.
 // 2026-12-21.2: the correctives' fits take their captures' flow targets again, those within half
 //   the motion of the members' sum (RigFitOptions::flow_correctives, corrective_flow_share).
-inline constexpr const char* kFitResultsVersion = "2026-12-21.2";
+// 2026-12-21.3: scans much denser than the template are reduced to a working spacing as they are
+// read (io::LoadOptions::scan_spacing, --scan-spacing); rig.json records fit.scan_spacing. Rigs of
+// the bundled datasets and of any scans coarser than that spacing are unchanged.
+inline constexpr const char* kFitResultsVersion = "2026-12-21.3";
 
 }  // namespace superpose::solver
