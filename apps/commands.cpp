@@ -66,21 +66,6 @@ io::SessionData load(const std::string& session_path, const Console& con, int th
   return d;
 }
 
-// Median ratio of pairwise marker distances scan/neutral: about 1 when the units agree.
-double marker_scale_ratio(const MarkerSet& scan, const MarkerSet& neutral) {
-  const auto names = shared_marker_names(scan, neutral);
-  std::vector<double> ratios;
-  for (size_t a = 0; a < names.size(); ++a)
-    for (size_t b = a + 1; b < names.size(); ++b) {
-      const double dn = (neutral.at(names[a]) - neutral.at(names[b])).norm();
-      const double ds = (scan.at(names[a]) - scan.at(names[b])).norm();
-      if (dn > 1e-9) ratios.push_back(ds / dn);
-    }
-  if (ratios.empty()) return 1.0;
-  std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
-  return ratios[ratios.size() / 2];
-}
-
 // A capture whose marker distances are more than 10^0.5 (about 3.2) times the neutral's or less than 1/3.2 of
 // them is in other units (cm or m in a mm session): fitting it would give a quietly wrong shape. Every such
 // capture is listed in one InvalidInputError naming its markers file.
@@ -462,9 +447,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"stray_motion_refit", ropt.refit_stray_motion},
                   {"stray_motion_refits", refits_json},
                   {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}},
-                  {"scan_spacing", {{"spacing", d.scan_spacing}, {"scans_reduced", std::count_if(d.scan_reductions.begin(), d.scan_reductions.end(), [](const DecimateReport& r) {
-                                      return r.vertices_after != r.vertices_before;
-                                    })}}}};
+                  {"scan_spacing", {{"spacing", d.scan_spacing}, {"scans_reduced", d.num_scans_reduced()}}}};
   io::write_rig_files(out.path(), fr.rig, extra);
   json aj;
   aj["convention"] = "p_neutral = M[:3,:3] p_scan + M[:3,3] (row-major 4x4)";

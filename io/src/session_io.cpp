@@ -312,31 +312,20 @@ void write_session(const std::string& path, const Session& s) {
 }
 
 namespace {
-// How much larger the neutral scan is than the template, from their shared markers (the median
-// ratio of pairwise distances; 1 when fewer than two markers are shared or readable: the check
-// after reading names the file then). The template may be in other units than the scans (the
-// neutral fit finds the scale), and the scans' working spacing follows the template's edges.
+// How much larger the neutral scan is than the template, from their shared markers (1 when fewer
+// than two are shared, or the neutral's markers cannot be read: the checks after reading name the
+// file then). The template may be in other units than the scans (the neutral fit finds the
+// scale), and the scans' working spacing follows the template's edges.
 double template_to_scan_scale(const SessionData& d, const std::string& neutral_markers_path) {
-  MarkerSet neutral;
+  MarkerSet neutral, on_template;
   try {
     neutral = read_markers(neutral_markers_path);
   } catch (const std::exception&) {
     return 1.0;
   }
-  std::vector<std::pair<Eigen::Vector3d, Eigen::Vector3d>> pairs;
-  for (const auto& [name, v] : d.template_markers) {
-    const auto it = neutral.find(name);
-    if (it != neutral.end() && v >= 0 && v < d.template_mesh.num_vertices()) pairs.push_back({d.template_mesh.vertex(v), it->second});
-  }
-  std::vector<double> ratio;
-  for (size_t a = 0; a < pairs.size(); ++a)
-    for (size_t b = a + 1; b < pairs.size(); ++b) {
-      const double t = (pairs[a].first - pairs[b].first).norm();
-      if (t > 0) ratio.push_back((pairs[a].second - pairs[b].second).norm() / t);
-    }
-  if (ratio.empty()) return 1.0;
-  std::nth_element(ratio.begin(), ratio.begin() + static_cast<std::ptrdiff_t>(ratio.size() / 2), ratio.end());
-  const double r = ratio[ratio.size() / 2];
+  for (const auto& [name, v] : d.template_markers)
+    if (v >= 0 && v < d.template_mesh.num_vertices()) on_template[name] = d.template_mesh.vertex(v);
+  const double r = marker_scale_ratio(neutral, on_template);
   return r > 0 && std::isfinite(r) ? r : 1.0;
 }
 }  // namespace
@@ -390,8 +379,7 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
     std::lock_guard<std::mutex> lock(progress_mutex);
     note(r.mesh_path);
   });
-  for (const DecimateReport& r : d.scan_reductions)
-    if (r.vertices_after != r.vertices_before) d.scan_spacing = spacing;
+  if (d.num_scans_reduced() > 0) d.scan_spacing = spacing;
   const auto tm = shared_marker_names(d.neutral.markers, d.template_markers);
   if (tm.size() < 3)
     throw InvalidInputError(s.neutral.markers_path + ": the neutral's markers match " + std::to_string(tm.size()) +

@@ -1,5 +1,7 @@
 #include "superpose/mesh/markers.hpp"
 
+#include <algorithm>
+
 namespace superpose {
 
 std::vector<std::string> shared_marker_names(const MarkerSet& a, const MarkerSet& b) {
@@ -14,6 +16,20 @@ std::vector<std::string> shared_marker_names(const MarkerSet& a, const TemplateM
   for (const auto& [name, p] : a)
     if (b.count(name)) out.push_back(name);
   return out;
+}
+
+double marker_scale_ratio(const MarkerSet& a, const MarkerSet& b) {
+  const auto names = shared_marker_names(a, b);
+  std::vector<double> ratios;
+  for (size_t i = 0; i < names.size(); ++i)
+    for (size_t j = i + 1; j < names.size(); ++j) {
+      const double db = (b.at(names[i]) - b.at(names[j])).norm();
+      const double da = (a.at(names[i]) - a.at(names[j])).norm();
+      if (db > 1e-9) ratios.push_back(da / db);
+    }
+  if (ratios.empty()) return 1.0;
+  std::nth_element(ratios.begin(), ratios.begin() + static_cast<std::ptrdiff_t>(ratios.size() / 2), ratios.end());
+  return ratios[ratios.size() / 2];
 }
 
 bool is_physical_marker(const std::string& name) { return name.rfind("mk_", 0) == 0; }

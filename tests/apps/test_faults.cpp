@@ -581,12 +581,12 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   // The muscles fitted again with a stray patch held still are recorded, each with what was held
   // and the flow targets it lost (RigFitOptions::refit_stray_motion; the list may be empty).
   ASSERT_TRUE(clean_json["fit"].contains("stray_motion_refits") && clean_json["fit"]["stray_motion_refits"].is_array()) << clean_json["fit"].dump();
-  for (const auto& r : clean_json["fit"]["stray_motion_refits"]) {
-    EXPECT_GT(r["held_vertices"].get<int>(), 0) << r.dump();
-    EXPECT_TRUE(r["dropped_flow_targets"].is_number_integer()) << r.dump();
-    EXPECT_GE(r["rounds"].get<int>(), 1) << r.dump();
-    EXPECT_GT(r["motion_mm"].get<double>(), 0.5) << r.dump();
-    EXPECT_FALSE(r["where"].get<std::string>().empty()) << r.dump();
+  for (const auto& refit : clean_json["fit"]["stray_motion_refits"]) {
+    EXPECT_GT(refit["held_vertices"].get<int>(), 0) << refit.dump();
+    EXPECT_TRUE(refit["dropped_flow_targets"].is_number_integer()) << refit.dump();
+    EXPECT_GE(refit["rounds"].get<int>(), 1) << refit.dump();
+    EXPECT_GT(refit["motion_mm"].get<double>(), 0.5) << refit.dump();
+    EXPECT_FALSE(refit["where"].get<std::string>().empty()) << refit.dump();
   }
   fs::remove_all(d);
 }

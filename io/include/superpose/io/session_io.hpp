@@ -35,6 +35,11 @@ struct SessionData {
   // it did; vertices_before == vertices_after for a scan left as it was.
   double scan_spacing = 0.0;
   std::vector<DecimateReport> scan_reductions;
+  int num_scans_reduced() const {
+    int n = 0;
+    for (const DecimateReport& r : scan_reductions) n += r.vertices_after != r.vertices_before ? 1 : 0;
+    return n;
+  }
 };
 
 struct LoadOptions {

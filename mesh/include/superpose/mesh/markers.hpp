@@ -16,6 +16,10 @@ using TemplateMarkers = std::map<std::string, int>;
 std::vector<std::string> shared_marker_names(const MarkerSet& a, const MarkerSet& b);
 std::vector<std::string> shared_marker_names(const MarkerSet& a, const TemplateMarkers& b);
 
+// How much larger `a` is than `b`: the median over the marker pairs both have of the ratio of their
+// distances (about 1 when both are in the same units); 1 when they share fewer than two markers.
+double marker_scale_ratio(const MarkerSet& a, const MarkerSet& b);
+
 // Physical markers (rigidly attached to the head) are named with the "mk_" prefix in the session
 // format; all other names are facial landmarks that only the neutral carries.
 bool is_physical_marker(const std::string& name);
