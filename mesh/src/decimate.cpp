@@ -139,39 +139,37 @@ class Collapser {
     if (faces_of(a).empty() || faces_of(b).empty()) return false;
     int shared = 0;
     for (int f : vertex_faces_[static_cast<size_t>(a)]) shared += has(faces_[static_cast<size_t>(f)], b) ? 1 : 0;
-    if (shared == 0) return false;  // the edge is gone
-    double ab = 0, ba = 0;
-    const bool forward = legal(a, b, shared, ab), backward = legal(b, a, shared, ba);
-    if (forward && (!backward || ab <= ba)) apply(a, b);
-    else if (backward) apply(b, a);
-    return forward || backward;
-  }
-
-  // May u be removed onto v? `longest2` gets the longest new edge's squared length.
-  bool legal(int u, int v, int shared, double& longest2) {
-    if (locked_[static_cast<size_t>(u)]) return false;
-    const bool border_edge = shared == 1;
-    if (shared > 2) return false;
-    if (border_[static_cast<size_t>(u)] && (!border_[static_cast<size_t>(v)] || !border_edge)) return false;
+    if (shared == 0 || shared > 2) return false;  // the edge is gone, or not a manifold's
     // Link condition: the vertices next to both must be exactly the far corners of the faces on
-    // the edge, or the collapse pinches the surface.
-    std::vector<int>& nu = scratch_u_;
-    std::vector<int>& nv = scratch_v_;
-    neighbours(u, nu);
-    neighbours(v, nv);
+    // the edge, or the collapse pinches the surface (the same test both ways).
+    neighbours(a, scratch_u_);
+    neighbours(b, scratch_v_);
     int common = 0;
-    for (size_t i = 0, j = 0; i < nu.size() && j < nv.size();) {
-      if (nu[i] < nv[j]) ++i;
-      else if (nv[j] < nu[i]) ++j;
+    for (size_t i = 0, j = 0; i < scratch_u_.size() && j < scratch_v_.size();) {
+      if (scratch_u_[i] < scratch_v_[j]) ++i;
+      else if (scratch_v_[j] < scratch_u_[i]) ++j;
       else {
-        if (nu[i] != u && nu[i] != v) ++common;
+        ++common;
         ++i;
         ++j;
       }
     }
     if (common != shared) return false;
+    double ab = 0, ba = 0;
+    const bool forward = legal(a, b, shared, scratch_u_, ab), backward = legal(b, a, shared, scratch_v_, ba);
+    if (forward && (!backward || ab <= ba)) apply(a, b);
+    else if (backward) apply(b, a);
+    return forward || backward;
+  }
+
+  // May u be removed onto v (the link condition already holds)? `nu` holds u's neighbours;
+  // `longest2` gets the longest new edge's squared length.
+  bool legal(int u, int v, int shared, const std::vector<int>& nu, double& longest2) {
+    if (locked_[static_cast<size_t>(u)]) return false;
+    const bool border_edge = shared == 1;
+    if (border_[static_cast<size_t>(u)] && (!border_[static_cast<size_t>(v)] || !border_edge)) return false;
     // An isolated triangle is not collapsed away (both ends of its border edge have it alone).
-    if (border_edge && vertex_faces_[static_cast<size_t>(u)].size() == 1 && faces_of(v).size() == 1) return false;
+    if (border_edge && vertex_faces_[static_cast<size_t>(u)].size() == 1 && vertex_faces_[static_cast<size_t>(v)].size() == 1) return false;
     longest2 = 0;
     for (int w : nu)
       if (w != v) longest2 = std::max(longest2, length2(v, w));
@@ -216,7 +214,7 @@ class Collapser {
   std::vector<char> face_alive_;
   std::vector<std::vector<int>> vertex_faces_;
   std::vector<char> border_, locked_;
-  std::vector<int> scratch_u_, scratch_v_;  // legal()'s neighbour lists, kept to save allocations
+  std::vector<int> scratch_u_, scratch_v_;  // collapse_edge()'s neighbour lists, kept to save allocations
   double short2_, long2_, min_cos_;
 };
 
