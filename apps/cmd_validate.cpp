@@ -71,7 +71,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   lo.threads = threads;
   lo.scan_spacing = scan_spacing_from(a);
   const io::SessionData data = io::load_session(session, lo);
-  if (const std::string line = describe_scan_reduction(data); !line.empty()) con.progress(line);
+  if (const std::string line = describe_scan_reduction(data); !line.empty()) con.progress("[read] " + line);
   json rig_json;
   const Rig rig = io::read_rig(rig_path, &rig_json);
   if (rig.neutral.num_vertices() != data.template_mesh.num_vertices())

@@ -62,7 +62,7 @@ io::SessionData load(const std::string& session_path, const Console& con, int th
   lo.progress = [&](const std::string& f) { con.progress("[read " + std::to_string(++n) + "/" + std::to_string(total) + "] " + f); };
   lo.warn = [&](const std::string& w) { con.warn(w); };
   io::SessionData d = io::load_session(s, lo);
-  if (const std::string line = describe_scan_reduction(d); !line.empty()) con.progress(line);
+  if (const std::string line = describe_scan_reduction(d); !line.empty()) con.progress("[read] " + line);
   return d;
 }
 
@@ -154,6 +154,7 @@ int cmd_info(int argc, char** argv, const Console& con) {
   o << "neutral   " << d.neutral.mesh.num_vertices() << " vertices, " << d.neutral.mesh.num_faces() << " faces, "
     << d.neutral.markers.size() << " markers (" << nt.size() << " on the template), spacing "
     << fmt("%.2f", median_edge_length(d.neutral.mesh.V, d.neutral.mesh.F)) << " " << to_string(s.units) << "\n";
+  if (const std::string reduced = describe_scan_reduction(d); !reduced.empty()) o << "scans     " << reduced << "\n";
   o << "\ncaptures (" << d.scans.size() << ")\n";
   char line[512];
   std::snprintf(line, sizeof line, "  %-40s %8s %8s %7s  %s\n", "name", "vertices", "faces", "markers", "activations");
@@ -267,7 +268,7 @@ std::string describe_scan_reduction(const io::SessionData& d) {
     std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(x.size() / 2), x.end());
     return x[x.size() / 2];
   };
-  return "[read] " + std::to_string(before.size()) + " of " + std::to_string(d.scan_reductions.size()) +
+  return std::to_string(before.size()) + " of " + std::to_string(d.scan_reductions.size()) +
          " scans reduced to a working spacing of " + fmt("%.2f", d.scan_spacing) + " " + to_string(d.session.units) + " (" +
          std::to_string(median(before)) + " -> " + std::to_string(median(after)) +
          " vertices at the median; --scan-spacing full keeps them as scanned)";

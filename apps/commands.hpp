@@ -42,7 +42,8 @@ CorrectiveSweeps corrective_sweeps_from(const Args& a);
 // bad value is a UsageError naming the option. `text` gets the canonical spelling (auto, full or
 // the number) for records and child processes.
 double scan_spacing_from(const Args& a, std::string* text = nullptr);
-// "[read] ..." lines: what the reduction did (nothing when every scan kept its own resolution).
+// What the reduction did, for a "[read] ..." progress line and info's "scans" line ("N of M scans
+// reduced to a working spacing of ..."; empty when every scan kept its own resolution).
 std::string describe_scan_reduction(const io::SessionData& d);
 // apps/cmd_batch.cpp: many actors, one child process each, summary.csv/html, unchanged ones skipped
 int cmd_batch(int argc, char** argv, const Console& con);
