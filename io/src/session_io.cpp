@@ -6,7 +6,6 @@
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/facs.hpp"
-#include "superpose/mesh/geometry.hpp"
 #include "superpose/mesh/parallel.hpp"
 
 #include <algorithm>
@@ -313,16 +312,11 @@ void write_session(const std::string& path, const Session& s) {
 
 namespace {
 // How much larger the neutral scan is than the template, from their shared markers (1 when fewer
-// than two are shared, or the neutral's markers cannot be read: the checks after reading name the
-// file then). The template may be in other units than the scans (the neutral fit finds the
-// scale), and the scans' working spacing follows the template's edges.
-double template_to_scan_scale(const SessionData& d, const std::string& neutral_markers_path) {
-  MarkerSet neutral, on_template;
-  try {
-    neutral = read_markers(neutral_markers_path);
-  } catch (const std::exception&) {
-    return 1.0;
-  }
+// than two are shared: the check after reading names the file then). The template may be in other
+// units than the scans (the neutral fit finds the scale), and the scans' working spacing follows
+// the template's edges.
+double template_to_scan_scale(const SessionData& d, const MarkerSet& neutral) {
+  MarkerSet on_template;
   for (const auto& [name, v] : d.template_markers)
     if (v >= 0 && v < d.template_mesh.num_vertices()) on_template[name] = d.template_mesh.vertex(v);
   const double r = marker_scale_ratio(neutral, on_template);
@@ -358,8 +352,10 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
   const int n = static_cast<int>(s.scans.size()) + 1;
   d.scans.resize(s.scans.size());
   d.scan_reductions.resize(static_cast<size_t>(n));
+  // The neutral's markers first: the working spacing needs them.
+  const MarkerSet neutral_markers = read_markers(s.neutral.markers_path);
   const double spacing = opt.scan_spacing > 0    ? opt.scan_spacing
-                         : opt.scan_spacing == 0 ? scan_working_spacing(d.template_mesh) * template_to_scan_scale(d, s.neutral.markers_path)
+                         : opt.scan_spacing == 0 ? scan_working_spacing(d.template_mesh) * template_to_scan_scale(d, neutral_markers)
                                                  : 0.0;
   parallel_for(n, opt.threads, [&](int i) {
     check_interrupt();
@@ -368,12 +364,8 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
     scan.name = r.name;
     scan.activations = r.activations;
     scan.mesh = read_mesh_warning(r.mesh_path);
-    DecimateReport& reduced = d.scan_reductions[static_cast<size_t>(i)];
-    reduced.vertices_before = reduced.vertices_after = scan.mesh.num_vertices();
-    reduced.faces_before = reduced.faces_after = scan.mesh.num_faces();
-    if (spacing > 0 && median_edge_length(scan.mesh.V, scan.mesh.F) < kDecimateBelow * spacing)
-      scan.mesh = decimate_to_spacing(scan.mesh, spacing, &reduced);
-    scan.markers = read_markers(r.markers_path);
+    scan.mesh = reduce_to_working_spacing(std::move(scan.mesh), spacing, &d.scan_reductions[static_cast<size_t>(i)]);
+    scan.markers = i == 0 ? neutral_markers : read_markers(r.markers_path);
     if (i == 0) d.neutral = std::move(scan);
     else d.scans[static_cast<size_t>(i - 1)] = std::move(scan);
     std::lock_guard<std::mutex> lock(progress_mutex);

@@ -243,4 +243,16 @@ Mesh decimate_to_spacing(const Mesh& mesh, double spacing, DecimateReport* repor
 
 double scan_working_spacing(const Mesh& template_mesh) { return 0.5 * median_edge_length(template_mesh.V, template_mesh.F); }
 
+Mesh reduce_to_working_spacing(Mesh scan, double spacing, DecimateReport* report) {
+  const double edge = median_edge_length(scan.V, scan.F);
+  if (spacing > 0 && edge < kDecimateBelow * spacing) return decimate_to_spacing(scan, spacing, report);
+  if (report) {
+    *report = DecimateReport();
+    report->vertices_before = report->vertices_after = scan.num_vertices();
+    report->faces_before = report->faces_after = scan.num_faces();
+    report->median_edge_before = report->median_edge_after = edge;
+  }
+  return scan;
+}
+
 }  // namespace superpose

@@ -11,7 +11,6 @@
 #include "superpose/io/session_io.hpp"
 #include "superpose/mesh/closest_point.hpp"
 #include "superpose/mesh/decimate.hpp"
-#include "superpose/mesh/geometry.hpp"
 
 #include <algorithm>
 #include <cmath>
@@ -65,9 +64,10 @@ static int run(int argc, char** argv) {
     }
     double reduce = 0, off = 0;
     int after = m.num_vertices();
-    if (f.name != "template" && median_edge_length(m.V, m.F) < kDecimateBelow * spacing) {
-      bench::Timer t;
-      const Mesh reduced = decimate_to_spacing(m, spacing);
+    bench::Timer t;
+    DecimateReport report;
+    const Mesh reduced = f.name == "template" ? Mesh() : reduce_to_working_spacing(m, spacing, &report);
+    if (report.vertices_after != report.vertices_before) {
       reduce = t.seconds();
       after = reduced.num_vertices();
       const std::vector<SurfaceHit> hits = MeshSurface(reduced.V, reduced.F).closest_all(m.V);

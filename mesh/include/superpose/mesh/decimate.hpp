@@ -32,5 +32,9 @@ Mesh decimate_to_spacing(const Mesh& mesh, double spacing, DecimateReport* repor
 // half its vertices); the bundled datasets' scans are coarser than that and stay as they are.
 double scan_working_spacing(const Mesh& template_mesh);
 constexpr double kDecimateBelow = 0.7;
+// A scan at the working spacing: decimate_to_spacing when its median edge is below kDecimateBelow
+// times `spacing` (> 0), else the scan as it is; `report` says which (vertices_after ==
+// vertices_before for a scan left as it was).
+Mesh reduce_to_working_spacing(Mesh scan, double spacing, DecimateReport* report = nullptr);
 
 }  // namespace superpose
