@@ -74,12 +74,12 @@ def vertex_normals(V, F):
     return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
 
 
-def split_triangles(V, F):
+def split_triangles(V, F, arc=True):
     """One midpoint split of a triangle mesh: (V', F') with each triangle in four. A new vertex
     sits on the arc through its edge's ends that meets their vertex normals, not on the chord: the
     midpoint lifted by (n_a - n_b).(a - b) / 8 along the mean normal (the sagitta of a circle of
     the curvature the two normals give), so a denser copy samples the skin, not the old flat
-    triangles."""
+    triangles. arc=False: on the chord (the flat triangles themselves)."""
     nv = len(V)
     E = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     edges, inverse = np.unique(E, axis=0, return_inverse=True)
@@ -91,7 +91,7 @@ def split_triangles(V, F):
     pa, pb, na, nb = V[edges[:, 0]], V[edges[:, 1]], N[edges[:, 0]], N[edges[:, 1]]
     mean = na + nb
     mean /= np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-300)
-    lift = ((na - nb) * (pa - pb)).sum(1) / 8.0
+    lift = ((na - nb) * (pa - pb)).sum(1) / 8.0 if arc else np.zeros(len(edges))
     W = np.concatenate([V, 0.5 * (pa + pb) + lift[:, None] * mean])
     G = np.concatenate([np.stack([a, ab, ca], 1), np.stack([ab, b, bc], 1), np.stack([ca, bc, c], 1), np.stack([ab, bc, ca], 1)])
     return W, G
