@@ -269,7 +269,7 @@ std::string describe_scan_reduction(const io::SessionData& d) {
     return x[x.size() / 2];
   };
   return std::to_string(before.size()) + " of " + std::to_string(d.scan_reductions.size()) +
-         " scans reduced to a working spacing of " + fmt("%.2f", d.scan_spacing) + " " + to_string(d.session.units) + " (" +
+         " scans reduced to a spacing of " + fmt("%.2f", d.scan_spacing) + " " + to_string(d.session.units) + " (" +
          std::to_string(median(before)) + " -> " + std::to_string(median(after)) +
          " vertices at the median; --scan-spacing full keeps them as scanned)";
 }
@@ -346,7 +346,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                fmt("%.0f", 100 * nf.coverage) + " % coverage, at " + fmt("%.1f", elapsed()) + " s");
 
   // 3-4. Muscles and correctives.
-  std::vector<solver::CaptureData> caps = solver::make_captures(d.scans, alignment);
+  // The captures take the scans (held once); the validation gets them back.
+  std::vector<solver::CaptureData> caps = solver::make_captures(std::move(d.scans), alignment);
   solver::RigFitOptions ropt;
   ropt.threads = threads;
   ropt.template_markers = d.template_markers;
@@ -385,7 +386,10 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     std::set<std::string> bad;
     for (const auto& f : flags) bad.insert(f.capture);
     for (const auto& f : identity) bad.insert(f.capture);
-    caps = solver::make_captures(d.scans, alignment);
+    for (size_t i = 0; i < caps.size(); ++i) {  // as make_captures gave them: the alignment's poses, all used
+      caps[i].pose = alignment[i].scan_to_neutral;
+      caps[i].use = true;
+    }
     for (auto& c : caps)
       if (bad.count(c.name)) {
         c.use = false;
@@ -476,6 +480,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   if (!a.flag("no-report")) {
     std::vector<solver::AlignmentResult> poses = alignment;
     for (size_t i = 0; i < poses.size(); ++i) poses[i].scan_to_neutral = caps[i].pose;
+    for (auto& c : caps) d.scans.push_back(std::move(c.scan));
     solver::ValidateOptions vo;
     vo.threads = threads;
     const solver::ValidationResult vr = solver::validate(fr.rig, d.scans, d.neutral, d.template_markers, vo, poses);

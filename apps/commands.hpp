@@ -36,14 +36,14 @@ struct CorrectiveSweeps {
   bool joint = false;
 };
 CorrectiveSweeps corrective_sweeps_from(const Args& a);
-// `--scan-spacing auto|full|S`: the working resolution scans are read at (io::LoadOptions::
-// scan_spacing): auto (the default, 0) reduces scans much denser than the template to half its
-// median edge, full (-1) keeps every scan as it is, S > 0 is that spacing in session units. A
+// `--scan-spacing auto|full|S`: the resolution scans are read at (io::LoadOptions::scan_spacing):
+// auto (the default, 0) keeps every sample within the scan vertex budget and reduces a session
+// beyond it, full (-1) keeps every scan as it is, S > 0 is that spacing in session units. A
 // bad value is a UsageError naming the option. `text` gets the canonical spelling (auto, full or
 // the number) for records and child processes.
 double scan_spacing_from(const Args& a, std::string* text = nullptr);
 // What the reduction did, for a "[read] ..." progress line and info's "scans" line ("N of M scans
-// reduced to a working spacing of ..."; empty when every scan kept its own resolution).
+// reduced to a spacing of ..."; empty when every scan kept its own resolution).
 std::string describe_scan_reduction(const io::SessionData& d);
 // apps/cmd_batch.cpp: many actors, one child process each, summary.csv/html, unchanged ones skipped
 int cmd_batch(int argc, char** argv, const Console& con);

@@ -310,20 +310,6 @@ void write_session(const std::string& path, const Session& s) {
   write_json(path, j);
 }
 
-namespace {
-// How much larger the neutral scan is than the template, from their shared markers (1 when fewer
-// than two are shared: the check after reading names the file then). The template may be in other
-// units than the scans (the neutral fit finds the scale), and the scans' working spacing follows
-// the template's edges.
-double template_to_scan_scale(const SessionData& d, const MarkerSet& neutral) {
-  MarkerSet on_template;
-  for (const auto& [name, v] : d.template_markers)
-    if (v >= 0 && v < d.template_mesh.num_vertices()) on_template[name] = d.template_mesh.vertex(v);
-  const double r = marker_scale_ratio(neutral, on_template);
-  return r > 0 && std::isfinite(r) ? r : 1.0;
-}
-}  // namespace
-
 SessionData load_session(const Session& s, const LoadOptions& opt) {
   SessionData d;
   d.session = s;
@@ -352,11 +338,10 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
   const int n = static_cast<int>(s.scans.size()) + 1;
   d.scans.resize(s.scans.size());
   d.scan_reductions.resize(static_cast<size_t>(n));
-  // The neutral's markers first: the working spacing needs them.
   const MarkerSet neutral_markers = read_markers(s.neutral.markers_path);
-  const double spacing = opt.scan_spacing > 0    ? opt.scan_spacing
-                         : opt.scan_spacing == 0 ? scan_working_spacing(d.template_mesh) * template_to_scan_scale(d, neutral_markers)
-                                                 : 0.0;
+  // Each scan's share of the vertex budget (auto): the session stays within it without reading
+  // ahead, whatever order the scans come in.
+  const double share = opt.scan_vertex_budget / n;
   parallel_for(n, opt.threads, [&](int i) {
     check_interrupt();
     const ScanRef& r = i == 0 ? s.neutral : s.scans[static_cast<size_t>(i - 1)];
@@ -364,14 +349,22 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
     scan.name = r.name;
     scan.activations = r.activations;
     scan.mesh = read_mesh_warning(r.mesh_path);
-    scan.mesh = reduce_to_working_spacing(std::move(scan.mesh), spacing, &d.scan_reductions[static_cast<size_t>(i)]);
+    scan.mesh = reduce_scan(std::move(scan.mesh), opt.scan_spacing, share, &d.scan_reductions[static_cast<size_t>(i)]);
     scan.markers = i == 0 ? neutral_markers : read_markers(r.markers_path);
     if (i == 0) d.neutral = std::move(scan);
     else d.scans[static_cast<size_t>(i - 1)] = std::move(scan);
     std::lock_guard<std::mutex> lock(progress_mutex);
     note(r.mesh_path);
   });
-  if (d.num_scans_reduced() > 0) d.scan_spacing = spacing;
+  {
+    std::vector<double> used;
+    for (const DecimateReport& r : d.scan_reductions)
+      if (r.vertices_after != r.vertices_before) used.push_back(r.spacing);
+    if (!used.empty()) {
+      std::nth_element(used.begin(), used.begin() + static_cast<std::ptrdiff_t>(used.size() / 2), used.end());
+      d.scan_spacing = used[used.size() / 2];
+    }
+  }
   const auto tm = shared_marker_names(d.neutral.markers, d.template_markers);
   if (tm.size() < 3)
     throw InvalidInputError(s.neutral.markers_path + ": the neutral's markers match " + std::to_string(tm.size()) +

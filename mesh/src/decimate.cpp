@@ -241,11 +241,24 @@ Mesh decimate_to_spacing(const Mesh& mesh, double spacing, DecimateReport* repor
   return out;
 }
 
-double scan_working_spacing(const Mesh& template_mesh) { return 0.5 * median_edge_length(template_mesh.V, template_mesh.F); }
+double spacing_for_vertices(const Mesh& scan, double max_vertices) {
+  const double n = scan.num_vertices();
+  if (!(max_vertices > 0) || n <= max_vertices || scan.num_faces() == 0) return 0.0;
+  double area = 0;
+  for (int f = 0; f < scan.num_faces(); ++f)
+    area += 0.5 * (scan.vertex(scan.F(f, 1)) - scan.vertex(scan.F(f, 0))).cross(scan.vertex(scan.F(f, 2)) - scan.vertex(scan.F(f, 0))).norm();
+  const double even = std::sqrt(2.0 / std::sqrt(3.0) * area / max_vertices);
+  const double thinned = median_edge_length(scan.V, scan.F) * std::sqrt(n / max_vertices);
+  return std::max(even, thinned);
+}
 
-Mesh reduce_to_working_spacing(Mesh scan, double spacing, DecimateReport* report) {
+Mesh reduce_to_spacing(Mesh scan, double spacing, DecimateReport* report) {
   const double edge = median_edge_length(scan.V, scan.F);
-  if (spacing > 0 && edge < kDecimateBelow * spacing) return decimate_to_spacing(scan, spacing, report);
+  if (spacing > 0 && edge < spacing) {
+    Mesh out = decimate_to_spacing(scan, spacing, report);
+    if (report) report->spacing = spacing;
+    return out;
+  }
   if (report) {
     *report = DecimateReport();
     report->vertices_before = report->vertices_after = scan.num_vertices();
@@ -253,6 +266,11 @@ Mesh reduce_to_working_spacing(Mesh scan, double spacing, DecimateReport* report
     report->median_edge_before = report->median_edge_after = edge;
   }
   return scan;
+}
+
+Mesh reduce_scan(Mesh scan, double spacing, double max_vertices, DecimateReport* report) {
+  const double s = spacing > 0 ? spacing : spacing == 0 ? spacing_for_vertices(scan, max_vertices) : 0.0;
+  return reduce_to_spacing(std::move(scan), s, report);
 }
 
 }  // namespace superpose

@@ -737,7 +737,7 @@ std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet
 
 }  // namespace
 
-std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment) {
+std::vector<CaptureData> make_captures(std::vector<Scan>&& scans, const std::vector<AlignmentResult>& alignment) {
   if (scans.size() != alignment.size()) throw InvalidInputError("make_captures: one alignment per scan expected");
   std::vector<CaptureData> caps;
   caps.reserve(scans.size());
@@ -745,13 +745,18 @@ std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std
     CaptureData c;
     c.name = scans[i].name;
     c.activations = scans[i].activations;
-    c.scan = scans[i];
+    c.scan = std::move(scans[i]);
     c.pose = alignment[i].scan_to_neutral;
     c.static_fraction = alignment[i].inlier_fraction;
     c.noise_mm = alignment[i].noise_mm;
     caps.push_back(std::move(c));
   }
+  scans.clear();
   return caps;
+}
+
+std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment) {
+  return make_captures(std::vector<Scan>(scans), alignment);
 }
 
 RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,

@@ -117,6 +117,7 @@ static int run(int argc, char** argv) {
   no.correspondences.max_normal_angle_deg = get("angle", no.correspondences.max_normal_angle_deg);
   if (set.count("maxd")) for (auto& x : no.max_distance_schedule_mm) x = std::max(x, get("maxd", 3));
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
+  no.correspondences.min_robust_scale_mm = get("min_robust", no.correspondences.min_robust_scale_mm);
   no.correspondences.chord_lift = get("chord_neutral", get("chord", no.correspondences.chord_lift));
   no.correspondences.reciprocal_ratio = get("recip", no.correspondences.reciprocal_ratio);
   no.correspondences.reciprocal_gap_mm = get("recip_gap", no.correspondences.reciprocal_gap_mm);
@@ -213,6 +214,7 @@ static int run(int argc, char** argv) {
   ro.stiff_robust_fraction = get("robust_frac", ro.stiff_robust_fraction);
   ro.anderson_max_coefficient = get("aa_max", ro.anderson_max_coefficient);
   ro.correspondences.point_to_point = get("rig_p2p", ro.correspondences.point_to_point);
+  ro.correspondences.min_robust_scale_mm = get("min_robust", ro.correspondences.min_robust_scale_mm);
   ro.correspondences.reciprocal_ratio = get("rig_recip", ro.correspondences.reciprocal_ratio);
   ro.correspondences.reciprocal_gap_mm = get("rig_recip_gap", ro.correspondences.reciprocal_gap_mm);
   ro.correspondences.facing_search = get("facing", ro.correspondences.facing_search ? 1 : 0) != 0;

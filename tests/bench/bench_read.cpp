@@ -1,10 +1,10 @@
 // Reading benchmark: reads the template and every scan of a session serially with io::read_mesh.
 // usage: bench_read DATASET_DIR [--repeat N]
 // Prints per-file size, vertices, time, MB/s and vertices/s (best of N reads, files already in the page
-// cache), the totals with and without normal computation, and peak memory. Scans much denser than
-// the template (io::LoadOptions::scan_spacing, auto) are also reduced to the working spacing, once
-// each: the time of that, the vertices left and how far the scan's own vertices lie from the
-// reduced surface (RMS, the dataset's units; the noise of one sample and the chords' sagitta).
+// cache), the totals with and without normal computation, and peak memory. Scans over their share
+// of the vertex budget (io::LoadOptions::scan_spacing, auto) are also reduced to it, once each: the
+// time of that, the vertices left and how far the scan's own vertices lie from the reduced surface
+// (RMS, the dataset's units; the noise of one sample and the chords' sagitta).
 #include "bench_util.hpp"
 #include "superpose/io/atomic_file.hpp"
 #include "superpose/io/mesh_io.hpp"
@@ -38,11 +38,10 @@ static int run(int argc, char** argv) {
   // Warm the page cache so that the figures are the parser's, not the disk's.
   for (const auto& f : files) (void)io::read_file(f.path);
 
-  // The working spacing as load_session computes it (the template's markers against the neutral's
-  // give the scale; bench datasets share the template's units, so the template's edges are used).
-  const Mesh template_mesh = io::read_mesh(s.template_mesh_path);
-  const double spacing = scan_working_spacing(template_mesh);
-  std::printf("working spacing (auto): %.3f, scans reduced below a median edge of %.3f\n\n", spacing, kDecimateBelow * spacing);
+  // Each scan's share of the vertex budget, as load_session's auto reading gives it.
+  const double share = io::LoadOptions().scan_vertex_budget / static_cast<double>(files.size() - 1);
+  std::printf("reading resolution (auto): every sample up to %.0f vertices a scan (a budget of %.3g over %zu scans)\n\n", share,
+              io::LoadOptions().scan_vertex_budget, files.size() - 1);
   std::printf("%-40s %8s %8s %8s %9s %8s %9s %10s %8s %7s\n", "file", "MB", "verts", "faces", "time_ms", "MB/s", "Mverts/s", "reduce_ms",
               "verts", "off");
   double total_mb = 0, total_s = 0, total_raw_s = 0, ply_mb = 0, ply_s = 0, reduce_s = 0, off_sum = 0;
@@ -66,7 +65,7 @@ static int run(int argc, char** argv) {
     int after = m.num_vertices();
     bench::Timer t;
     DecimateReport report;
-    const Mesh reduced = f.name == "template" ? Mesh() : reduce_to_working_spacing(m, spacing, &report);
+    const Mesh reduced = f.name == "template" ? Mesh() : reduce_scan(m, 0.0, share, &report);
     if (report.vertices_after != report.vertices_before) {
       reduce = t.seconds();
       after = reduced.num_vertices();
@@ -97,11 +96,11 @@ static int run(int argc, char** argv) {
               static_cast<double>(total_v) / total_raw_s / 1e6);
   if (ply_s > 0) std::printf("binary PLY scans (parse only): %.1f MB in %.3f s = %.0f MB/s\n", ply_mb, ply_s, ply_mb / ply_s);
   if (reduced_from > 0)
-    std::printf("reduced to the working spacing: %lld -> %lld vertices in %.3f s (one thread) = %.2f Mverts/s; the scans' vertices lie "
+    std::printf("reduced to the budget: %lld -> %lld vertices in %.3f s (one thread) = %.2f Mverts/s; the scans' vertices lie "
                 "%.3f from the reduced surfaces (RMS, mean over the scans)\n",
                 reduced_from, reduced_v, reduce_s, static_cast<double>(reduced_from) / reduce_s / 1e6, off_sum / off_count);
   else
-    std::printf("reduced to the working spacing: no scan is dense enough\n");
+    std::printf("reduced to the budget: no scan holds more than its share\n");
   std::printf("peak memory: %.0f MB\nmachine: %s, %u threads available\n", bench::peak_rss_mb(), bench::machine_line().c_str(),
               std::thread::hardware_concurrency());
   return 0;

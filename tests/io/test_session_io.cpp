@@ -408,51 +408,52 @@ TEST(SessionIo, LoadSessionCrossChecks) {
   }
 }
 
-// A scan four times as dense as the template's edges (a grid of 0.5 mm against 10 mm) is read at
-// the working spacing, half the template's median edge; --scan-spacing full and a given spacing
-// are honoured; a template in other units than the scans (centimetres) gives the same spacing in
-// the scans' units.
-TEST(SessionIo, DenseScansAreReadAtTheTemplatesWorkingSpacing) {
+// auto keeps every sample within the vertex budget; past it each scan is reduced to its share of it;
+// --scan-spacing full and a given spacing are honoured whatever the budget.
+TEST(SessionIo, DenseScansAreReadWithinTheVertexBudget) {
   const std::string d = session_on_disk({"p0", "p1", "p2"}, kTemplateMarkers);
   const int dense = 101 * 101;
-  io::write_ply(d + "/scans/a.ply", test::make_grid(101, 101, 0.5));
-  const Mesh grid = test::make_grid(6, 6, 10.0);
-  const double expected = 0.5 * median_edge_length(grid.V, grid.F);
+  io::write_ply(d + "/scans/a.ply", test::make_grid(101, 101, 0.5));  // 50 x 50 mm at 0.5 mm
   const Session s = io::read_session(d + "/session.json");
   auto reduced_edge = [](const io::SessionData& data) { return median_edge_length(data.scans[0].mesh.V, data.scans[0].mesh.F); };
   {
-    const io::SessionData data = io::load_session(s);
-    EXPECT_DOUBLE_EQ(data.scan_spacing, expected);
-    ASSERT_EQ(data.scan_reductions.size(), 2u);
-    EXPECT_EQ(data.scan_reductions[0].vertices_after, 36);  // the neutral: as coarse as the template
-    EXPECT_EQ(data.neutral.mesh.num_vertices(), 36);
-    EXPECT_EQ(data.scan_reductions[1].vertices_before, dense);
-    EXPECT_EQ(data.scan_reductions[1].vertices_after, data.scans[0].mesh.num_vertices());
-    EXPECT_LT(data.scans[0].mesh.num_vertices(), dense / 40);
-    EXPECT_GE(reduced_edge(data), 0.8 * expected);
-    EXPECT_LE(reduced_edge(data), 4.0 / 3.0 * expected);
-  }
-  {
-    io::LoadOptions lo;
-    lo.scan_spacing = -1.0;
-    const io::SessionData data = io::load_session(s, lo);
+    const io::SessionData data = io::load_session(s);  // 10237 vertices: far within the default budget
     EXPECT_EQ(data.scan_spacing, 0.0);
+    EXPECT_EQ(data.num_scans_reduced(), 0);
     EXPECT_EQ(data.scans[0].mesh.num_vertices(), dense);
   }
   {
     io::LoadOptions lo;
-    lo.scan_spacing = 2.0;
+    lo.scan_vertex_budget = 4000;  // 2000 a scan
     const io::SessionData data = io::load_session(s, lo);
-    EXPECT_EQ(data.scan_spacing, 2.0);
-    EXPECT_GE(reduced_edge(data), 0.8 * 2.0);
-    EXPECT_LE(reduced_edge(data), 4.0 / 3.0 * 2.0);
+    ASSERT_EQ(data.scan_reductions.size(), 2u);
+    EXPECT_EQ(data.scan_reductions[0].vertices_after, 36);  // the neutral is within its share
+    EXPECT_EQ(data.scan_reductions[0].spacing, 0.0);
+    EXPECT_EQ(data.scan_reductions[1].vertices_before, dense);
+    EXPECT_EQ(data.scan_reductions[1].vertices_after, data.scans[0].mesh.num_vertices());
+    EXPECT_LE(data.scans[0].mesh.num_vertices(), 2000);
+    EXPECT_GT(data.scans[0].mesh.num_vertices(), 1000);
+    // The larger of an even mesh of 2000 vertices over 2500 mm^2 and the grid's own edges thinned
+    // to 2000 vertices.
+    const Mesh grid = test::make_grid(101, 101, 0.5);
+    const double expected = std::max(std::sqrt(2.0 / std::sqrt(3.0) * 2500.0 / 2000.0),
+                                     median_edge_length(grid.V, grid.F) * std::sqrt(dense / 2000.0));
+    EXPECT_NEAR(data.scan_spacing, expected, 1e-9);
+    EXPECT_EQ(data.scan_reductions[1].spacing, data.scan_spacing);
+    lo.scan_spacing = -1.0;  // full: the budget does not apply
+    const io::SessionData full = io::load_session(s, lo);
+    EXPECT_EQ(full.scan_spacing, 0.0);
+    EXPECT_EQ(full.scans[0].mesh.num_vertices(), dense);
   }
   {
-    Mesh cm = grid;
-    cm.V *= 0.1;
-    io::write_obj(d + "/template.obj", cm);
-    const io::SessionData data = io::load_session(io::read_session(d + "/session.json"));
-    EXPECT_NEAR(data.scan_spacing, expected, 1e-9);
+    io::LoadOptions lo;
+    lo.scan_spacing = 2.0;  // a given spacing: every scan with shorter edges, whatever the budget
+    const io::SessionData data = io::load_session(s, lo);
+    EXPECT_EQ(data.scan_spacing, 2.0);
+    EXPECT_EQ(data.neutral.mesh.num_vertices(), 36);  // 10 mm edges: left as it is
+    EXPECT_EQ(data.num_scans_reduced(), 1);
+    EXPECT_GE(reduced_edge(data), 0.8 * 2.0);
+    EXPECT_LE(reduced_edge(data), 4.0 / 3.0 * 2.0);
   }
 }
 

@@ -1,6 +1,7 @@
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
 #include "superpose/solver/align.hpp"
+#include "superpose/solver/fit_rig.hpp"
 #include "support/fixtures.hpp"
 
 #include <functional>
@@ -209,4 +210,41 @@ TEST(Align, ANoisySessionIsNotFlaggedButAMismatchedCaptureIs) {
     for (const auto& f : all[i].flags) flagged = flagged || f.find("scatters") != std::string::npos;
     EXPECT_EQ(flagged, i == 2) << "capture " << i << ": noise " << all[i].noise_mm;
   }
+}
+
+// The fit's captures from loaded scans: the copying and the taking make_captures give the same
+// captures (scan, pose, the alignment's inlier share and noise); the taking one leaves the scans
+// empty, so a session's scans are held once; a count mismatch is an error.
+TEST(MakeCaptures, CopyingAndTakingGiveTheSameCaptures) {
+  std::vector<Scan> scans(2);
+  std::vector<solver::AlignmentResult> al(2);
+  for (int i = 0; i < 2; ++i) {
+    scans[static_cast<size_t>(i)].name = i == 0 ? "AU01_L" : "AU01_L+AU02_L";
+    scans[static_cast<size_t>(i)].mesh = test::make_sphere(10.0 + i, 2);
+    scans[static_cast<size_t>(i)].activations = i == 0 ? Activations{{"AU01_L", 1.0}} : Activations{{"AU01_L", 1.0}, {"AU02_L", 0.5}};
+    al[static_cast<size_t>(i)].scan_to_neutral.translation = Eigen::Vector3d(i + 1.0, 0, 0);
+    al[static_cast<size_t>(i)].inlier_fraction = 0.25 * (i + 1);
+    al[static_cast<size_t>(i)].noise_mm = 0.1 * (i + 1);
+  }
+  const std::vector<solver::CaptureData> copied = solver::make_captures(scans, al);
+  ASSERT_EQ(scans.size(), 2u);  // left as they were
+  std::vector<Scan> taken_from = scans;
+  const std::vector<solver::CaptureData> taken = solver::make_captures(std::move(taken_from), al);
+  EXPECT_TRUE(taken_from.empty());
+  ASSERT_EQ(copied.size(), 2u);
+  ASSERT_EQ(taken.size(), 2u);
+  for (size_t i = 0; i < 2; ++i) {
+    for (const auto* c : {&copied[i], &taken[i]}) {
+      EXPECT_EQ(c->name, scans[i].name);
+      EXPECT_EQ(c->activations, scans[i].activations);
+      EXPECT_TRUE(c->scan.mesh.V == scans[i].mesh.V);
+      EXPECT_TRUE(c->scan.mesh.F == scans[i].mesh.F);
+      EXPECT_EQ(c->pose.translation, al[i].scan_to_neutral.translation);
+      EXPECT_EQ(c->static_fraction, al[i].inlier_fraction);
+      EXPECT_EQ(c->noise_mm, al[i].noise_mm);
+      EXPECT_TRUE(c->use);
+    }
+  }
+  al.pop_back();
+  EXPECT_THROW(solver::make_captures(scans, al), InvalidInputError);
 }

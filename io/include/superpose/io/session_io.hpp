@@ -30,9 +30,10 @@ struct SessionData {
   TemplateMarkers template_markers;
   Scan neutral;
   std::vector<Scan> scans;  // session order
-  // The working resolution the scans were read at (LoadOptions::scan_spacing), in session units:
-  // 0 when every scan kept its own. Per scan (neutral first, then session order), what reducing
-  // it did; vertices_before == vertices_after for a scan left as it was.
+  // The resolution the scans were read at (LoadOptions::scan_spacing), in session units: the
+  // median of the reduced scans' spacings (DecimateReport::spacing), 0 when every scan kept its own.
+  // Per scan (neutral first, then session order), what reducing it did; vertices_before ==
+  // vertices_after for a scan left as it was.
   double scan_spacing = 0.0;
   std::vector<DecimateReport> scan_reductions;
   int num_scans_reduced() const {
@@ -46,12 +47,14 @@ struct LoadOptions {
   int threads = 0;                                         // 0: all cores
   std::function<void(const std::string&)> progress;        // called once per file read
   std::function<void(const std::string&)> warn;            // what a reader repaired (dropped degenerate faces), naming the file
-  // Scans much denser than the template can hold are reduced to a working resolution as they are
-  // read (decimate_to_spacing), so that time and memory follow the template, not the scanner.
-  // > 0: that spacing in session units; 0: scan_working_spacing of the template (half its median
-  // edge); < 0: every scan at full resolution. Either way only a scan whose median edge is below
-  // kDecimateBelow times the spacing is reduced.
+  // The resolution scans are read at. > 0: each scan whose median edge is shorter is reduced to
+  // that spacing in session units (decimate_to_spacing) as it is read; 0 (auto): every sample,
+  // unless a scan holds more than its share of scan_vertex_budget (the budget over the scans,
+  // neutral included), which it is then reduced to (spacing_for_vertices); < 0: every scan at
+  // full resolution. Dense scans carry information the fit uses (docs/benchmarks.md, "Scan
+  // density"): only memory is a reason to drop samples.
   double scan_spacing = 0.0;
+  double scan_vertex_budget = kScanVertexBudget;
 };
 
 // Reads the template, its markers, the neutral and every scan with their markers, in parallel.

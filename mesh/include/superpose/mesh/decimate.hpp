@@ -1,5 +1,6 @@
-// A scan's working resolution: scanners give anything from 30k to millions of vertices, and the
-// fit needs the scan's surface at about the template's resolution, not its every sample.
+// A scan's reading resolution: scanners give anything from 30k to millions of vertices a scan. The
+// fit uses every sample it is given (denser scans make better rigs, docs/benchmarks.md "Scan
+// density"), so scans are reduced only where memory demands it.
 #pragma once
 #include "superpose/mesh/mesh.hpp"
 
@@ -12,6 +13,7 @@ struct DecimateReport {
   // are, with their faces. 0 for a manifold scan.
   int vertices_locked = 0;
   double median_edge_before = 0.0, median_edge_after = 0.0;
+  double spacing = 0.0;  // the spacing it was reduced to (0: left as it was)
 };
 
 // Reduces a mesh to edges of about `spacing` by half-edge collapses, shortest edge first: an edge
@@ -26,15 +28,24 @@ struct DecimateReport {
 // collapses a second).
 Mesh decimate_to_spacing(const Mesh& mesh, double spacing, DecimateReport* report = nullptr);
 
-// The spacing scans are reduced to when they are much denser (io::LoadOptions::scan_spacing):
-// half the template's median edge length, two scan samples per template edge. A scan is only
-// reduced when its own median edge is below kDecimateBelow times that (it would lose at least
-// half its vertices); the bundled datasets' scans are coarser than that and stay as they are.
-double scan_working_spacing(const Mesh& template_mesh);
-constexpr double kDecimateBelow = 0.7;
-// A scan at the working spacing: decimate_to_spacing when its median edge is below kDecimateBelow
-// times `spacing` (> 0), else the scan as it is; `report` says which (vertices_after ==
-// vertices_before for a scan left as it was).
-Mesh reduce_to_working_spacing(Mesh scan, double spacing, DecimateReport* report = nullptr);
+// How many scan vertices a session is read with by default (io::LoadOptions::scan_vertex_budget),
+// all scans together: dense scans carry information the fit uses, so a session keeps every sample
+// up to this, and only a session beyond it is reduced, each scan to its share (budget / scans).
+// From the memory target of 1.5 GB: `superpose fit` with ict-dev's 8k-vertex template peaks at
+// about 0.14 GB plus 0.38 GB per million scan vertices (docs/benchmarks.md, "Scan density").
+constexpr double kScanVertexBudget = 3.5e6;
+// The spacing at which `scan`, reduced by decimate_to_spacing, holds at most about `max_vertices`
+// vertices; 0 when it already does. The larger of two estimates: an even mesh over the scan's area
+// (2 / (sqrt(3) s^2) vertices per unit area) and the scan's own count thinned by the square of
+// its median edge over the spacing. Uneven scans reduce further than either says.
+double spacing_for_vertices(const Mesh& scan, double max_vertices);
+// A scan at `spacing` (> 0): decimate_to_spacing when its median edge is below the spacing, else
+// the scan as it is. `report` says which (vertices_after == vertices_before and spacing 0 for a
+// scan left as it was).
+Mesh reduce_to_spacing(Mesh scan, double spacing, DecimateReport* report = nullptr);
+// A session's scan at its reading resolution (io::LoadOptions::scan_spacing): spacing > 0 that
+// spacing (reduce_to_spacing); 0 (auto) every sample unless the scan has more than `max_vertices`,
+// then spacing_for_vertices; < 0 every sample.
+Mesh reduce_scan(Mesh scan, double spacing, double max_vertices, DecimateReport* report = nullptr);
 
 }  // namespace superpose

@@ -28,8 +28,11 @@ struct CaptureData {
   double noise_mm = 0.0;
 };
 
-// The fit's view of loaded scans: each with the pose of its alignment (same order).
+// The fit's view of loaded scans: each with the pose of its alignment (same order). The first
+// copies the scans; the second takes them (`scans` is left empty), so a session's scans are held
+// once (a dense session's scan meshes are a fifth of the fit's peak memory).
 std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std::vector<AlignmentResult>& alignment);
+std::vector<CaptureData> make_captures(std::vector<Scan>&& scans, const std::vector<AlignmentResult>& alignment);
 
 // The fields' pairing: the shared defaults with the reciprocity test on (CorrespondenceOptions).
 // Without it, skin no scan sees pairs with the scan of skin in front of it whenever the search

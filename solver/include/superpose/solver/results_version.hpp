@@ -74,6 +74,10 @@ namespace superpose::solver {
 // 2026-12-21.3: scans much denser than the template are reduced to a working spacing as they are
 // read (io::LoadOptions::scan_spacing, --scan-spacing); rig.json records fit.scan_spacing. Rigs of
 // the bundled datasets and of any scans coarser than that spacing are unchanged.
-inline constexpr const char* kFitResultsVersion = "2026-12-21.3";
+// 2026-12-21.4: auto reads every sample while the session's scans hold at most 3.5M vertices
+// together (io::LoadOptions::scan_vertex_budget), and beyond that reduces each scan to its share;
+// a given --scan-spacing S reduces every scan with shorter edges. Rigs of sessions within the
+// budget whose scans 21.3 reduced now use every sample; the bundled datasets' are unchanged.
+inline constexpr const char* kFitResultsVersion = "2026-12-21.4";
 
 }  // namespace superpose::solver
