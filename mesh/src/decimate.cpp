@@ -269,7 +269,8 @@ Mesh reduce_to_spacing(Mesh scan, double spacing, DecimateReport* report) {
 }
 
 Mesh reduce_scan(Mesh scan, double spacing, double max_vertices, DecimateReport* report) {
-  const double s = spacing > 0 ? spacing : spacing == 0 ? spacing_for_vertices(scan, max_vertices) : 0.0;
+  const bool past_share = scan.num_vertices() > kShareSlack * max_vertices;
+  const double s = spacing > 0 ? spacing : spacing == 0 && past_share ? spacing_for_vertices(scan, max_vertices) : 0.0;
   return reduce_to_spacing(std::move(scan), s, report);
 }
 

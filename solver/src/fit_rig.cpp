@@ -57,11 +57,12 @@ struct Context {
     progress(s);
   }
 
-  // Aligned scan points for the scan-to-model direction (subsampled), per capture.
+  // Aligned scan points for the scan-to-model direction (every scan_to_model_stride-th), per capture.
   struct ScanPoints {
     RowMatrix3d P, N;
     Eigen::VectorXd area;
     std::vector<int> nearest_vertex;  // the neutral's vertex nearest to each point (local supports)
+    int stride = 1;                    // each point stands for this many scan vertices
   };
   std::vector<ScanPoints> points;
   // Skin motion along the surface from shape images (RigFitOptions::flow_weight).
@@ -117,7 +118,7 @@ struct Context {
     compute_normals(m);
     const Eigen::VectorXd a = vertex_areas(m.V, m.F);
     const Eigen::VectorXd& trust = surfaces[c]->vertex_weights();  // the scan's rough border rings weigh less
-    const int stride = std::max(1, o.scan_to_model_stride);
+    const int stride = scan_to_model_stride(o, m.num_vertices(), neutral.num_vertices());
     std::vector<int> keep;
     for (int i = 0; i < m.num_vertices(); i += stride) keep.push_back(i);
     ScanPoints sp;
@@ -129,6 +130,7 @@ struct Context {
       sp.N.row(static_cast<Eigen::Index>(j)) = m.N.row(keep[j]);
       sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride * (trust.size() ? trust(keep[j]) : 1.0);
     }
+    sp.stride = stride;
     std::vector<double> d2;
     neutral_tree.nearest_all(sp.P, sp.nearest_vertex, d2, 1);
     points[c] = std::move(sp);
@@ -737,6 +739,12 @@ std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet
 
 }  // namespace
 
+int scan_to_model_stride(const RigFitOptions& o, int scan_vertices, int model_vertices) {
+  if (o.scan_to_model_stride > 0) return o.scan_to_model_stride;
+  const double per_vertex = static_cast<double>(scan_vertices) / std::max(1, model_vertices);
+  return std::max(1, static_cast<int>(std::floor(per_vertex / std::max(1.0, o.scan_points_per_vertex))));
+}
+
 std::vector<CaptureData> make_captures(std::vector<Scan>&& scans, const std::vector<AlignmentResult>& alignment) {
   if (scans.size() != alignment.size()) throw InvalidInputError("make_captures: one alignment per scan expected");
   std::vector<CaptureData> caps;
@@ -1219,7 +1227,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
       const ScanToModel s2m = final_scan_to_model(ctx, c, Xc, co);
       scan_sigmas[c] = s2m.robust_sigma;
-      const double stride = std::max(1, o.scan_to_model_stride);  // each point stands for this many scan vertices
+      const double stride = ctx.points[c].stride;
       for (const BaryConstraint& k : s2m.constraints)
         for (int j = 0; j < 3; ++j) samples[c](k.v[j]) += stride * k.b[j];
     } else {

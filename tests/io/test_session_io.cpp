@@ -440,6 +440,9 @@ TEST(SessionIo, DenseScansAreReadWithinTheVertexBudget) {
                                      median_edge_length(grid.V, grid.F) * std::sqrt(dense / 2000.0));
     EXPECT_NEAR(data.scan_spacing, expected, 1e-9);
     EXPECT_EQ(data.scan_reductions[1].spacing, data.scan_spacing);
+    lo.scan_vertex_budget = 2 * dense / kShareSlack * 1.01;  // the scan 1.19 times its share: within the slack
+    EXPECT_EQ(io::load_session(s, lo).num_scans_reduced(), 0);
+    lo.scan_vertex_budget = 4000;
     lo.scan_spacing = -1.0;  // full: the budget does not apply
     const io::SessionData full = io::load_session(s, lo);
     EXPECT_EQ(full.scan_spacing, 0.0);

@@ -248,3 +248,20 @@ TEST(MakeCaptures, CopyingAndTakingGiveTheSameCaptures) {
   al.pop_back();
   EXPECT_THROW(solver::make_captures(scans, al), InvalidInputError);
 }
+
+// The scan-to-model stride from the scan's density: every point until a model vertex has more than
+// twice scan_points_per_vertex of them; a given stride is kept.
+TEST(MakeCaptures, ScanToModelStrideFollowsTheScansDensity) {
+  solver::RigFitOptions o;
+  EXPECT_EQ(solver::scan_to_model_stride(o, 35000, 8060), 1);   // ict-dev: 4.3 points a template vertex
+  EXPECT_EQ(solver::scan_to_model_stride(o, 64479, 8060), 1);   // 7.99
+  EXPECT_EQ(solver::scan_to_model_stride(o, 64481, 8060), 2);   // 8.0
+  EXPECT_EQ(solver::scan_to_model_stride(o, 92000, 8060), 2);   // 11.4
+  EXPECT_EQ(solver::scan_to_model_stride(o, 527000, 8060), 16);  // 65
+  EXPECT_EQ(solver::scan_to_model_stride(o, 100, 0), 25);       // no model: as against one vertex
+  o.scan_to_model_stride = 3;
+  EXPECT_EQ(solver::scan_to_model_stride(o, 35000, 8060), 3);
+  o.scan_to_model_stride = 0;
+  o.scan_points_per_vertex = 2.0;
+  EXPECT_EQ(solver::scan_to_model_stride(o, 35000, 8060), 2);
+}

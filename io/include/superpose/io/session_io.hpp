@@ -49,8 +49,8 @@ struct LoadOptions {
   std::function<void(const std::string&)> warn;            // what a reader repaired (dropped degenerate faces), naming the file
   // The resolution scans are read at. > 0: each scan whose median edge is shorter is reduced to
   // that spacing in session units (decimate_to_spacing) as it is read; 0 (auto): every sample,
-  // unless a scan holds more than its share of scan_vertex_budget (the budget over the scans,
-  // neutral included), which it is then reduced to (spacing_for_vertices); < 0: every scan at
+  // unless a scan holds more than kShareSlack times its share of scan_vertex_budget (the budget
+  // over the scans, neutral included), which it is then reduced to (reduce_scan); < 0: every scan at
   // full resolution. Dense scans carry information the fit uses (docs/benchmarks.md, "Scan
   // density"): only memory is a reason to drop samples.
   double scan_spacing = 0.0;

@@ -30,10 +30,14 @@ Mesh decimate_to_spacing(const Mesh& mesh, double spacing, DecimateReport* repor
 
 // How many scan vertices a session is read with by default (io::LoadOptions::scan_vertex_budget),
 // all scans together: dense scans carry information the fit uses, so a session keeps every sample
-// up to this, and only a session beyond it is reduced, each scan to its share (budget / scans).
-// From the memory target of 1.5 GB: `superpose fit` with ict-dev's 8k-vertex template peaks at
-// about 0.14 GB plus 0.38 GB per million scan vertices (docs/benchmarks.md, "Scan density").
-constexpr double kScanVertexBudget = 3.5e6;
+// up to this, and only a scan past kShareSlack times its share (budget / scans) is reduced, to
+// its share. Past its share only: the collapses cannot take off a few per cent (a scan 0.1 % over
+// its share lost a quarter of its vertices), so the budget leaves room for the slack. From the
+// memory target of 1.5 GB: `superpose fit` with ict-dev's 8k-vertex template peaks at about
+// 0.14 GB plus 0.36 GB per million scan vertices, so 1.2 x 3M vertices come to 1.44 GB
+// (docs/benchmarks.md, "Scan density").
+constexpr double kScanVertexBudget = 3.0e6;
+constexpr double kShareSlack = 1.2;
 // The spacing at which `scan`, reduced by decimate_to_spacing, holds at most about `max_vertices`
 // vertices; 0 when it already does. The larger of two estimates: an even mesh over the scan's area
 // (2 / (sqrt(3) s^2) vertices per unit area) and the scan's own count thinned by the square of
@@ -44,8 +48,9 @@ double spacing_for_vertices(const Mesh& scan, double max_vertices);
 // scan left as it was).
 Mesh reduce_to_spacing(Mesh scan, double spacing, DecimateReport* report = nullptr);
 // A session's scan at its reading resolution (io::LoadOptions::scan_spacing): spacing > 0 that
-// spacing (reduce_to_spacing); 0 (auto) every sample unless the scan has more than `max_vertices`,
-// then spacing_for_vertices; < 0 every sample.
+// spacing (reduce_to_spacing); 0 (auto) every sample unless the scan has more than kShareSlack
+// times `max_vertices` (its share), then reduced to spacing_for_vertices(max_vertices); < 0 every
+// sample.
 Mesh reduce_scan(Mesh scan, double spacing, double max_vertices, DecimateReport* report = nullptr);
 
 }  // namespace superpose

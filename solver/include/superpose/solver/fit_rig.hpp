@@ -94,7 +94,23 @@ struct RigFitOptions {
   double neutral_consensus_min_share = 0.25;
   double neutral_consensus_seen_share = 0.5;
   bool scan_to_model = true;             // also pull the model by the scan's points (both directions)
-  int scan_to_model_stride = 2;          // every n-th scan vertex is used for that
+  // Every n-th scan vertex pulls the model (with n times its area); 0 (the default): n from the
+  // scan's density, as many as keep at least scan_points_per_vertex points for each model vertex
+  // (scan vertices over model vertices, rounded down; ict-dev's 35k-vertex scans against the 8k
+  // template: every point). The fields average the noise of every sample they get until there
+  // are about that many. score.py [neutral] singles median / worst; captures mean / median /
+  // worst; novel; corrective deltas, every 2nd point -> every point (session 22):
+  //   ict-dev        0.242 / 0.539; 0.301 / 0.247 / 0.814; 0.244; 0.446 -> 0.236 / 0.525; 0.294 / 0.243 / 0.805; 0.241; 0.448
+  //   0.26 mm noise  0.267 / 0.585; 0.345 / 0.278 / 0.795; 0.300; 0.502 -> 0.256 / 0.537; 0.330 / 0.272 / 0.747; 0.290; 0.496
+  //   held-out-like  0.294 / 0.569; 0.365 / 0.312 / 0.824; 0.323; 0.524 -> 0.276 / 0.552; 0.353 / 0.303 / 0.801; 0.313; 0.516
+  //   ragged borders 0.322 / 0.556; 0.406 / 0.342 / 0.893; 0.357; 0.513 -> 0.312 / 0.562; 0.389 / 0.319 / 0.874; 0.341; 0.509
+  // for about 2 % more rig stage on ict-dev and 47 MB more peak memory. On scans sampling the truth
+  // at 92k vertices (11 a template vertex, docs/benchmarks.md "Scan density") every 2nd point and
+  // every point score the same ([0.121] 0.208 / 0.478; 0.276 / 0.212 / 0.896 against [0.122] 0.205
+  // / 0.483; 0.276 / 0.210 / 0.890) and every point takes 127 s instead of 85. Every 3rd or 4th
+  // point on ict-dev (session 13) measured worse than every 2nd.
+  int scan_to_model_stride = 0;
+  double scan_points_per_vertex = 4.0;
   int max_iterations = 10;               // ICP outer iterations per field
   int min_iterations = 4;
   double initial_max_distance_mm = 20.0; // correspondence distance anneals to the final value
@@ -316,6 +332,10 @@ struct RigFitOptions {
                                              // only some of the members move (else it is the fit's error)
   int threads = 0;
 };
+
+// The scan-to-model stride of a scan of `scan_vertices` against a model of `model_vertices`
+// (RigFitOptions::scan_to_model_stride, scan_points_per_vertex).
+int scan_to_model_stride(const RigFitOptions& options, int scan_vertices, int model_vertices);
 
 // How one field's fit ended.
 struct FieldReport {

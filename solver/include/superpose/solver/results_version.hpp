@@ -74,10 +74,13 @@ namespace superpose::solver {
 // 2026-12-21.3: scans much denser than the template are reduced to a working spacing as they are
 // read (io::LoadOptions::scan_spacing, --scan-spacing); rig.json records fit.scan_spacing. Rigs of
 // the bundled datasets and of any scans coarser than that spacing are unchanged.
-// 2026-12-21.4: auto reads every sample while the session's scans hold at most 3.5M vertices
-// together (io::LoadOptions::scan_vertex_budget), and beyond that reduces each scan to its share;
+// 2026-12-21.4: auto reads every sample of a scan within 1.2 times its share of a 3M-vertex
+// session budget (io::LoadOptions::scan_vertex_budget), and reduces a scan past that to its share;
 // a given --scan-spacing S reduces every scan with shorter edges. Rigs of sessions within the
-// budget whose scans 21.3 reduced now use every sample; the bundled datasets' are unchanged.
-inline constexpr const char* kFitResultsVersion = "2026-12-21.4";
+// budget whose scans 21.3 reduced now use every sample.
+// 2026-12-21.5: in the muscle and corrective fits every scan vertex pulls the model while a scan
+// has fewer than 8 vertices a template vertex (RigFitOptions::scan_to_model_stride 0, from the
+// scan's density; was every second vertex whatever the density).
+inline constexpr const char* kFitResultsVersion = "2026-12-21.5";
 
 }  // namespace superpose::solver
