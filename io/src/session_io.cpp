@@ -338,7 +338,6 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
   const int n = static_cast<int>(s.scans.size()) + 1;
   d.scans.resize(s.scans.size());
   d.scan_reductions.resize(static_cast<size_t>(n));
-  const MarkerSet neutral_markers = read_markers(s.neutral.markers_path);
   // Each scan's share of the vertex budget (auto): the session stays within it without reading
   // ahead, whatever order the scans come in.
   const double share = opt.scan_vertex_budget / n;
@@ -350,7 +349,7 @@ SessionData load_session(const Session& s, const LoadOptions& opt) {
     scan.activations = r.activations;
     scan.mesh = read_mesh_warning(r.mesh_path);
     scan.mesh = reduce_scan(std::move(scan.mesh), opt.scan_spacing, share, &d.scan_reductions[static_cast<size_t>(i)]);
-    scan.markers = i == 0 ? neutral_markers : read_markers(r.markers_path);
+    scan.markers = read_markers(r.markers_path);
     if (i == 0) d.neutral = std::move(scan);
     else d.scans[static_cast<size_t>(i - 1)] = std::move(scan);
     std::lock_guard<std::mutex> lock(progress_mutex);

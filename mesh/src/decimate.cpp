@@ -244,10 +244,7 @@ Mesh decimate_to_spacing(const Mesh& mesh, double spacing, DecimateReport* repor
 double spacing_for_vertices(const Mesh& scan, double max_vertices) {
   const double n = scan.num_vertices();
   if (!(max_vertices > 0) || n <= max_vertices || scan.num_faces() == 0) return 0.0;
-  double area = 0;
-  for (int f = 0; f < scan.num_faces(); ++f)
-    area += 0.5 * (scan.vertex(scan.F(f, 1)) - scan.vertex(scan.F(f, 0))).cross(scan.vertex(scan.F(f, 2)) - scan.vertex(scan.F(f, 0))).norm();
-  const double even = std::sqrt(2.0 / std::sqrt(3.0) * area / max_vertices);
+  const double even = std::sqrt(2.0 / std::sqrt(3.0) * surface_area(scan.V, scan.F) / max_vertices);
   const double thinned = median_edge_length(scan.V, scan.F) * std::sqrt(n / max_vertices);
   return std::max(even, thinned);
 }
