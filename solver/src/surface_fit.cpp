@@ -246,6 +246,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       c.v[k] = F(h.face, k);
       c.b[k] = h.barycentric(k);
     }
+    c.face = h.face;
     const Eigen::Vector3d mn = model.normal_at(h);
     const Eigen::Vector3d on_plane = h.point - ri * mn;
     // A pair of the facing search pulls point to point: its scan point lies past the edge of the
@@ -315,6 +316,13 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double m
   };
   K_ = on_pattern(K);
   S_ = on_pattern(S);
+  F_ = F;
+  face_slots_.resize(static_cast<size_t>(F.rows()));
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int j = 0; j < 3; ++j)
+      for (int k = 0; k < 3; ++k)
+        face_slots_[static_cast<size_t>(f)][static_cast<size_t>(3 * j + k)] =
+            static_cast<int>(&pattern_.coeffRef(F(f, j), F(f, k)) - pattern_.valuePtr());
   // The fill-reducing order of the whole pattern, once: nested dissection (METIS through
   // CHOLMOD), else CHOLMOD's default. A support's factorisation uses the order induced on its
   // vertices; a separator of the mesh still separates the part of it inside a support, so the
@@ -420,6 +428,8 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
     for (int i = 0; i < nv; ++i) local[static_cast<size_t>(i)] = i;
   }
   const int nu = restricted ? static_cast<int>(support.size()) : nv;
+  Workspace scratch;
+  Workspace& w = ws ? *ws : scratch;
   const double lambda = std::pow(smoothness_length_mm, 4);
   Eigen::VectorXd diag = Eigen::VectorXd::Zero(nv);
   Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(nv, 3);
@@ -465,8 +475,6 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
     // The regulariser's pattern restricted to the support, built once per support and kept in the
     // workspace (each column's rows stay in K_'s order: `local` keeps the vertex order), then
     // filled by a value copy as the full pattern is.
-    Workspace scratch;
-    Workspace& w = ws ? *ws : scratch;
     if (w.pattern_support != support || w.restricted_pattern.rows() != nu) {
       SparseMatrix P(nu, nu);
       P.reserve(static_cast<Eigen::Index>(nu) * 20);
@@ -483,6 +491,9 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
       P.finalize();
       w.restricted_pattern = std::move(P);
       w.pattern_support = support;
+      w.restricted_slot.assign(static_cast<size_t>(pattern_.nonZeros()), -1);
+      for (size_t n = 0; n < w.restricted_source.size(); ++n)
+        w.restricted_slot[static_cast<size_t>(w.restricted_source[n])] = static_cast<int>(n);
     }
     A = w.restricted_pattern;
     const double* kv = K_.valuePtr();
@@ -496,18 +507,32 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
         av[n] = v;
       }
   }
+  // The scan-to-model couplings, at their face's slots where the pair names a face of F (each slot
+  // gets the same additions in the same order as a lookup would give it), else looked up.
+  const std::vector<int>* slot_map = restricted ? &w.restricted_slot : nullptr;
+  double* const values = A.valuePtr();
   for (const FieldData& d : data) {
     if (!d.scan_to_model) continue;
     const double a2 = d.coefficient * d.coefficient;
-    for (const BaryConstraint& c : d.scan_to_model->constraints)
+    for (const BaryConstraint& c : d.scan_to_model->constraints) {
+      const bool known = c.face >= 0 && c.face < F_.rows() && F_(c.face, 0) == c.v[0] && F_(c.face, 1) == c.v[1] &&
+                         F_(c.face, 2) == c.v[2] && (!restricted || (slot_map && !slot_map->empty()));
       for (int j = 0; j < 3; ++j) {
         const int r = local[static_cast<size_t>(c.v[j])];
         if (r < 0) continue;
         for (int k = 0; k < 3; ++k) {
           const int q = local[static_cast<size_t>(c.v[k])];
-          if (q >= 0) A.coeffRef(r, q) += a2 * c.weight * c.b[j] * c.b[k];
+          if (q < 0) continue;
+          const double v = a2 * c.weight * c.b[j] * c.b[k];
+          if (known) {
+            const int full = face_slots_[static_cast<size_t>(c.face)][static_cast<size_t>(3 * j + k)];
+            values[restricted ? (*slot_map)[static_cast<size_t>(full)] : full] += v;
+          } else {
+            A.coeffRef(r, q) += v;
+          }
         }
       }
+    }
   }
   b.resize(nu, 3);
   for (int i = 0; i < nv; ++i)

@@ -488,6 +488,61 @@ TEST(FieldSolver, SupportRestrictedSolveMatchesTheFullSolveForALocalField) {
   EXPECT_LT((solver.solve(data, 3.0, mu, ws, all) - full).cwiseAbs().maxCoeff(), 1e-9);
 }
 
+// Scan-to-model pairs that name their model face are added at that face's slots, found once;
+// pairs that do not (face -1) or name a face whose corners are not theirs are looked up. All three
+// must give the same field to the bit, on the whole mesh and on a support (whose slots are the
+// restricted pattern's).
+TEST(FieldSolver, ScanToModelPairsAddedAtTheirFacesSlotsGiveTheSameField) {
+  Mesh grid = test::make_grid(24, 20, 2.0);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> g(0.0, 1.0);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int v = 0; v < grid.num_vertices(); ++v) grid.V(v, 2) += 0.3 * g(rng);
+  const int nv = grid.num_vertices(), nf = static_cast<int>(grid.F.rows());
+  const solver::FieldSolver fs(grid.V, grid.F, 0.3);
+  solver::Correspondences c;
+  c.target = grid.V;
+  c.weight = Eigen::VectorXd::Constant(nv, 0.5);
+  c.residual = Eigen::VectorXd::Zero(nv);
+  solver::ScanToModel named, unnamed, misnamed;
+  for (int k = 0; k < 400; ++k) {
+    solver::BaryConstraint b;
+    const int f = std::min(nf - 1, static_cast<int>(u(rng) * nf));
+    const double b0 = u(rng), b1 = u(rng) * (1 - b0);
+    const double bb[3] = {b0, b1, 1 - b0 - b1};
+    for (int q = 0; q < 3; ++q) {
+      b.v[q] = grid.F(f, q);
+      b.b[q] = bb[q];
+    }
+    b.target = grid.V.row(b.v[0]).transpose() + Eigen::Vector3d(0.3 * g(rng), 0.3 * g(rng), 1.0 + 0.3 * g(rng));
+    b.weight = 0.2 + u(rng);
+    b.face = f;
+    named.constraints.push_back(b);
+    b.face = -1;
+    unnamed.constraints.push_back(b);
+    b.face = (f + 7) % nf;  // another face: its corners are not the pair's
+    misnamed.constraints.push_back(b);
+  }
+  auto solve = [&](const solver::ScanToModel& s2m, const std::vector<int>& support) {
+    std::vector<solver::FieldData> data(1);
+    data[0] = {0.8, &grid.V, &c, &s2m, {}};
+    solver::FieldSolver::Workspace ws;
+    return fs.solve(data, 2.0, Eigen::VectorXd::Constant(1, 1e-3), ws, support);
+  };
+  std::vector<int> part;
+  for (int v = 0; v < nv; ++v)
+    if (grid.V(v, 0) < 24.0) part.push_back(v);
+  ASSERT_GT(part.size(), 50u);
+  ASSERT_LT(part.size(), static_cast<size_t>(nv) - 50);
+  for (const std::vector<int>& support : {std::vector<int>{}, part}) {
+    SCOPED_TRACE(support.empty() ? "whole mesh" : "support");
+    const RowMatrix3d looked_up = solve(unnamed, support);
+    EXPECT_GT(looked_up.rowwise().norm().maxCoeff(), 0.3);  // the pairs pull the field
+    EXPECT_EQ((solve(named, support) - looked_up).cwiseAbs().maxCoeff(), 0.0);
+    EXPECT_EQ((solve(misnamed, support) - looked_up).cwiseAbs().maxCoeff(), 0.0);
+  }
+}
+
 // The field solve assembles its normal equations by hand; Ceres, minimising the energy written
 // out term by term (autodiff, no hand-written derivatives), must find the same field and cost.
 namespace {

@@ -16,6 +16,7 @@
 #include "superpose/mesh/laplacian.hpp"
 #include "superpose/mesh/mesh.hpp"
 
+#include <array>
 #include <memory>
 #include <vector>
 
@@ -135,6 +136,9 @@ struct BaryConstraint {
   double b[3] = {0, 0, 0};
   Eigen::Vector3d target = Eigen::Vector3d::Zero();
   double weight = 0.0;  // robust weight times the scan point's area
+  // The model face the coordinates are on (v are its corners in its order), so that the solve adds
+  // the pair's couplings at slots found once per face; -1: not known (then each is looked up).
+  int face = -1;
 };
 struct ScanToModel {
   std::vector<BaryConstraint> constraints;
@@ -229,6 +233,7 @@ class FieldSolver {
     std::vector<int> pattern_support;
     SparseMatrix restricted_pattern;
     std::vector<Eigen::Index> restricted_source;
+    std::vector<int> restricted_slot;  // per nonzero of the full pattern: its slot in restricted_pattern, -1 if none
   };
   RowMatrix3d solve(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                     Workspace& workspace) const;
@@ -279,6 +284,10 @@ class FieldSolver {
   double membrane_ = 0.0;
   Eigen::VectorXd mass_;    // lumped vertex areas
   SparseMatrix pattern_;    // K + S + I with explicit entries, the fixed pattern
+  // Per face of F, the slots in pattern_'s value array of its corners' couplings (row corner j,
+  // column corner k at 3 j + k): a scan-to-model pair adds its 3 x 3 block there (assemble).
+  RowMatrix3i F_;
+  std::vector<std::array<int, 9>> face_slots_;
   // Fill-reducing order of the whole pattern (nested dissection), computed once: every support's
   // factorisation uses the order it induces on its vertices instead of ordering afresh.
   std::vector<int> rank_;   // position of each vertex in that order
