@@ -357,8 +357,11 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   ASSERT_EQ(before.size(), 1u);
   EXPECT_EQ(before[0].shape, "AU09");
   EXPECT_GT(before[0].motion_mm, 1.0);
+  // The flagged patch is the second motion's (a 10 mm bell, 100 mm from the action), with the
+  // pulled field's tail: 18.4 mm from its centre at most since the stiff levels converge further
+  // (level_convergence_mm 0.005), 15 before.
   int in_patch = 0;
-  for (int v : before[0].patch) in_patch += (neutral.V.row(v).head<2>().transpose() - apart).norm() < 15;
+  for (int v : before[0].patch) in_patch += (neutral.V.row(v).head<2>().transpose() - apart).norm() < 25;
   EXPECT_EQ(in_patch, static_cast<int>(before[0].patch.size()));
   // The refit: recorded for AU09 alone, with the first fit's stray motion and the targets it dropped.
   ASSERT_EQ(with.stray_motion_refits.size(), 1u);

@@ -128,8 +128,21 @@ struct RigFitOptions {
   double smoothness_anneal = 0.7;        // factor per level of the stiff phase
   int iterations_per_level = 20;         // most ICP iterations at each smoothing level of the stiff phase
   // A stiff level ends early once 95 % of the field's vertices moved less than this in an
-  // iteration (settled fields move on at once).
-  double level_convergence_mm = 0.01;
+  // iteration (settled fields move on at once). The fits are limited by how far each level
+  // converges, not by their data: the sliding skin creeps on for many iterations after most of
+  // the field has stopped. score.py [neutral] singles median / worst; captures mean / median /
+  // worst; novel; corrective deltas, 0.01 (session 4 to 22) -> 0.005 (session 23, bench_fit):
+  //   ict-dev        0.236 / 0.525; 0.294 / 0.243 / 0.805; 0.241; 0.448 -> 0.228 / 0.521; 0.290 / 0.234 / 0.781; 0.236; 0.435
+  //   0.26 mm noise  0.256 / 0.537; 0.330 / 0.272 / 0.747; 0.290; 0.496 -> 0.251 / 0.541; 0.329 / 0.265 / 0.756; 0.287; 0.498
+  //   held-out-like  0.276 / 0.552; 0.353 / 0.303 / 0.801; 0.313; 0.516 -> 0.271 / 0.551; 0.350 / 0.291 / 0.801; 0.305; 0.511
+  //   ragged borders 0.312 / 0.562; 0.389 / 0.319 / 0.874; 0.341; 0.509 -> 0.308 / 0.565; 0.384 / 0.319 / 0.864; 0.334; 0.515
+  // (the neutrals do not change) for 45 % more field iterations (ict-dev 1897 -> 2751) and about
+  // a fifth more rig stage. ict-dev, 0.0075: 0.231 / 0.526; 0.291 / 0.235 / 0.790; 0.237; 0.440;
+  // 0.02: 0.246 / 0.523; 0.302 / 0.256 / 0.826; 0.251; 0.461; 0.04: 0.261 / 0.546; 0.310 / 0.277
+  // / 0.828; 0.263; 0.478 (rig stage 22 s against 39). With 0.005, up to 40 iterations a level:
+  // 0.224 / 0.521; 0.289 / 0.234 / 0.775; 0.236; 0.432 for another 7 % (not taken); Anderson depth
+  // 10 instead of 5 changes nothing (0.236 / 0.528; 0.294 / 0.242 / 0.802 at 0.01).
+  double level_convergence_mm = 0.005;
   double factor_reuse_tolerance = 1e-4;  // see FieldSolver::Workspace (0: factorise every solve)
   int anderson_depth = 5;                // Anderson acceleration of the stiff phase (0: off)
   double anderson_max_coefficient = 10.0;  // larger mixing coefficients: a plain step instead

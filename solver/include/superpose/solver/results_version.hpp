@@ -81,6 +81,8 @@ namespace superpose::solver {
 // 2026-12-21.5: in the muscle and corrective fits every scan vertex pulls the model while a scan
 // has fewer than 8 vertices a template vertex (RigFitOptions::scan_to_model_stride 0, from the
 // scan's density; was every second vertex whatever the density).
-inline constexpr const char* kFitResultsVersion = "2026-12-21.5";
+// 2026-12-21.6: a stiff level of the muscle and corrective fits ends once 95 % of the field moved
+//   less than 0.005 mm in an iteration (RigFitOptions::level_convergence_mm; was 0.01).
+inline constexpr const char* kFitResultsVersion = "2026-12-21.6";
 
 }  // namespace superpose::solver
