@@ -316,6 +316,8 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double m
   };
   K_ = on_pattern(K);
   S_ = on_pattern(S);
+  // Every corner pair of a face is an entry of S (cotangent_laplacian emits each face's edges and
+  // corners, zero weights too), so these lookups find entries and never insert one.
   F_ = F;
   face_slots_.resize(static_cast<size_t>(F.rows()));
   for (Eigen::Index f = 0; f < F.rows(); ++f)
