@@ -511,14 +511,14 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
   }
   // The scan-to-model couplings, at their face's slots where the pair names a face of F (each slot
   // gets the same additions in the same order as a lookup would give it), else looked up.
-  const std::vector<int>* slot_map = restricted ? &w.restricted_slot : nullptr;
+  const std::vector<int>& slot_map = w.restricted_slot;  // built with the restricted pattern above
   double* const values = A.valuePtr();
   for (const FieldData& d : data) {
     if (!d.scan_to_model) continue;
     const double a2 = d.coefficient * d.coefficient;
     for (const BaryConstraint& c : d.scan_to_model->constraints) {
       const bool known = c.face >= 0 && c.face < F_.rows() && F_(c.face, 0) == c.v[0] && F_(c.face, 1) == c.v[1] &&
-                         F_(c.face, 2) == c.v[2] && (!restricted || (slot_map && !slot_map->empty()));
+                         F_(c.face, 2) == c.v[2];
       for (int j = 0; j < 3; ++j) {
         const int r = local[static_cast<size_t>(c.v[j])];
         if (r < 0) continue;
@@ -528,7 +528,7 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
           const double v = a2 * c.weight * c.b[j] * c.b[k];
           if (known) {
             const int full = face_slots_[static_cast<size_t>(c.face)][static_cast<size_t>(3 * j + k)];
-            values[restricted ? (*slot_map)[static_cast<size_t>(full)] : full] += v;
+            values[restricted ? slot_map[static_cast<size_t>(full)] : full] += v;
           } else {
             A.coeffRef(r, q) += v;
           }

@@ -361,7 +361,7 @@ TEST(FlowPrior, TargetsThatMoveSkinApartFromTheActionAreDroppedAndTheMuscleFitte
   // pulled field's tail: 18.4 mm from its centre at most since the stiff levels converge further
   // (level_convergence_mm 0.005), 15 before.
   int in_patch = 0;
-  for (int v : before[0].patch) in_patch += (neutral.V.row(v).head<2>().transpose() - apart).norm() < 25;
+  for (int v : before[0].patch) in_patch += (neutral.V.row(v).head<2>().transpose() - apart).norm() < 20;
   EXPECT_EQ(in_patch, static_cast<int>(before[0].patch.size()));
   // The refit: recorded for AU09 alone, with the first fit's stray motion and the targets it dropped.
   ASSERT_EQ(with.stray_motion_refits.size(), 1u);
