@@ -564,28 +564,33 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
     x = ws.last_solution;
     Eigen::MatrixXd r = b - A * x;
     const Eigen::ArrayXd bnorm = b.colwise().norm().transpose().array().max(1e-300);
-    Eigen::MatrixXd z = factor.solve(r);
-    Eigen::MatrixXd p = z;
-    Eigen::ArrayXd rz = (r.array() * z.array()).colwise().sum().transpose();
-    for (int k = 0; k < ws.reuse_max_iterations; ++k) {
-      if ((r.colwise().norm().transpose().array() / bnorm <= ws.reuse_tolerance).all()) {
-        solved = true;
-        break;
+    const auto converged = [&] { return (r.colwise().norm().transpose().array() / bnorm <= ws.reuse_tolerance).all(); };
+    // Each residual is tested before it is preconditioned: a back-substitution is made only for
+    // a step that will be taken.
+    solved = converged();
+    if (!solved && ws.reuse_max_iterations > 0) {
+      Eigen::MatrixXd z = factor.solve(r);
+      ++ws.back_substitutions;
+      Eigen::MatrixXd p = z;
+      Eigen::ArrayXd rz = (r.array() * z.array()).colwise().sum().transpose();
+      for (int k = 0; k < ws.reuse_max_iterations; ++k) {
+        const Eigen::MatrixXd Ap = A * p;
+        const Eigen::ArrayXd pAp = (p.array() * Ap.array()).colwise().sum().transpose();
+        for (int c = 0; c < 3; ++c) {
+          if (!(pAp(c) > 0)) continue;
+          const double alpha = rz(c) / pAp(c);
+          x.col(c) += alpha * p.col(c);
+          r.col(c) -= alpha * Ap.col(c);
+        }
+        solved = converged();
+        if (solved || k + 1 == ws.reuse_max_iterations) break;
+        z = factor.solve(r);
+        ++ws.back_substitutions;
+        const Eigen::ArrayXd rz_new = (r.array() * z.array()).colwise().sum().transpose();
+        for (int c = 0; c < 3; ++c) p.col(c) = z.col(c) + (rz(c) > 0 ? rz_new(c) / rz(c) : 0.0) * p.col(c);
+        rz = rz_new;
       }
-      const Eigen::MatrixXd Ap = A * p;
-      const Eigen::ArrayXd pAp = (p.array() * Ap.array()).colwise().sum().transpose();
-      for (int c = 0; c < 3; ++c) {
-        if (!(pAp(c) > 0)) continue;
-        const double alpha = rz(c) / pAp(c);
-        x.col(c) += alpha * p.col(c);
-        r.col(c) -= alpha * Ap.col(c);
-      }
-      z = factor.solve(r);
-      const Eigen::ArrayXd rz_new = (r.array() * z.array()).colwise().sum().transpose();
-      for (int c = 0; c < 3; ++c) p.col(c) = z.col(c) + (rz(c) > 0 ? rz_new(c) / rz(c) : 0.0) * p.col(c);
-      rz = rz_new;
     }
-    if (!solved) solved = (r.colwise().norm().transpose().array() / bnorm <= ws.reuse_tolerance).all();
     if (solved) ++ws.solves_reused;
   }
   if (!solved) {
@@ -602,6 +607,7 @@ RowMatrix3d FieldSolver::solve(const std::vector<FieldData>& data, double smooth
     if (!factor.factorise(A))
       throw SolverError("field solve: the system is not positive definite (no data and no magnitude prior?)");
     x = factor.solve(b);
+    ++ws.back_substitutions;
     ws.factored_smoothness = smoothness_length_mm;
     ++ws.solves_factorised;
   }

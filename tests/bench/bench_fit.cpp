@@ -232,6 +232,7 @@ static int run(int argc, char** argv) {
   ro.joint_refinement = get("joint", 0) != 0;
   ro.scan_to_model = get("rs2m", 1) != 0;
   ro.scan_to_model_stride = static_cast<int>(get("stride", ro.scan_to_model_stride));
+  ro.stiff_scan_points_per_vertex = get("stiff_spv", ro.stiff_scan_points_per_vertex);
   ro.final_max_distance_mm = get("final_maxd", ro.final_max_distance_mm);
   ro.max_iterations = static_cast<int>(get("iters", ro.max_iterations));
   ro.refine_neutral = get("refine_neutral", 1) != 0;
@@ -300,6 +301,7 @@ static int run(int argc, char** argv) {
   {
     double tc = 0, ts = 0, tl = 0, ta = 0, tf = 0;
     int iters = 0, nfact = 0;
+    long long nback = 0;
     for (const auto* reps : {&fr.muscles, &fr.correctives})
       for (const auto& r : *reps) {
         tc += r.seconds_closest;
@@ -309,9 +311,10 @@ static int run(int argc, char** argv) {
         tf += r.seconds_factorise;
         iters += r.iterations;
         nfact += r.factorisations;
+        nback += r.back_substitutions;
       }
-    std::printf("field fits: %d iterations, %d factorisations; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f "
-                "(assemble %.2f, factorise and back-substitute %.2f)\n", iters, nfact, tc, ts, tl, ta, tf);
+    std::printf("field fits: %d iterations, %d factorisations, %lld back-substitutions; thread-seconds: closest points %.2f, scan-to-model %.2f, assemble+solve %.2f "
+                "(assemble %.2f, factorise and back-substitute %.2f)\n", iters, nfact, nback, tc, ts, tl, ta, tf);
   }
   for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
     const auto& c = fr.rig.correctives[k];

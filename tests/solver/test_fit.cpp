@@ -884,6 +884,13 @@ TEST(FieldSolver, ReusedFactorisationSolvesTheChangedSystem) {
   const RowMatrix3d fresh = fs.solve(d2, 4.0, mu);
   EXPECT_GT(fresh.cwiseAbs().maxCoeff(), 1.5);
   EXPECT_LT((reused - fresh).cwiseAbs().maxCoeff(), 1e-6);
+  // The same system again starts at its solution: no back-substitution is made for it.
+  const long long before = ws.back_substitutions;
+  EXPECT_GE(before, 3);  // the factorisation's, and at least two of conjugate gradients
+  const RowMatrix3d again = fs.solve(d2, 4.0, mu, ws);
+  EXPECT_EQ(ws.back_substitutions, before);
+  EXPECT_EQ(ws.solves_reused, 2);
+  EXPECT_LT((again - fresh).cwiseAbs().maxCoeff(), 1e-6);
   // Another smoothing length: a new factorisation, and again the fresh solution.
   const RowMatrix3d other = fs.solve(d2, 2.0, mu, ws);
   EXPECT_EQ(ws.solves_factorised, 2);

@@ -223,6 +223,7 @@ class FieldSolver {
     double factored_smoothness = -1.0;
     Eigen::MatrixXd last_solution;
     int solves_reused = 0, solves_factorised = 0;
+    long long back_substitutions = 0;  // solves with a factor (each for the three coordinates)
     // Where the solves through this workspace spent their time (seconds, accumulated): the
     // normal equations assembled, then the symbolic analysis (when the support changed), numeric
     // factorisation and the three back-substitutions.
