@@ -431,7 +431,7 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
   }
   const int nu = restricted ? static_cast<int>(support.size()) : nv;
   Workspace scratch;
-  Workspace& w = ws ? *ws : scratch;
+  Workspace& work = ws ? *ws : scratch;
   const double lambda = std::pow(smoothness_length_mm, 4);
   Eigen::VectorXd diag = Eigen::VectorXd::Zero(nv);
   Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(nv, 3);
@@ -477,33 +477,33 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
     // The regulariser's pattern restricted to the support, built once per support and kept in the
     // workspace (each column's rows stay in K_'s order: `local` keeps the vertex order), then
     // filled by a value copy as the full pattern is.
-    if (w.pattern_support != support || w.restricted_pattern.rows() != nu) {
+    if (work.pattern_support != support || work.restricted_pattern.rows() != nu) {
       SparseMatrix P(nu, nu);
       P.reserve(static_cast<Eigen::Index>(nu) * 20);
-      w.restricted_source.clear();
+      work.restricted_source.clear();
       for (int j = 0; j < nu; ++j) {
         P.startVec(j);
         for (SparseMatrix::InnerIterator it(K_, support[static_cast<size_t>(j)]); it; ++it) {
           const int r = local[static_cast<size_t>(it.row())];
           if (r < 0) continue;
           P.insertBack(r, j) = 0.0;
-          w.restricted_source.push_back(&it.value() - K_.valuePtr());
+          work.restricted_source.push_back(&it.value() - K_.valuePtr());
         }
       }
       P.finalize();
-      w.restricted_pattern = std::move(P);
-      w.pattern_support = support;
-      w.restricted_slot.assign(static_cast<size_t>(pattern_.nonZeros()), -1);
-      for (size_t n = 0; n < w.restricted_source.size(); ++n)
-        w.restricted_slot[static_cast<size_t>(w.restricted_source[n])] = static_cast<int>(n);
+      work.restricted_pattern = std::move(P);
+      work.pattern_support = support;
+      work.restricted_slot.assign(static_cast<size_t>(pattern_.nonZeros()), -1);
+      for (size_t n = 0; n < work.restricted_source.size(); ++n)
+        work.restricted_slot[static_cast<size_t>(work.restricted_source[n])] = static_cast<int>(n);
     }
-    A = w.restricted_pattern;
+    A = work.restricted_pattern;
     const double* kv = K_.valuePtr();
     const double* sv = S_.valuePtr();
     double* av = A.valuePtr();
     for (int j = 0; j < nu; ++j)
       for (Eigen::Index n = A.outerIndexPtr()[j]; n < A.outerIndexPtr()[j + 1]; ++n) {
-        const Eigen::Index src = w.restricted_source[static_cast<size_t>(n)];
+        const Eigen::Index src = work.restricted_source[static_cast<size_t>(n)];
         double v = lambda * kv[src] + kappa * sv[src];
         if (A.innerIndexPtr()[n] == j) v += diag(support[static_cast<size_t>(j)]);
         av[n] = v;
@@ -511,7 +511,7 @@ void FieldSolver::assemble(const std::vector<FieldData>& data, double smoothness
   }
   // The scan-to-model couplings, at their face's slots where the pair names a face of F (each slot
   // gets the same additions in the same order as a lookup would give it), else looked up.
-  const std::vector<int>& slot_map = w.restricted_slot;  // built with the restricted pattern above
+  const std::vector<int>& slot_map = work.restricted_slot;  // built with the restricted pattern above
   double* const values = A.valuePtr();
   for (const FieldData& d : data) {
     if (!d.scan_to_model) continue;
