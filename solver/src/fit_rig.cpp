@@ -65,9 +65,6 @@ struct Context {
     int stride = 1;                    // each point stands for this many scan vertices
   };
   std::vector<ScanPoints> points;
-  // ... and the fewer the stiff levels take (RigFitOptions::stiff_scan_points_per_vertex; empty
-  // P: the same as `points`).
-  std::vector<ScanPoints> stiff_points;
   // Skin motion along the surface from shape images (RigFitOptions::flow_weight).
   std::unique_ptr<FlowPrior> flow_prior;
   std::vector<FlowTargets> flow_all;         // per capture: every prediction of the flow
@@ -121,27 +118,22 @@ struct Context {
     compute_normals(m);
     const Eigen::VectorXd a = vertex_areas(m.V, m.F);
     const Eigen::VectorXd& trust = surfaces[c]->vertex_weights();  // the scan's rough border rings weigh less
-    const auto take = [&](int stride) {
-      std::vector<int> keep;
-      for (int i = 0; i < m.num_vertices(); i += stride) keep.push_back(i);
-      ScanPoints sp;
-      sp.P.resize(static_cast<Eigen::Index>(keep.size()), 3);
-      sp.N.resize(static_cast<Eigen::Index>(keep.size()), 3);
-      sp.area.resize(static_cast<Eigen::Index>(keep.size()));
-      for (size_t j = 0; j < keep.size(); ++j) {
-        sp.P.row(static_cast<Eigen::Index>(j)) = m.V.row(keep[j]);
-        sp.N.row(static_cast<Eigen::Index>(j)) = m.N.row(keep[j]);
-        sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride * (trust.size() ? trust(keep[j]) : 1.0);
-      }
-      sp.stride = stride;
-      std::vector<double> d2;
-      neutral_tree.nearest_all(sp.P, sp.nearest_vertex, d2, 1);
-      return sp;
-    };
     const int stride = scan_to_model_stride(o, m.num_vertices(), neutral.num_vertices());
-    points[c] = take(stride);
-    const int stiff_stride = stiff_scan_to_model_stride(o, m.num_vertices(), neutral.num_vertices());
-    stiff_points[c] = stiff_stride > stride ? take(stiff_stride) : ScanPoints();
+    std::vector<int> keep;
+    for (int i = 0; i < m.num_vertices(); i += stride) keep.push_back(i);
+    ScanPoints sp;
+    sp.P.resize(static_cast<Eigen::Index>(keep.size()), 3);
+    sp.N.resize(static_cast<Eigen::Index>(keep.size()), 3);
+    sp.area.resize(static_cast<Eigen::Index>(keep.size()));
+    for (size_t j = 0; j < keep.size(); ++j) {
+      sp.P.row(static_cast<Eigen::Index>(j)) = m.V.row(keep[j]);
+      sp.N.row(static_cast<Eigen::Index>(j)) = m.N.row(keep[j]);
+      sp.area(static_cast<Eigen::Index>(j)) = a(keep[j]) * stride * (trust.size() ? trust(keep[j]) : 1.0);
+    }
+    sp.stride = stride;
+    std::vector<double> d2;
+    neutral_tree.nearest_all(sp.P, sp.nearest_vertex, d2, 1);
+    points[c] = std::move(sp);
   }
   const KdTree neutral_tree{neutral.V};
   void build_surface(size_t c) {
@@ -226,8 +218,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   std::vector<ScanToModel> s2m(p.captures.size());
   // The faces each search landed on last iteration: they bound the next search.
   std::vector<ClosestPointCache> scan_hints(p.captures.size(), ClosestPointCache(kScanSearchSlackMm)),
-      model_hints(p.captures.size(), ClosestPointCache(kModelSearchSlackMm)),
-      stiff_model_hints(p.captures.size(), ClosestPointCache(kModelSearchSlackMm));
+      model_hints(p.captures.size(), ClosestPointCache(kModelSearchSlackMm));
   FieldSolver::Workspace workspace;
   workspace.reuse_tolerance = o.factor_reuse_tolerance;
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
@@ -311,9 +302,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           }
       }
       if (o.scan_to_model) {
-        // While stiff, fewer scan points (RigFitOptions::stiff_scan_points_per_vertex).
-        const bool few = it < stiff && ctx.stiff_points[p.captures[j]].P.rows() > 0;
-        const auto& sp = few ? ctx.stiff_points[p.captures[j]] : ctx.points[p.captures[j]];
+        const auto& sp = ctx.points[p.captures[j]];
         t0 = std::chrono::steady_clock::now();
         // With a local support only the scan points near it can pull (the rest would pull
         // vertices whose field is held at zero).
@@ -322,8 +311,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           usable.resize(sp.nearest_vertex.size());
           for (size_t q = 0; q < usable.size(); ++q) usable[q] = active[static_cast<size_t>(sp.nearest_vertex[q])];
         }
-        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, few ? &stiff_model_hints[j] : &model_hints[j],
-                                    &ctx.facing_region);
+        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j], &ctx.facing_region);
         if (!skin.observed.empty()) {  // nor may a scan point pull such skin through the triangle it lands on
           auto& cs = s2m[j].constraints;
           cs.erase(std::remove_if(cs.begin(), cs.end(),
@@ -758,13 +746,6 @@ int scan_to_model_stride(const RigFitOptions& o, int scan_vertices, int model_ve
   return std::max(1, static_cast<int>(std::floor(per_vertex / std::max(1.0, o.scan_points_per_vertex))));
 }
 
-int stiff_scan_to_model_stride(const RigFitOptions& o, int scan_vertices, int model_vertices) {
-  const int stride = scan_to_model_stride(o, scan_vertices, model_vertices);
-  if (o.stiff_scan_points_per_vertex <= 0) return stride;
-  const double per_vertex = static_cast<double>(scan_vertices) / std::max(1, model_vertices);
-  return std::max(stride, static_cast<int>(std::floor(per_vertex / o.stiff_scan_points_per_vertex)));
-}
-
 std::vector<CaptureData> make_captures(std::vector<Scan>&& scans, const std::vector<AlignmentResult>& alignment) {
   if (scans.size() != alignment.size()) throw InvalidInputError("make_captures: one alignment per scan expected");
   std::vector<CaptureData> caps;
@@ -830,7 +811,6 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   Context ctx(neutral, o, captures, rig, progress, std::move(surfaces));
   ctx.borders = std::move(borders);
   ctx.points.resize(nc);
-  ctx.stiff_points.resize(nc);
   if (o.scan_to_model)
     parallel_for(static_cast<int>(nc), o.threads, [&](int c) { ctx.build_points(static_cast<size_t>(c)); });
   {

@@ -232,7 +232,6 @@ static int run(int argc, char** argv) {
   ro.joint_refinement = get("joint", 0) != 0;
   ro.scan_to_model = get("rs2m", 1) != 0;
   ro.scan_to_model_stride = static_cast<int>(get("stride", ro.scan_to_model_stride));
-  ro.stiff_scan_points_per_vertex = get("stiff_spv", ro.stiff_scan_points_per_vertex);
   ro.final_max_distance_mm = get("final_maxd", ro.final_max_distance_mm);
   ro.max_iterations = static_cast<int>(get("iters", ro.max_iterations));
   ro.refine_neutral = get("refine_neutral", 1) != 0;

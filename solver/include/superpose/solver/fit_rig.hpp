@@ -111,9 +111,6 @@ struct RigFitOptions {
   // point on ict-dev (session 13) measured worse than every 2nd.
   int scan_to_model_stride = 0;
   double scan_points_per_vertex = 4.0;
-  // While the field is stiff (the smoothing length above its final value) it takes fewer scan
-  // points, as many as keep this many a model vertex (0: the same as after the stiff phase).
-  double stiff_scan_points_per_vertex = 0.0;
   int max_iterations = 10;               // ICP outer iterations per field
   int min_iterations = 4;
   double initial_max_distance_mm = 20.0; // correspondence distance anneals to the final value
@@ -352,8 +349,6 @@ struct RigFitOptions {
 // The scan-to-model stride of a scan of `scan_vertices` against a model of `model_vertices`
 // (RigFitOptions::scan_to_model_stride, scan_points_per_vertex).
 int scan_to_model_stride(const RigFitOptions& options, int scan_vertices, int model_vertices);
-// ... and the stride of the stiff levels (RigFitOptions::stiff_scan_points_per_vertex), at least that one.
-int stiff_scan_to_model_stride(const RigFitOptions& options, int scan_vertices, int model_vertices);
 
 // How one field's fit ended.
 struct FieldReport {
