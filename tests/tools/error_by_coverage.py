@@ -25,7 +25,10 @@ membrane or the bi-Laplacian, scored as score.py does, beside the rig's own scor
 With --placement it splits the fitted neutral's vertex error along the true normals and along the
 skin, and the part along the skin into what an 8 mm average keeps (a slide of the whole
 parametrisation) and the rest, per landmark region beside the neutral scan's own marker error there
-(score.py charges a slide only where the surface curves).
+(score.py charges a slide only where the surface curves). It also scores the rig's parametrisation
+laid on the true surface (every fitted neutral vertex moved to its closest point on the truth): what
+the slide alone costs in score.py's neutral figure, the floor of any fit that places the template's
+vertices where this one does.
 
 With --swap it prints, for every single-action capture, the rig's score beside the score of the
 rig's delta on the true neutral and of the true delta on the rig's neutral: which half of the error
@@ -66,6 +69,39 @@ def similarity(A, B):
     R = U @ d @ Vt
     s = (S * np.diag(d)).sum() / (a ** 2).sum()
     return s * (A - ma) @ R.T + mb
+
+
+def closest_points_on_mesh(P, V, F, k=16):
+    """The closest point on the triangle mesh (V, F) to each row of P, among the k triangles with the
+    nearest centroids (Ericson, RTCD 5.1.5, as score.py measures distances)."""
+    _, idx = cKDTree(V[F].mean(1)).query(P, k=k)
+    best = np.full(len(P), np.inf)
+    Q = np.array(P, dtype=float)
+    for j in range(k):
+        f = F[idx[:, j]]
+        A, B, C = V[f[:, 0]], V[f[:, 1]], V[f[:, 2]]
+        ab, ac, ap = B - A, C - A, P - A
+        d1, d2 = (ab * ap).sum(1), (ac * ap).sum(1)
+        bp, cp = P - B, P - C
+        d3, d4, d5, d6 = (ab * bp).sum(1), (ac * bp).sum(1), (ab * cp).sum(1), (ac * cp).sum(1)
+        vc, vb, va = d1 * d4 - d3 * d2, d5 * d2 - d1 * d6, d3 * d6 - d5 * d4
+        safe = lambda x: np.where(np.abs(x) < 1e-30, 1e-30, x)  # noqa: E731
+        den = safe(va + vb + vc)
+        X = A + ab * (vb / den)[:, None] + ac * (vc / den)[:, None]
+        t = d1 / safe(d1 - d3)
+        X = np.where(((vc <= 0) & (d1 >= 0) & (d3 <= 0))[:, None], A + ab * t[:, None], X)
+        t = d2 / safe(d2 - d6)
+        X = np.where(((vb <= 0) & (d2 >= 0) & (d6 <= 0))[:, None], A + ac * t[:, None], X)
+        t = (d4 - d3) / safe((d4 - d3) + (d5 - d6))
+        X = np.where(((va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0))[:, None], B + (C - B) * t[:, None], X)
+        X = np.where(((d1 <= 0) & (d2 <= 0))[:, None], A, X)
+        X = np.where(((d3 >= 0) & (d4 <= d3))[:, None], B, X)
+        X = np.where(((d6 >= 0) & (d5 <= d6))[:, None], C, X)
+        d = np.linalg.norm(P - X, axis=1)
+        closer = d < best
+        best[closer] = d[closer]
+        Q[closer] = X[closer]
+    return Q
 
 
 def cotangent_laplacian(V, F):
@@ -197,6 +233,8 @@ def main():
               "(its 8 mm average %.3f, the rest %.3f)" % (rms(en[ridx]), rms(np.linalg.norm(Et[ridx], axis=1)),
                                                          rms(np.linalg.norm(low, axis=1)),
                                                          rms(np.linalg.norm(Et[ridx] - low, axis=1))))
+        print("the rig's parametrisation on the true surface (the slide alone): score surface RMS %.3f mm, the rig %.3f"
+              % (surface_rms(closest_points_on_mesh(rN, gN, F), gN), surface_rms(rN, gN)))
         marks = json.load(open(os.path.join(D, ses["neutral"]["markers"]))).get("markers", {})
         print("    %-18s %8s %15s %15s   (the neutral scan's marker against the truth)" % ("region", "vertices", "along the skin",
                                                                                         "along normals"))
