@@ -200,6 +200,13 @@ std::vector<int> mask_to_ids(const std::vector<bool>& m) {
 }
 
 // Non-rigid ICP for one field with the others fixed.
+// Threads for each of `tasks` field fits run side by side: the pool's share, so that a lone fit
+// (a stray refit, a corrective alone in its order) uses every core and not one. A field's result
+// does not depend on its thread count.
+int threads_each(int threads, size_t tasks) {
+  return std::max(1, resolve_threads(threads) / static_cast<int>(std::max<size_t>(1, tasks)));
+}
+
 FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
   const Context::SkinMask skin = ctx.skin_mask(p.captures, p.still);
   Eigen::VectorXd magnitude = p.magnitude;
@@ -982,7 +989,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     if (refit.empty()) break;
     parallel_for(static_cast<int>(refit.size()), o.threads, [&](int j) {
       const int k = refit[static_cast<size_t>(j)];
-      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, 1);
+      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, threads_each(o.threads, refit.size()));
     });
   }
 
@@ -1040,7 +1047,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, false);
         p.prior = &prior;
         p.support = mask_to_ids(dilate(where, neutral.F, ctx.rings_for(2.0 * o.muscle_smoothness_mm, 2)));
-        solve_muscle(k, p, false, 1);
+        solve_muscle(k, p, false, threads_each(o.threads, sided.size()));
       });
       ctx.say("[symmetry] " + std::to_string(sided.size() / 2) + " left/right pairs refitted towards each other's mirror image (" +
               std::to_string(mirror.pairs) + " marker pairs, median mirror distance " + fmt_mm(mirror.median_mm) + " mm)");
@@ -1089,7 +1096,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     ctx.say("[pose] single-action captures re-posed against their fitted shapes; muscles re-solved");
     parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
       const int k = independent[static_cast<size_t>(j)];
-      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, false), false, 1);
+      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, false), false, threads_each(o.threads, independent.size()));
     });
   }
 
@@ -1175,7 +1182,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
           p.initial_smoothness = std::max(o.initial_smoothness_mm, o.corrective_smoothness_mm);
           p.initial_max_distance = o.initial_max_distance_mm;
         }
-        reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], 1);
+        reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], threads_each(o.threads, group.size()));
       });
       for (size_t gj = 0; gj < group.size(); ++gj) {
         rig.correctives[static_cast<size_t>(group[gj])].delta = updated[gj];
