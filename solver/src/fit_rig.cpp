@@ -199,7 +199,6 @@ std::vector<int> mask_to_ids(const std::vector<bool>& m) {
   return ids;
 }
 
-// Non-rigid ICP for one field with the others fixed.
 // Threads for each of `tasks` field fits run side by side: the pool's share, so that a lone fit
 // (a stray refit, a corrective alone in its order) uses every core and not one. A field's result
 // does not depend on its thread count.
@@ -207,6 +206,7 @@ int threads_each(int threads, size_t tasks) {
   return std::max(1, resolve_threads(threads) / static_cast<int>(std::max<size_t>(1, tasks)));
 }
 
+// Non-rigid ICP for one field with the others fixed.
 FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
   const Context::SkinMask skin = ctx.skin_mask(p.captures, p.still);
   Eigen::VectorXd magnitude = p.magnitude;
