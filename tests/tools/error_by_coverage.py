@@ -11,7 +11,8 @@ class it prints the rig's point-to-surface error against gt/surfaces (score.py's
 rig's vertices, and for captures also from the truth's vertices to the rig). For the neutral it also prints the floor of a smoothness prior: the ground truth
 kept where some scan sees it and filled by the bi-Laplacian of the displacement from the
 similarity-aligned template elsewhere; no fitter that fills unseen skin from a smoothness prior
-does better there.
+does better there. And the same fill from the rig's own rim: when it scores like the rig, the
+never-seen error is the rim's, not the fill's.
 
 With --regions N it also prints, per capture, the N facial regions (each face-region vertex goes to
 its nearest template landmark; physical mk_* markers are left out) that hold the largest share of
@@ -197,6 +198,15 @@ def main():
     sN = seen["neutral"]
     print("%-40s %7.3f %7.3f %7.3f %7.3f" % ("neutral", rms(d[region]), rms(d[region & sN]), rms(d[region & ~sN & ~never]),
                                             rms(d[region & never])))
+    # The floor's fill from the rig's own rim instead of the truth: is the never-seen error the fill's or the rim's?
+    TR = similarity(T, rN)
+    LR = cotangent_laplacian(TR, F)
+    KR = (LR.T @ LR).tocsr()
+    XR = rN - TR
+    XR[u] = sla.spsolve(KR[u][:, u].tocsc(), -(KR[u][:, known] @ XR[known]))
+    dr = score.point_to_surface(TR + XR, incident, gN, F)
+    print("%-40s %7.3f %31.3f   (the rig's never-seen skin refilled by the bi-Laplacian from its own rim)" % (
+        "neutral, refilled", rms(dr[region]), rms(dr[region & never])))
     landmarks = {k: v for k, v in json.load(open(os.path.join(D, ses["template"]["markers"]))).items()
                  if not k.startswith("mk_")}
     lnames = sorted(landmarks)
