@@ -157,16 +157,20 @@ def main():
     print("face region: %d vertices; never seen by any scan: %.1f %%; holes of the neutral scan: %.1f %%" % (
         region.sum(), 100 * (never & region).mean() / region.mean(), 100 * (~seen["neutral"] & region).mean() / region.mean()))
 
+    def never_seen_refilled(V):
+        """V where some scan sees the skin; elsewhere the bi-Laplacian fill of V's displacement from
+        the template similarity-aligned to V."""
+        TS = similarity(T, V)
+        L = cotangent_laplacian(TS, F)
+        K = (L.T @ L).tocsr()
+        X = V - TS
+        X[never] = sla.spsolve(K[never][:, never].tocsc(), -(K[never][:, ~never] @ X[~never]))
+        return TS + X
+
     # The floor of a smoothness prior for the neutral.
-    TS = similarity(T, gN)
-    L = cotangent_laplacian(TS, F)
-    K = (L.T @ L).tocsr()
-    known = ~never
-    X = gN - TS
-    u = ~known
-    X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, known] @ X[known]))
-    floor = score.surface_error(TS + X, gN, F, *score_region)
-    d = score.point_to_surface(TS + X, incident, gN, F)
+    filled = never_seen_refilled(gN)
+    floor = score.surface_error(filled, gN, F, *score_region)
+    d = score.point_to_surface(filled, incident, gN, F)
     print("neutral floor (gt where seen, bi-Laplacian fill where never seen): score surface RMS %.3f mm, %.3f mm over never-seen"
           % (floor["rms"], np.sqrt((d[region & never] ** 2).mean())))
 
@@ -199,12 +203,7 @@ def main():
     print("%-40s %7.3f %7.3f %7.3f %7.3f" % ("neutral", rms(d[region]), rms(d[region & sN]), rms(d[region & ~sN & ~never]),
                                             rms(d[region & never])))
     # The floor's fill from the rig's own rim instead of the truth: is the never-seen error the fill's or the rim's?
-    TR = similarity(T, rN)
-    LR = cotangent_laplacian(TR, F)
-    KR = (LR.T @ LR).tocsr()
-    XR = rN - TR
-    XR[u] = sla.spsolve(KR[u][:, u].tocsc(), -(KR[u][:, known] @ XR[known]))
-    dr = score.point_to_surface(TR + XR, incident, gN, F)
+    dr = score.point_to_surface(never_seen_refilled(rN), incident, gN, F)
     print("%-40s %7.3f %31.3f   (the rig's never-seen skin refilled by the bi-Laplacian from its own rim)" % (
         "neutral, refilled", rms(dr[region]), rms(dr[region & never])))
     landmarks = {k: v for k, v in json.load(open(os.path.join(D, ses["template"]["markers"]))).items()

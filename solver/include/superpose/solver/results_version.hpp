@@ -82,7 +82,7 @@ namespace superpose::solver {
 // has fewer than 8 vertices a template vertex (RigFitOptions::scan_to_model_stride 0, from the
 // scan's density; was every second vertex whatever the density).
 // 2026-12-21.6: a stiff level of the muscle and corrective fits ends once 95 % of the field moved
-//   less than 0.005 mm in an iteration (RigFitOptions::level_convergence_mm; was 0.01).
+// less than 0.005 mm in an iteration (RigFitOptions::level_convergence_mm; was 0.01).
 inline constexpr const char* kFitResultsVersion = "2026-12-21.6";
 
 }  // namespace superpose::solver
