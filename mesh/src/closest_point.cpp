@@ -176,7 +176,12 @@ void MeshSurface::refit(int id) {
 }
 
 // Tests face f: it becomes `best` when strictly closer than best_d, or as close with a lower index.
-double MeshSurface::try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d) const {
+// Returns its squared distance, or a lower bound of it above `beyond` (>= best_d) when its plane
+// alone puts it farther than that (then it could neither be best nor within the caller's reach).
+double MeshSurface::try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d, double beyond) const {
+  const double h = face_normals_.row(f).dot(p - V_.row(F_(f, 0)).transpose());
+  // The margin covers rounding: the exact test below may come out a hair under the plane's bound.
+  if (h * h > beyond + 1e-9 * (1.0 + beyond)) return h * h;
   Eigen::Vector3d bc;
   const Eigen::Vector3d q = closest_point_on_triangle(p, V_.row(F_(f, 0)), V_.row(F_(f, 1)), V_.row(F_(f, 2)), &bc);
   const double d = (p - q).squaredNorm();
@@ -203,25 +208,31 @@ SurfaceHit MeshSurface::search(const Eigen::Vector3d& p, double max2, int hint, 
                                const Facing* facing) const {
   SurfaceHit best;
   double best_d = max2;
-  auto test = [&](int f) {
-    if (facing && face_normals_.row(f).dot(facing->normal) < facing->min_cos) return std::numeric_limits<double>::infinity();
-    return try_face(p, f, best, best_d);
-  };
   const bool collect = near != nullptr && slack >= 0;
   auto bound = [&]() {
     if (!collect || !std::isfinite(best_d)) return best_d;
     const double r = std::sqrt(best_d) + slack;
     return r * r;
   };
-  if (hint >= 0 && hint < F_.rows()) test(hint);
   double reach = bound();
+  auto test = [&](int f) {
+    if (facing && face_normals_.row(f).dot(facing->normal) < facing->min_cos) return std::numeric_limits<double>::infinity();
+    return try_face(p, f, best, best_d, reach);
+  };
+  if (hint >= 0 && hint < F_.rows()) test(hint);
+  reach = bound();
   if (nodes_.empty()) return best;
+  // Each stacked node with its box's distance, so that a node popped after the bound shrank is
+  // judged without measuring its box again.
   int stack[128];
+  double stack_d[128];
   int top = 0;
-  stack[top++] = 0;
+  stack[top] = 0;
+  stack_d[top++] = box_squared_distance(p, nodes_[0].lo, nodes_[0].hi);
   while (top > 0) {
-    const Node& n = nodes_[static_cast<size_t>(stack[--top])];
-    if (box_squared_distance(p, n.lo, n.hi) > reach) continue;
+    --top;
+    if (stack_d[top] > reach) continue;
+    const Node& n = nodes_[static_cast<size_t>(stack[top])];
     if (n.left < 0) {
       for (int i = n.begin; i < n.end; ++i) {
         const int f = order_[static_cast<size_t>(i)];
@@ -235,12 +246,18 @@ SurfaceHit MeshSurface::search(const Eigen::Vector3d& p, double max2, int hint, 
     const Node& a = nodes_[static_cast<size_t>(n.left)];
     const Node& b = nodes_[static_cast<size_t>(n.right)];
     const double da = box_squared_distance(p, a.lo, a.hi), db = box_squared_distance(p, b.lo, b.hi);
+    auto push = [&](int child, double d) {
+      if (d <= reach) {
+        stack[top] = child;
+        stack_d[top++] = d;
+      }
+    };
     if (da <= db) {
-      if (db <= reach) stack[top++] = n.right;
-      if (da <= reach) stack[top++] = n.left;
+      push(n.right, db);
+      push(n.left, da);
     } else {
-      if (da <= reach) stack[top++] = n.left;
-      if (db <= reach) stack[top++] = n.right;
+      push(n.left, da);
+      push(n.right, db);
     }
   }
   if (collect) near->reach = reach;
@@ -309,7 +326,7 @@ SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, C
     if (moved < e.radius) {
       SurfaceHit best;
       double best_d = std::numeric_limits<double>::infinity();
-      for (int k = 0; k < e.count; ++k) try_face(p, e.faces[k], best, best_d);
+      for (int k = 0; k < e.count; ++k) try_face(p, e.faces[k], best, best_d, best_d);
       if (best.face >= 0 && std::sqrt(best_d) + moved <= e.radius * (1.0 - 1e-12)) {
         ++e.hits;
         e.hint = best.face;

@@ -287,7 +287,11 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
         if (!model_surface[j]) model_surface[j] = std::make_unique<MeshSurface>(X, ctx.neutral.F);
         else model_surface[j]->update_positions(X);
       }
-      corr[j] = find_correspondences(X, vertex_normals(X, ctx.neutral.F), *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j],
+      // The model's surface, when kept, has just computed these normals (the same function of X).
+      RowMatrix3d own_normals;
+      if (!model_surface[j]) own_normals = vertex_normals(X, ctx.neutral.F);
+      const RowMatrix3d& NX = model_surface[j] ? model_surface[j]->vertex_normals() : own_normals;
+      corr[j] = find_correspondences(X, NX, *ctx.surfaces[p.captures[j]], active, co, threads, &scan_hints[j],
                                      model_surface[j].get(), &ctx.neutral_curvature);
       rep.seconds_closest += seconds_since(t0);
       data[j].coefficient = p.coefficients[j];

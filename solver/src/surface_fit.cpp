@@ -15,6 +15,7 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <utility>
 
 namespace superpose::solver {
 
@@ -133,7 +134,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     std::vector<double> d;
     for (int i = 0; i < nv; ++i)
       if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
-    const double orientation = median_of(d) < 0 ? -1.0 : 1.0;
+    const double orientation = median_of(std::move(d)) < 0 ? -1.0 : 1.0;
     for (int i = 0; i < nv; ++i)
       if (ok[static_cast<size_t>(i)] && orientation * dots[static_cast<size_t>(i)] < cos_max) ok[static_cast<size_t>(i)] = 0;
   }
@@ -146,7 +147,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     absr.push_back(std::abs(r));
   }
   c.num_valid = static_cast<int>(absr.size());
-  c.robust_sigma = std::max(o.min_robust_scale_mm / o.robust_scale_factor, 1.4826 * median_of(absr));
+  c.robust_sigma = std::max(o.min_robust_scale_mm / o.robust_scale_factor, 1.4826 * median_of(std::move(absr)));
   const double scale = std::max(o.min_robust_scale_mm, o.robust_scale_factor * c.robust_sigma);
   double wsum = 0, wr2 = 0;
   for (int i = 0; i < nv; ++i) {
@@ -180,6 +181,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   if (cache) model.prepare_cache(*cache, static_cast<size_t>(np));
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<SurfaceHit> hits(static_cast<size_t>(np));
+  std::vector<Eigen::Vector3d> normals(static_cast<size_t>(np));  // the model's normal at each hit
   std::vector<double> dots(static_cast<size_t>(np), 0.0), r(static_cast<size_t>(np), 0.0);
   std::vector<char> ok(static_cast<size_t>(np), 0), retry(static_cast<size_t>(np), 0), refound(static_cast<size_t>(np), 0);
   parallel_for(np, threads, [&](int i) {
@@ -196,12 +198,13 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     dots[static_cast<size_t>(i)] = NP.row(i).squaredNorm() > 0.5 ? mn.dot(NP.row(i).transpose()) : 1.0;
     r[static_cast<size_t>(i)] = mn.dot(h.point - p);
     hits[static_cast<size_t>(i)] = h;
+    normals[static_cast<size_t>(i)] = mn;
     ok[static_cast<size_t>(i)] = 1;
   });
   std::vector<double> d, absr;
   for (int i = 0; i < np; ++i)
     if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
-  const double orientation = median_of(d) < 0 ? -1.0 : 1.0;
+  const double orientation = median_of(std::move(d)) < 0 ? -1.0 : 1.0;
   if (o.facing_search) {
     parallel_for(np, threads, [&](int i) {
       const size_t k = static_cast<size_t>(i);
@@ -223,6 +226,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       dots[k] = mn.dot(NP.row(i).transpose());
       r[k] = mn.dot(h.point - p);
       hits[k] = h;
+      normals[k] = mn;
       ok[k] = 1;
       refound[k] = 1;
     });
@@ -231,10 +235,11 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     if (ok[static_cast<size_t>(i)] && orientation * dots[static_cast<size_t>(i)] < cos_max) ok[static_cast<size_t>(i)] = 0;
     if (ok[static_cast<size_t>(i)]) absr.push_back(std::abs(r[static_cast<size_t>(i)]));
   }
-  const double sigma = std::max(o.min_robust_scale_mm / o.robust_scale_factor, 1.4826 * median_of(absr));
+  out.constraints.reserve(absr.size());
+  const double spread = absr.empty() ? 0.0 : 1.4826 * median_of(std::move(absr));
+  const double sigma = std::max(o.min_robust_scale_mm / o.robust_scale_factor, spread);
   const double scale = std::max(o.min_robust_scale_mm, o.robust_scale_factor * sigma);
   double wsum = 0, wr2 = 0;
-  out.constraints.reserve(absr.size());
   for (int i = 0; i < np; ++i) {
     if (!ok[static_cast<size_t>(i)]) continue;
     const SurfaceHit& h = hits[static_cast<size_t>(i)];
@@ -247,7 +252,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       c.b[k] = h.barycentric(k);
     }
     c.face = h.face;
-    const Eigen::Vector3d mn = model.normal_at(h);
+    const Eigen::Vector3d& mn = normals[static_cast<size_t>(i)];
     const Eigen::Vector3d on_plane = h.point - ri * mn;
     // A pair of the facing search pulls point to point: its scan point lies past the edge of the
     // skin it found (a lid's rim), where that skin's tangent plane is not the scan's surface.
@@ -260,7 +265,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   }
   out.num_valid = static_cast<int>(out.constraints.size());
   out.weighted_rms = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
-  out.robust_sigma = absr.empty() ? 0.0 : 1.4826 * median_of(absr);
+  out.robust_sigma = spread;
   return out;
 }
 
@@ -316,6 +321,8 @@ FieldSolver::FieldSolver(const RowMatrix3d& rest, const RowMatrix3i& F, double m
   };
   K_ = on_pattern(K);
   S_ = on_pattern(S);
+  K_.makeCompressed();  // regulariser() walks their value arrays in step
+  S_.makeCompressed();
   // Every corner pair of a face is an entry of S (cotangent_laplacian emits each face's edges and
   // corners, zero weights too), so these lookups find entries and never insert one.
   F_ = F;
@@ -718,10 +725,20 @@ double FieldSolver::regulariser(const RowMatrix3d& D, double smoothness_length_m
   const double kappa = membrane_ * smoothness_length_mm * smoothness_length_mm;
   const bool rotated = rotations && rotations->R.size() == static_cast<size_t>(num_vertices());
   double e = 0;
-  for (int k = 0; k < 3; ++k) {
-    const Eigen::VectorXd d = D.col(k);
-    e += lambda * d.dot(K_ * d);
-    if (kappa > 0 && !rotated) e += kappa * d.dot(S_ * d);
+  // One pass over the shared pattern for both operators and all three coordinates, skipping the
+  // columns where the field is zero (a field on a local support is zero over most of the face):
+  // sum_ij (lambda K_ij + kappa S_ij) d_i . d_j.
+  const double kappa_here = rotated ? 0.0 : kappa;
+  const double* kv = K_.valuePtr();
+  const double* sv = S_.valuePtr();
+  const auto* outer = K_.outerIndexPtr();
+  const auto* inner = K_.innerIndexPtr();
+  for (Eigen::Index j = 0; j < K_.outerSize(); ++j) {
+    const Eigen::RowVector3d dj = D.row(j);
+    if (dj.squaredNorm() == 0.0) continue;
+    double col = 0;
+    for (auto q = outer[j]; q < outer[j + 1]; ++q) col += (lambda * kv[q] + kappa_here * sv[q]) * D.row(inner[q]).dot(dj);
+    e += col;
   }
   if (kappa > 0 && rotated)
     for (int i = 0; i < num_vertices(); ++i)

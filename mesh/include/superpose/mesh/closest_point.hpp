@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <cstdint>
+#include <limits>
 #include <vector>
 
 namespace superpose {
@@ -154,7 +155,8 @@ class MeshSurface {
   };
   SurfaceHit search(const Eigen::Vector3d& p, double max2, int hint, double slack, NearFaces* near,
                     const Facing* facing = nullptr) const;
-  double try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d) const;
+  double try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d,
+                  double beyond = std::numeric_limits<double>::infinity()) const;
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
   void refit(int node);
 
