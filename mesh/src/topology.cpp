@@ -9,6 +9,7 @@
 #include <map>
 #include <set>
 #include <sstream>
+#include <stdexcept>
 #include <unordered_map>
 
 namespace superpose {
@@ -32,20 +33,49 @@ std::unordered_map<long long, int> edge_face_counts(const RowMatrix3i& F) {
 }  // namespace
 
 std::vector<unsigned char> border_edge_bits(const RowMatrix3i& F) {
-  // Sorting the (edge, face side) pairs is several times cheaper than hashing every edge (a
-  // scan's search tree is built with this for each capture).
-  const size_t ne = 3 * static_cast<size_t>(F.rows());
-  std::vector<std::pair<long long, int>> e(ne);
-  for (Eigen::Index f = 0; f < F.rows(); ++f)
-    for (int k = 0; k < 3; ++k)
-      e[3 * static_cast<size_t>(f) + static_cast<size_t>(k)] = {EdgeKey::make(F(f, k), F(f, (k + 1) % 3)), static_cast<int>(3 * f + k)};
-  std::sort(e.begin(), e.end());
-  std::vector<unsigned char> bits(static_cast<size_t>(F.rows()), 0);
-  for (size_t i = 0; i < ne;) {
-    size_t j = i + 1;
-    while (j < ne && e[j].first == e[i].first) ++j;
-    if (j - i == 1) bits[static_cast<size_t>(e[i].second / 3)] |= static_cast<unsigned char>(1u << (e[i].second % 3));
-    i = j;
+  // Each face side is filed under its lower vertex (a counting sort, linear in the faces), then
+  // the few sides filed under one vertex are matched by their other vertex: a side no other side
+  // matches is a border edge. Cheaper than sorting every side (a scan's search tree is built with
+  // this for each capture), and far cheaper than hashing every edge.
+  const Eigen::Index nf = F.rows();
+  std::vector<unsigned char> bits(static_cast<size_t>(nf), 0);
+  if (nf == 0) return bits;
+  if (F.minCoeff() < 0) throw std::invalid_argument("border_edge_bits: a face has a negative vertex index");
+  const int nv = F.maxCoeff() + 1;
+  std::vector<int> start(static_cast<size_t>(nv) + 1, 0);
+  for (Eigen::Index f = 0; f < nf; ++f)
+    for (int k = 0; k < 3; ++k) ++start[static_cast<size_t>(std::min(F(f, k), F(f, (k + 1) % 3))) + 1];
+  for (int v = 0; v < nv; ++v) start[static_cast<size_t>(v) + 1] += start[static_cast<size_t>(v)];
+  const size_t ns = 3 * static_cast<size_t>(nf);
+  std::vector<int> other(ns), side(ns);
+  std::vector<int> fill(start.begin(), start.end() - 1);
+  for (Eigen::Index f = 0; f < nf; ++f)
+    for (int k = 0; k < 3; ++k) {
+      const int a = F(f, k), b = F(f, (k + 1) % 3);
+      const size_t at = static_cast<size_t>(fill[static_cast<size_t>(std::min(a, b))]++);
+      other[at] = std::max(a, b);
+      side[at] = static_cast<int>(3 * f + k);
+    }
+  std::vector<std::pair<int, int>> bucket;
+  for (int v = 0; v < nv; ++v) {
+    const int b = start[static_cast<size_t>(v)], e = start[static_cast<size_t>(v) + 1];
+    if (e - b <= 16) {  // the usual valence: compare every pair
+      for (int i = b; i < e; ++i) {
+        bool shared = false;
+        for (int j = b; j < e && !shared; ++j) shared = j != i && other[static_cast<size_t>(j)] == other[static_cast<size_t>(i)];
+        if (!shared) bits[static_cast<size_t>(side[static_cast<size_t>(i)] / 3)] |= static_cast<unsigned char>(1u << (side[static_cast<size_t>(i)] % 3));
+      }
+      continue;
+    }
+    bucket.clear();  // a pole or a fan: sort its sides by their other vertex
+    for (int i = b; i < e; ++i) bucket.emplace_back(other[static_cast<size_t>(i)], side[static_cast<size_t>(i)]);
+    std::sort(bucket.begin(), bucket.end());
+    for (size_t i = 0; i < bucket.size();) {
+      size_t j = i + 1;
+      while (j < bucket.size() && bucket[j].first == bucket[i].first) ++j;
+      if (j - i == 1) bits[static_cast<size_t>(bucket[i].second / 3)] |= static_cast<unsigned char>(1u << (bucket[i].second % 3));
+      i = j;
+    }
   }
   return bits;
 }

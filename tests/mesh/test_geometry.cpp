@@ -5,6 +5,8 @@
 #include "support/fixtures.hpp"
 
 #include <gtest/gtest.h>
+#include <map>
+#include <stdexcept>
 
 using namespace superpose;
 
@@ -62,6 +64,48 @@ TEST(Topology, GridBorderAndHoleAreFound) {
   const TopologyReport r = check_topology(g);
   EXPECT_EQ(r.num_boundary_loops, 2);
   EXPECT_TRUE(r.manifold());
+}
+
+TEST(Topology, BorderEdgeBitsMarkTheSidesNoOtherFaceShares) {
+  // A grid with a hole, a fan of 40 thin faces around one vertex (past the pairwise matching's
+  // bucket size, so it is sorted instead), and an edge three faces share (not a border).
+  Mesh g = test::make_grid(8, 8, 1.0);
+  test::cut_hole(g, Eigen::Vector3d(3.5, 3.5, 0), 1.0);
+  const int base = g.num_vertices();
+  std::vector<Eigen::RowVector3d> extra;
+  std::vector<Eigen::RowVector3i> faces;
+  for (Eigen::Index f = 0; f < g.F.rows(); ++f) faces.push_back(g.F.row(f));
+  extra.push_back(Eigen::RowVector3d(20, 0, 0));  // the fan's centre
+  for (int k = 0; k <= 40; ++k) extra.push_back(Eigen::RowVector3d(20 + std::cos(0.1 * k), std::sin(0.1 * k), 0));
+  for (int k = 0; k < 40; ++k) faces.push_back(Eigen::RowVector3i(base, base + 1 + k, base + 2 + k));
+  const int t = base + static_cast<int>(extra.size());
+  extra.push_back(Eigen::RowVector3d(30, 0, 0));
+  extra.push_back(Eigen::RowVector3d(31, 0, 0));
+  for (int k = 0; k < 3; ++k) extra.push_back(Eigen::RowVector3d(30.5, 1, k));
+  for (int k = 0; k < 3; ++k) faces.push_back(Eigen::RowVector3i(t, t + 1, t + 2 + k));
+  RowMatrix3d V(base + static_cast<int>(extra.size()), 3);
+  V.topRows(base) = g.V;
+  for (size_t i = 0; i < extra.size(); ++i) V.row(base + static_cast<int>(i)) = extra[i];
+  RowMatrix3i F(static_cast<int>(faces.size()), 3);
+  for (size_t f = 0; f < faces.size(); ++f) F.row(static_cast<int>(f)) = faces[f];
+  std::map<std::pair<int, int>, int> count;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) ++count[std::minmax(F(f, k), F(f, (k + 1) % 3))];
+  const std::vector<unsigned char> bits = border_edge_bits(F);
+  ASSERT_EQ(bits.size(), static_cast<size_t>(F.rows()));
+  int borders = 0;
+  for (Eigen::Index f = 0; f < F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) {
+      const bool expected = count[std::minmax(F(f, k), F(f, (k + 1) % 3))] == 1;
+      EXPECT_EQ((bits[static_cast<size_t>(f)] >> k) & 1u, expected ? 1u : 0u) << "face " << f << " side " << k;
+      borders += expected ? 1 : 0;
+    }
+  // The grid's outer border (28 sides) and hole, the fan's rim (40) and two spokes, and the six
+  // free sides of the three faces on the shared edge.
+  EXPECT_GT(borders, 28 + 40 + 2 + 6);
+  RowMatrix3i bad = F;
+  bad(0, 0) = -1;
+  EXPECT_THROW(border_edge_bits(bad), std::invalid_argument);
 }
 
 TEST(Topology, LongestBorderLoopIsTheOuterBorderAndFloodFillStopsAtTheAllowedSet) {
