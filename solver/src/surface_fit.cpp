@@ -22,6 +22,19 @@ namespace superpose::solver {
 namespace {
 using detail::median_of;
 
+// -1 when the upper median of the flagged dots is negative (the scan wound the other way round),
+// else 1. The upper median of n values is negative exactly when n / 2 + 1 of them are, so a
+// count gives it without a copy or a partial sort.
+double majority_orientation(const std::vector<double>& dots, const std::vector<char>& flagged) {
+  size_t n = 0, negative = 0;
+  for (size_t i = 0; i < dots.size(); ++i)
+    if (flagged[i]) {
+      ++n;
+      negative += dots[i] < 0 ? 1 : 0;
+    }
+  return n > 0 && negative >= n / 2 + 1 ? -1.0 : 1.0;
+}
+
 // A CHOLMOD view of the lower triangle of a symmetric matrix stored in full (no copy; CHOLMOD
 // only reads it).
 cholmod_sparse lower_view(const SparseMatrix& A) {
@@ -131,10 +144,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
   // The scan may be wound the other way round: take the orientation the majority agrees on, then
   // reject pairs facing the other way (the far wall of a nostril, the inside of a lip).
   {
-    std::vector<double> d;
-    for (int i = 0; i < nv; ++i)
-      if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
-    const double orientation = median_of(std::move(d)) < 0 ? -1.0 : 1.0;
+    const double orientation = majority_orientation(dots, ok);
     for (int i = 0; i < nv; ++i)
       if (ok[static_cast<size_t>(i)] && orientation * dots[static_cast<size_t>(i)] < cos_max) ok[static_cast<size_t>(i)] = 0;
   }
@@ -201,10 +211,8 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     normals[static_cast<size_t>(i)] = mn;
     ok[static_cast<size_t>(i)] = 1;
   });
-  std::vector<double> d, absr;
-  for (int i = 0; i < np; ++i)
-    if (ok[static_cast<size_t>(i)]) d.push_back(dots[static_cast<size_t>(i)]);
-  const double orientation = median_of(std::move(d)) < 0 ? -1.0 : 1.0;
+  std::vector<double> absr;
+  const double orientation = majority_orientation(dots, ok);
   if (o.facing_search) {
     parallel_for(np, threads, [&](int i) {
       const size_t k = static_cast<size_t>(i);

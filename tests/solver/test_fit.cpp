@@ -1150,6 +1150,45 @@ TEST(Correspondences, ChordLiftPutsTheClosestPointOfACoarseSphereOnTheSphere) {
   EXPECT_LT((lifted_coarse.target - flat_coarse.target).cwiseAbs().maxCoeff(), 1e-12);
 }
 
+TEST(Correspondences, AScanWoundTheOtherWayRoundPairsAsWellAndAMinorityFacingAwayIsRejected) {
+  // A model sphere against a slightly larger scan sphere wound either way: the majority's
+  // orientation decides which pairs face each other, so both windings pair every model vertex
+  // and every scan point.
+  const Mesh model = test::make_sphere(40.0, 3);
+  Mesh scan = test::make_sphere(40.5, 3);
+  Mesh reversed = scan;
+  reversed.F.col(1).swap(reversed.F.col(2));
+  solver::CorrespondenceOptions co;
+  co.max_distance_mm = 5.0;
+  const RowMatrix3d N = vertex_normals(model.V, model.F);
+  const Eigen::VectorXd areas = Eigen::VectorXd::Ones(scan.num_vertices());
+  for (const Mesh* s : {&scan, &reversed}) {
+    const MeshSurface surface(s->V, s->F);
+    const solver::Correspondences c = solver::find_correspondences(model.V, N, surface, {}, co, 1);
+    EXPECT_EQ(c.num_valid, model.num_vertices());
+    EXPECT_NEAR(c.weighted_rms, 0.5, 0.05);
+    const RowMatrix3d SN = vertex_normals(s->V, s->F);
+    const solver::ScanToModel m = solver::find_scan_to_model(model.V, model.F, s->V, SN, areas, {}, co, 1);
+    EXPECT_EQ(m.num_valid, s->num_vertices());
+  }
+  // A minority facing the other way is rejected, the majority kept: the scan's normals turned
+  // over on a cap of a fifth of its vertices (the far wall of a nostril, seen from inside).
+  RowMatrix3d SN = vertex_normals(scan.V, scan.F);
+  int turned = 0;
+  for (int i = 0; i < scan.num_vertices(); ++i)
+    if (scan.V(i, 2) > 0.6 * 40.5) {
+      SN.row(i) *= -1.0;
+      ++turned;
+    }
+  ASSERT_GT(turned, scan.num_vertices() / 8);
+  ASSERT_LT(turned, scan.num_vertices() / 3);
+  const solver::ScanToModel m = solver::find_scan_to_model(model.V, model.F, scan.V, SN, areas, {}, co, 1);
+  EXPECT_EQ(m.num_valid, scan.num_vertices() - turned);
+  SN *= -1.0;  // now the cap is the one that agrees with the model, the rest faces away
+  const solver::ScanToModel flipped = solver::find_scan_to_model(model.V, model.F, scan.V, SN, areas, {}, co, 1);
+  EXPECT_EQ(flipped.num_valid, scan.num_vertices() - turned);  // the majority's orientation wins
+}
+
 TEST(Correspondences, MeanCurvatureHoldsOnThePoleFansOfALatitudeLongitudeSphere) {
   // Rings of thin triangles meet in fans of 48 at the poles; jittered, the cotangent weights there
   // swing by orders of magnitude. The edges' normal curvatures stay within the skew of the
