@@ -104,22 +104,26 @@ MeshSurface::MeshSurface(const RowMatrix3d& V, const RowMatrix3i& F) : V_(V), F_
   if (nf > 0) build(0, nf, centroids);
 }
 
+// A node's box is its faces' (a leaf) or its children's (set once they are built, the same box).
 int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids) {
   Node node;
   node.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
   node.hi = -node.lo;
-  for (int i = begin; i < end; ++i) {
-    const int f = order_[static_cast<size_t>(i)];
-    for (int k = 0; k < 3; ++k) {
-      node.lo = node.lo.cwiseMin(V_.row(F_(f, k)).transpose());
-      node.hi = node.hi.cwiseMax(V_.row(F_(f, k)).transpose());
-    }
-  }
   node.begin = begin;
   node.end = end;
   const int id = static_cast<int>(nodes_.size());
+  if (end - begin <= kLeafSize) {
+    for (int i = begin; i < end; ++i) {
+      const int f = order_[static_cast<size_t>(i)];
+      for (int k = 0; k < 3; ++k) {
+        node.lo = node.lo.cwiseMin(V_.row(F_(f, k)).transpose());
+        node.hi = node.hi.cwiseMax(V_.row(F_(f, k)).transpose());
+      }
+    }
+    nodes_.push_back(node);
+    return id;
+  }
   nodes_.push_back(node);
-  if (end - begin <= kLeafSize) return id;
   Eigen::Vector3d clo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity()), chi = -clo;
   for (int i = begin; i < end; ++i) {
     clo = clo.cwiseMin(centroids[static_cast<size_t>(order_[static_cast<size_t>(i)])]);
@@ -134,8 +138,11 @@ int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& c
   });
   const int l = build(begin, mid, centroids);
   const int r = build(mid, end, centroids);
-  nodes_[static_cast<size_t>(id)].left = l;
-  nodes_[static_cast<size_t>(id)].right = r;
+  Node& n = nodes_[static_cast<size_t>(id)];
+  n.left = l;
+  n.right = r;
+  n.lo = nodes_[static_cast<size_t>(l)].lo.cwiseMin(nodes_[static_cast<size_t>(r)].lo);
+  n.hi = nodes_[static_cast<size_t>(l)].hi.cwiseMax(nodes_[static_cast<size_t>(r)].hi);
   return id;
 }
 
