@@ -102,6 +102,7 @@ MeshSurface::MeshSurface(const RowMatrix3d& V, const RowMatrix3i& F) : V_(V), F_
   }
   nodes_.reserve(static_cast<size_t>(2 * nf / kLeafSize + 2));
   if (nf > 0) build(0, nf, centroids);
+  node_motion_.assign(nodes_.size(), 0.0);
 }
 
 // A node's box is its faces' (a leaf) or its children's (set once they are built, the same box).
@@ -147,20 +148,26 @@ int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& c
 }
 
 void MeshSurface::update_positions(const RowMatrix3d& V) {
+  Eigen::VectorXd moves;
   if (V.rows() != V_.rows()) {  // not the same surface any more
     id_ = SurfaceId();
     motion_ = 0.0;
+    node_motion_.assign(nodes_.size(), 0.0);
   } else if (V.rows() > 0) {
-    motion_ += std::sqrt((V - V_).rowwise().squaredNorm().maxCoeff());
+    moves = (V - V_).rowwise().norm();
+    motion_ += moves.maxCoeff();
   }
   V_ = V;
   face_normals_ = face_normals(V_, F_);
   vertex_normals_ = superpose::vertex_normals(V_, F_);
-  if (!nodes_.empty()) refit(0);
+  if (!nodes_.empty()) refit(0, moves.size() ? &moves : nullptr);
 }
 
-void MeshSurface::refit(int id) {
+// Refits the boxes below `id`; with `moves` (per vertex, this update's), also adds each node's
+// largest move of a vertex of its faces to its odometer. Returns that move (0 without moves).
+double MeshSurface::refit(int id, const Eigen::VectorXd* moves) {
   Node& n = nodes_[static_cast<size_t>(id)];
+  double move = 0.0;
   if (n.left < 0) {
     n.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
     n.hi = -n.lo;
@@ -169,17 +176,35 @@ void MeshSurface::refit(int id) {
       for (int k = 0; k < 3; ++k) {
         n.lo = n.lo.cwiseMin(V_.row(F_(f, k)).transpose());
         n.hi = n.hi.cwiseMax(V_.row(F_(f, k)).transpose());
+        if (moves) move = std::max(move, (*moves)(F_(f, k)));
       }
     }
-    return;
+  } else {
+    move = std::max(refit(n.left, moves), refit(n.right, moves));
+    Node& m = nodes_[static_cast<size_t>(id)];
+    const Node& a = nodes_[static_cast<size_t>(m.left)];
+    const Node& b = nodes_[static_cast<size_t>(m.right)];
+    m.lo = a.lo.cwiseMin(b.lo);
+    m.hi = a.hi.cwiseMax(b.hi);
   }
-  refit(n.left);
-  refit(n.right);
-  Node& m = nodes_[static_cast<size_t>(id)];
-  const Node& a = nodes_[static_cast<size_t>(m.left)];
-  const Node& b = nodes_[static_cast<size_t>(m.right)];
-  m.lo = a.lo.cwiseMin(b.lo);
-  m.hi = a.hi.cwiseMax(b.hi);
+  node_motion_[static_cast<size_t>(id)] += move;
+  return move;
+}
+
+int MeshSurface::enclosing_node(const Eigen::Vector3d& c, double r) const {
+  const double r2 = r * r;
+  int id = 0;
+  for (;;) {
+    const Node& n = nodes_[static_cast<size_t>(id)];
+    if (n.left < 0) return id;
+    const Node& a = nodes_[static_cast<size_t>(n.left)];
+    const Node& b = nodes_[static_cast<size_t>(n.right)];
+    const bool in_a = box_squared_distance(c, a.lo, a.hi) <= r2, in_b = box_squared_distance(c, b.lo, b.hi) <= r2;
+    if (in_a && in_b) return id;
+    if (in_a) id = n.left;
+    else if (in_b) id = n.right;
+    else return id;  // nothing within r: any node bounds it
+  }
 }
 
 // Tests face f: it becomes `best` when strictly closer than best_d, or as close with a lower index.
@@ -329,12 +354,17 @@ SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, C
     // |p - f| <= d now was within d + |p - centre| + (motion since) of the centre then, so when
     // that is at most the radius, the listed faces hold every face at least as close as the best
     // listed one: the best listed face is the closest of all (ties to the lower index as below).
-    const double moved = (p - e.centre).norm() + (motion_ - e.motion);
-    if (moved < e.radius) {
+    // An unlisted face in subtree `node` was beyond `radius` then and moved at most that
+    // subtree's odometer's advance; any other was beyond `outer` and moved at most the surface's.
+    const double shift = (p - e.centre).norm();
+    const double moved = shift + (node_motion_[static_cast<size_t>(e.node)] - e.node_motion);
+    const double moved_far = shift + (motion_ - e.motion);
+    if (moved < e.radius && moved_far < e.outer) {
       SurfaceHit best;
       double best_d = std::numeric_limits<double>::infinity();
       for (int k = 0; k < e.count; ++k) try_face(p, e.faces[k], best, best_d, best_d);
-      if (best.face >= 0 && std::sqrt(best_d) + moved <= e.radius * (1.0 - 1e-12)) {
+      const double d = std::sqrt(best_d);
+      if (best.face >= 0 && d + moved <= e.radius * (1.0 - 1e-12) && d + moved_far <= e.outer * (1.0 - 1e-12)) {
         ++e.hits;
         e.hint = best.face;
         if (!(best_d < max2)) return SurfaceHit();  // nothing within max_distance
@@ -363,6 +393,9 @@ SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, C
       e.centre = p;
       e.motion = motion_;
       e.radius = std::sqrt(best.squared_distance) + cache.slack_;
+      e.outer = e.radius + ClosestPointCache::kOuterMarginMm;
+      e.node = enclosing_node(p, e.outer);
+      e.node_motion = node_motion_[static_cast<size_t>(e.node)];
     }
   }
   return best;

@@ -184,6 +184,47 @@ TEST(ClosestPoint, ACacheGivesExactlyTheTreeSearchAnswerAsQueriesAndSurfaceMove)
   }
 }
 
+TEST(ClosestPoint, ACacheStaysValidWhereTheSurfaceIsStillWhileAFarPartMovesAndSeesSkinThatMovesIn) {
+  // A 1 mm grid 40 mm wide; the queries hover over its left end. Each update jitters the right
+  // end by up to 0.6 mm a vertex (more than the cache's margin), which voided every entry while the
+  // cache bounded the motion by the surface's largest move. Now the still part keeps its entries;
+  // and where skin near the queries rises towards them, the answers must still be the search's.
+  const Mesh g = test::make_grid(41, 11, 1.0);
+  RowMatrix3d V = g.V;
+  MeshSurface surf(V, g.F);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const int nq = 200;
+  RowMatrix3d Q(nq, 3);
+  for (int i = 0; i < nq; ++i) Q.row(i) = Eigen::RowVector3d(5.0 + 4.0 * u(rng), 5.0 + 4.0 * u(rng), 0.3 + 0.2 * u(rng));
+  ClosestPointCache cache(0.5);
+  long long hits_still = 0;
+  for (int it = 0; it < 12; ++it) {
+    surf.prepare_cache(cache, static_cast<size_t>(nq));
+    if (it == 6) hits_still = cache.hits();  // iterations 1 to 5, while the left end is still
+    for (int i = 0; i < nq; ++i) {
+      const Eigen::Vector3d p = Q.row(i).transpose();
+      const SurfaceHit plain = surf.closest(p);
+      const SurfaceHit c = surf.closest(p, -1.0, cache, static_cast<size_t>(i));
+      ASSERT_EQ(c.face, plain.face) << "iteration " << it << " query " << i;
+      ASSERT_EQ(c.squared_distance, plain.squared_distance);
+    }
+    for (int v = 0; v < V.rows(); ++v)
+      if (V(v, 0) > 30.0) V.row(v) += 0.35 * Eigen::RowVector3d(u(rng), u(rng), u(rng));
+    // Iterations 6 to 8: a bump rises under some of the queries, by 0.2 mm an update.
+    if (it >= 6 && it <= 8)
+      for (int v = 0; v < V.rows(); ++v)
+        if ((V.row(v).head<2>() - Eigen::RowVector2d(6.0, 5.0)).norm() < 1.5) V(v, 2) += 0.2;
+    surf.update_positions(V);
+  }
+  std::printf("while the left end is still: %lld hits of %d queries; in all %lld hits, %lld misses\n", hits_still, 5 * nq,
+              cache.hits(), cache.misses());
+  // The surface's largest move alone (up to 0.6 mm an update) voided them all; now the far
+  // faces' bound (the surface's move against the 1 mm outer margin) lets most last two updates.
+  EXPECT_GT(hits_still, 5 * nq * 3 / 5);
+  EXPECT_GT(cache.misses(), nq + 10);       // the rising bump sent queries near it back to the tree
+}
+
 TEST(ClosestPoint, BorderFacesAreReported) {
   const Mesh g = test::make_grid(6, 6, 1.0);
   const MeshSurface surf(g.V, g.F);

@@ -31,8 +31,13 @@ class MeshSurface;
 // of the distance to the closest face, where the query was then. As long as the query plus the
 // surface have moved less than the margin allows, the closest face is provably among those, so a
 // handful of triangle tests replace the tree search; otherwise the tree is searched and the entry
-// rebuilt. The answer is always exactly MeshSurface::closest's (same face, point and distance;
-// ties to the lower face index), only the time differs. One cache per (surface, query set).
+// rebuilt. The surface's motion is bounded locally: the entry also keeps the smallest subtree of
+// the search hierarchy that holds every face within a wider margin (kOuterMarginMm more); an
+// unlisted face in it is bounded by that subtree's own motion, any other by the surface's
+// largest move. So a few fast vertices elsewhere (a field's noisy border) do not void every
+// entry: on ict-dev the scan-to-model searches took a fifth less time (docs/benchmarks.md).
+// The answer is always exactly MeshSurface::closest's (same face, point and distance; ties to
+// the lower face index), only the time differs. One cache per (surface, query set).
 class ClosestPointCache {
  public:
   explicit ClosestPointCache(double slack = 0.25) : slack_(slack) {}
@@ -44,10 +49,14 @@ class ClosestPointCache {
  private:
   friend class MeshSurface;
   static constexpr int kCapacity = 12;  // candidate faces kept per query (more: not cached)
+  static constexpr double kOuterMarginMm = 1.0;
   struct Entry {
     Eigen::Vector3d centre = Eigen::Vector3d::Zero();
     double radius = -1.0;   // every face within it of `centre` (at `motion`) is in `faces`; < 0: none
     double motion = 0.0;    // the surface's motion odometer when the entry was built
+    double outer = 0.0;     // every face within it of `centre` then was in subtree `node`,
+    int node = 0;
+    double node_motion = 0.0;  // whose motion odometer read this
     int count = 0;
     int hint = -1;          // the last closest face
     unsigned hits = 0, misses = 0;
@@ -158,7 +167,9 @@ class MeshSurface {
   double try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d,
                   double beyond = std::numeric_limits<double>::infinity()) const;
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
-  void refit(int node);
+  double refit(int node, const Eigen::VectorXd* moves = nullptr);
+  // The deepest node whose subtree holds every face within r of c (the root when none does).
+  int enclosing_node(const Eigen::Vector3d& c, double r) const;
 
   RowMatrix3d V_;
   RowMatrix3i F_;
@@ -170,6 +181,9 @@ class MeshSurface {
   std::vector<int> order_;
   std::vector<Node> nodes_;
   double motion_ = 0.0;
+  // Per node: the sum over update_positions calls of the largest move of a vertex of its faces,
+  // an upper bound on how far any point of its faces has moved since construction.
+  std::vector<double> node_motion_;
   SurfaceId id_;
 };
 
