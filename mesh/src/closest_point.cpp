@@ -114,13 +114,7 @@ int MeshSurface::build(int begin, int end, const std::vector<Eigen::Vector3d>& c
   node.end = end;
   const int id = static_cast<int>(nodes_.size());
   if (end - begin <= kLeafSize) {
-    for (int i = begin; i < end; ++i) {
-      const int f = order_[static_cast<size_t>(i)];
-      for (int k = 0; k < 3; ++k) {
-        node.lo = node.lo.cwiseMin(V_.row(F_(f, k)).transpose());
-        node.hi = node.hi.cwiseMax(V_.row(F_(f, k)).transpose());
-      }
-    }
+    fit_leaf(node, nullptr);
     nodes_.push_back(node);
     return id;
   }
@@ -163,22 +157,30 @@ void MeshSurface::update_positions(const RowMatrix3d& V) {
   if (!nodes_.empty()) refit(0, moves.size() ? &moves : nullptr);
 }
 
+// A leaf's box around its faces; returns the largest of `moves` (per vertex) over their
+// vertices (0 without moves).
+double MeshSurface::fit_leaf(Node& n, const Eigen::VectorXd* moves) const {
+  n.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
+  n.hi = -n.lo;
+  double move = 0.0;
+  for (int i = n.begin; i < n.end; ++i) {
+    const int f = order_[static_cast<size_t>(i)];
+    for (int k = 0; k < 3; ++k) {
+      n.lo = n.lo.cwiseMin(V_.row(F_(f, k)).transpose());
+      n.hi = n.hi.cwiseMax(V_.row(F_(f, k)).transpose());
+      if (moves) move = std::max(move, (*moves)(F_(f, k)));
+    }
+  }
+  return move;
+}
+
 // Refits the boxes below `id`; with `moves` (per vertex, this update's), also adds each node's
 // largest move of a vertex of its faces to its odometer. Returns that move (0 without moves).
 double MeshSurface::refit(int id, const Eigen::VectorXd* moves) {
   Node& n = nodes_[static_cast<size_t>(id)];
   double move = 0.0;
   if (n.left < 0) {
-    n.lo = Eigen::Vector3d::Constant(std::numeric_limits<double>::infinity());
-    n.hi = -n.lo;
-    for (int i = n.begin; i < n.end; ++i) {
-      const int f = order_[static_cast<size_t>(i)];
-      for (int k = 0; k < 3; ++k) {
-        n.lo = n.lo.cwiseMin(V_.row(F_(f, k)).transpose());
-        n.hi = n.hi.cwiseMax(V_.row(F_(f, k)).transpose());
-        if (moves) move = std::max(move, (*moves)(F_(f, k)));
-      }
-    }
+    move = fit_leaf(n, moves);
   } else {
     move = std::max(refit(n.left, moves), refit(n.right, moves));
     Node& m = nodes_[static_cast<size_t>(id)];
@@ -213,7 +215,7 @@ int MeshSurface::enclosing_node(const Eigen::Vector3d& c, double r) const {
 double MeshSurface::try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d, double beyond) const {
   const double h = face_normals_.row(f).dot(p - V_.row(F_(f, 0)).transpose());
   // The margin covers rounding: the exact test below may come out a hair under the plane's bound.
-  if (h * h > beyond + 1e-9 * (1.0 + beyond)) return h * h;
+  if (h * h > beyond + 1e-6 * (1.0 + beyond)) return h * h;
   Eigen::Vector3d bc;
   const Eigen::Vector3d q = closest_point_on_triangle(p, V_.row(F_(f, 0)), V_.row(F_(f, 1)), V_.row(F_(f, 2)), &bc);
   const double d = (p - q).squaredNorm();

@@ -168,6 +168,7 @@ class MeshSurface {
                   double beyond = std::numeric_limits<double>::infinity()) const;
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
   double refit(int node, const Eigen::VectorXd* moves = nullptr);
+  double fit_leaf(Node& n, const Eigen::VectorXd* moves) const;
   // The deepest node whose subtree holds every face within r of c (the root when none does).
   int enclosing_node(const Eigen::Vector3d& c, double r) const;
 
