@@ -395,7 +395,7 @@ SurfaceHit MeshSurface::closest(const Eigen::Vector3d& p, double max_distance, C
       e.centre = p;
       e.motion = motion_;
       e.radius = std::sqrt(best.squared_distance) + cache.slack_;
-      e.outer = e.radius + ClosestPointCache::kOuterMarginMm;
+      e.outer = e.radius + ClosestPointCache::kOuterSlacks * cache.slack_;
       e.node = enclosing_node(p, e.outer);
       e.node_motion = node_motion_[static_cast<size_t>(e.node)];
     }

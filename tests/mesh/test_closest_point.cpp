@@ -220,7 +220,7 @@ TEST(ClosestPoint, ACacheStaysValidWhereTheSurfaceIsStillWhileAFarPartMovesAndSe
   std::printf("while the left end is still: %lld hits of %d queries; in all %lld hits, %lld misses\n", hits_still, 5 * nq,
               cache.hits(), cache.misses());
   // The surface's largest move alone (up to 0.6 mm an update) voided them all; now the far
-  // faces' bound (the surface's move against the 1 mm outer margin) lets most last two updates.
+  // faces' bound (the surface's move against the outer margin, 2 slacks = 1 mm) lets most last two updates.
   EXPECT_GT(hits_still, 5 * nq * 3 / 5);
   EXPECT_GT(cache.misses(), nq + 10);       // the rising bump sent queries near it back to the tree
 }

@@ -32,7 +32,7 @@ class MeshSurface;
 // surface have moved less than the margin allows, the closest face is provably among those, so a
 // handful of triangle tests replace the tree search; otherwise the tree is searched and the entry
 // rebuilt. The surface's motion is bounded locally: the entry also keeps the smallest subtree of
-// the search hierarchy that holds every face within a wider margin (kOuterMarginMm more); an
+// the search hierarchy that holds every face within a wider margin (kOuterSlacks more slacks); an
 // unlisted face in it is bounded by that subtree's own motion, any other by the surface's
 // largest move. So a few fast vertices elsewhere (a field's noisy border) do not void every
 // entry: on ict-dev the scan-to-model searches took a fifth less time (docs/benchmarks.md).
@@ -49,14 +49,14 @@ class ClosestPointCache {
  private:
   friend class MeshSurface;
   static constexpr int kCapacity = 12;  // candidate faces kept per query (more: not cached)
-  static constexpr double kOuterMarginMm = 1.0;
+  static constexpr double kOuterSlacks = 2.0;  // the wider margin, in slacks (1 mm at the model's 0.5)
   struct Entry {
     Eigen::Vector3d centre = Eigen::Vector3d::Zero();
     double radius = -1.0;   // every face within it of `centre` (at `motion`) is in `faces`; < 0: none
     double motion = 0.0;    // the surface's motion odometer when the entry was built
-    double outer = 0.0;     // every face within it of `centre` then was in subtree `node`,
+    double outer = 0.0;        // every face within it of `centre` then was in subtree `node`
     int node = 0;
-    double node_motion = 0.0;  // whose motion odometer read this
+    double node_motion = 0.0;  // that subtree's motion odometer then
     int count = 0;
     int hint = -1;          // the last closest face
     unsigned hits = 0, misses = 0;
@@ -167,7 +167,7 @@ class MeshSurface {
   double try_face(const Eigen::Vector3d& p, int f, SurfaceHit& best, double& best_d,
                   double beyond = std::numeric_limits<double>::infinity()) const;
   int build(int begin, int end, const std::vector<Eigen::Vector3d>& centroids);
-  double refit(int node, const Eigen::VectorXd* moves = nullptr);
+  double refit(int node, const Eigen::VectorXd* moves);
   double fit_leaf(Node& n, const Eigen::VectorXd* moves) const;
   // The deepest node whose subtree holds every face within r of c (the root when none does).
   int enclosing_node(const Eigen::Vector3d& c, double r) const;
