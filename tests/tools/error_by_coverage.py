@@ -35,6 +35,12 @@ With --swap it prints, for every single-action capture, the rig's score beside t
 rig's delta on the true neutral and of the true delta on the rig's neutral: which half of the error
 is the neutral's and which the action's.
 
+With --combinations [MM] it prints, for every single-action capture, how much of the skin in its
+scan's holes (seen by another scan) some combination containing the action sees where the other
+members' true motion is under MM (default 0.3): there that combination shows the action alone. It
+prints the rig's error there and over the rest of the hole: the upper bound of filling a single
+action's holes from its combinations.
+
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
 """
@@ -125,6 +131,7 @@ def main():
     ap.add_argument("--floor", action="store_true")
     ap.add_argument("--placement", action="store_true")
     ap.add_argument("--swap", action="store_true")
+    ap.add_argument("--combinations", type=float, nargs="?", const=0.3, default=None, metavar="MM")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -321,6 +328,26 @@ def main():
             print("%-40s %9.3f %9.3f %9.3f" % (s["name"], *row))
         if rows:
             print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(np.array(rows), 0)))
+    if a.combinations is not None:
+        # A single action's holes that a combination sees where only this action moves the skin.
+        gS = {sh["name"]: load_obj_verts(os.path.join(D, "gt", "shapes", sh["name"] + ".obj")) - gN for sh in ses["shapes"]}
+        print("%-40s %6s %9s %9s %9s   (rig surface RMS from its vertices, mm)" % (
+            "single actions, holes seen by a combination", "hole", "combined", "there", "rest"))
+        for s in ses["scans"]:
+            if len(s["activations"]) != 1 or (want and s["name"] not in want):
+                continue
+            (nm, _), = s["activations"].items()
+            hole = region & ~seen[s["name"]] & ~never
+            shown = np.zeros(n, bool)
+            for c in ses["scans"]:
+                wc = c["activations"]
+                if len(wc) < 2 or nm not in wc:
+                    continue
+                others = sum(x * gS[m] for m, x in wc.items() if m != nm)
+                shown |= seen[c["name"]] & (np.linalg.norm(others, axis=1) < a.combinations)
+            g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
+            d = score.point_to_surface(evaluate(s["activations"]), incident, g, F)
+            print("%-40s %6d %9d %9.3f %9.3f" % (s["name"], hole.sum(), (hole & shown).sum(), rms(d[hole & shown]), rms(d[hole & ~shown])))
     for s in ses["scans"]:
         if want and s["name"] not in want:
             continue
