@@ -16,7 +16,7 @@ function(superpose_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60)
 endfunction()
 
-superpose_test(test_mesh mesh/test_decimate.cpp mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_closest_point.cpp mesh/test_rig.cpp mesh/test_facs.cpp)
+superpose_test(test_mesh mesh/test_decimate.cpp mesh/test_geometry.cpp mesh/test_kdtree.cpp mesh/test_closest_point.cpp mesh/test_rig.cpp mesh/test_facs.cpp mesh/test_parallel.cpp)
 superpose_test(test_io io/test_mesh_io.cpp io/test_session_io.cpp io/test_rig_io.cpp)
 superpose_test(test_solver solver/test_align.cpp solver/test_fit.cpp solver/test_flow.cpp)
 target_link_libraries(test_solver PRIVATE Ceres::ceres)  # the field solve checked against Ceres

@@ -59,6 +59,16 @@ void parallel_for(int n, int threads, const std::function<void(int)>& fn) {
   if (error) std::rethrow_exception(error);
 }
 
+int ThreadShare::now() const { return std::max(1, threads_ / std::max(1, unfinished_.load())); }
+
+void parallel_shared(int n, int threads, const std::function<void(int, const ThreadShare&)>& task) {
+  ThreadShare share(threads, std::max(n, 0));
+  parallel_for(n, threads, [&](int i) {
+    task(i, share);
+    share.finished();
+  });
+}
+
 std::atomic<bool>& interrupt_flag() {
   static std::atomic<bool> flag{false};
   return flag;

@@ -199,15 +199,9 @@ std::vector<int> mask_to_ids(const std::vector<bool>& m) {
   return ids;
 }
 
-// Threads for each of `tasks` field fits run side by side: the pool's share, so that a lone fit
-// (a stray refit, a corrective alone in its order) uses every core and not one. A field's result
-// does not depend on its thread count.
-int threads_each(int threads, size_t tasks) {
-  return std::max(1, resolve_threads(threads) / static_cast<int>(std::max<size_t>(1, tasks)));
-}
-
-// Non-rigid ICP for one field with the others fixed.
-FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, int threads) {
+// Non-rigid ICP for one field with the others fixed, its searches on the threads `pool` gives it
+// at each iteration (the result does not depend on them).
+FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D, const ThreadShare& pool) {
   const Context::SkinMask skin = ctx.skin_mask(p.captures, p.still);
   Eigen::VectorXd magnitude = p.magnitude;
   if (!skin.outside.empty()) {
@@ -263,6 +257,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   double aa_level = -1.0;
   for (int it = 0; it < max_iterations; ++it) {
     check_interrupt();
+    const int threads = pool.now();
     const double smooth = steps[static_cast<size_t>(it)];
     CorrespondenceOptions co = o.correspondences;
     if (smooth > p.final_smoothness * 1.0001) {
@@ -937,7 +932,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     p.initial_max_distance = stiff ? o.initial_max_distance_mm : o.final_max_distance_mm * 2;
     return p;
   };
-  auto solve_muscle = [&](int k, const FieldProblem& p, bool from_zero, int threads) {
+  const ThreadShare all_threads(o.threads, 1);  // a fit alone
+  auto solve_muscle = [&](int k, const FieldProblem& p, bool from_zero, const ThreadShare& threads) {
     RowMatrix3d D = from_zero ? RowMatrix3d(RowMatrix3d::Zero(nv, 3)) : rig.shapes[static_cast<size_t>(k)].delta;
     result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, threads);
     rig.shapes[static_cast<size_t>(k)].delta = D;
@@ -961,10 +957,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   };
   std::stable_sort(schedule.begin(), schedule.end(), [&](int a, int b) { return motion(a) > motion(b); });
   std::atomic<int> done{0};
-  parallel_for(static_cast<int>(schedule.size()), o.threads, [&](int j) {
+  parallel_shared(static_cast<int>(schedule.size()), o.threads, [&](int j, const ThreadShare& share) {
     const int k = schedule[static_cast<size_t>(j)];
     const FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, true);
-    solve_muscle(k, p, true, 1);
+    solve_muscle(k, p, true, share);
     ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " + p.name +
             ": " + result.muscles[static_cast<size_t>(k)].stop + " after " + std::to_string(result.muscles[static_cast<size_t>(k)].iterations) +
             " iterations, " + fmt_mm(result.muscles[static_cast<size_t>(k)].data_rms_mm) + " mm RMS");
@@ -991,9 +987,9 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     const std::vector<int> refit =
         hold_stray_motion(ctx, rig, neutral_markers, independent, single, stray_noise_mm, still, result.stray_motion_refits);
     if (refit.empty()) break;
-    parallel_for(static_cast<int>(refit.size()), o.threads, [&](int j) {
+    parallel_shared(static_cast<int>(refit.size()), o.threads, [&](int j, const ThreadShare& share) {
       const int k = refit[static_cast<size_t>(j)];
-      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, threads_each(o.threads, refit.size()));
+      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, true), true, share);
     });
   }
 
@@ -1031,7 +1027,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         }
         seen[static_cast<size_t>(k)] = std::move(m);
       });
-      parallel_for(static_cast<int>(sided.size()), o.threads, [&](int j) {
+      parallel_shared(static_cast<int>(sided.size()), o.threads, [&](int j, const ThreadShare& share) {
         const int k = sided[static_cast<size_t>(j)].first, kk = sided[static_cast<size_t>(j)].second;
         // The partner's fit mirrored, trusted only as far as the partner's scans saw it (a
         // partner's own hole fill carries no information across), and mostly where this shape's
@@ -1051,7 +1047,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, false);
         p.prior = &prior;
         p.support = mask_to_ids(dilate(where, neutral.F, ctx.rings_for(2.0 * o.muscle_smoothness_mm, 2)));
-        solve_muscle(k, p, false, threads_each(o.threads, sided.size()));
+        solve_muscle(k, p, false, share);
       });
       ctx.say("[symmetry] " + std::to_string(sided.size() / 2) + " left/right pairs refitted towards each other's mirror image (" +
               std::to_string(mirror.pairs) + " marker pairs, median mirror distance " + fmt_mm(mirror.median_mm) + " mm)");
@@ -1062,7 +1058,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   for (int sweep = 0; sweep < 3 && !coupled.empty(); ++sweep)
     for (int k : coupled) {
       const FieldProblem p = muscle_problem(k, containing[static_cast<size_t>(k)], false, sweep == 0);
-      solve_muscle(k, p, false, o.threads);
+      solve_muscle(k, p, false, all_threads);
       if (sweep == 0) ctx.say("[muscles " + std::to_string(++done) + "/" + std::to_string(independent.size() + coupled.size()) + "] " +
                               p.name + " (from combinations only)");
     }
@@ -1098,9 +1094,9 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   if (o.refine_single_poses) {
     refine_poses(false, true);
     ctx.say("[pose] single-action captures re-posed against their fitted shapes; muscles re-solved");
-    parallel_for(static_cast<int>(independent.size()), o.threads, [&](int j) {
+    parallel_shared(static_cast<int>(independent.size()), o.threads, [&](int j, const ThreadShare& share) {
       const int k = independent[static_cast<size_t>(j)];
-      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, false), false, threads_each(o.threads, independent.size()));
+      solve_muscle(k, muscle_problem(k, single[static_cast<size_t>(k)], true, false), false, share);
     });
   }
 
@@ -1141,7 +1137,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       // Within one order the correctives are fitted from the same state (Jacobi), in parallel.
       std::vector<RowMatrix3d> updated(group.size());
       std::vector<FieldReport> reports(group.size());
-      parallel_for(static_cast<int>(group.size()), o.threads, [&](int gj) {
+      parallel_shared(static_cast<int>(group.size()), o.threads, [&](int gj, const ThreadShare& share) {
         const int k = group[static_cast<size_t>(gj)];
         FieldProblem p;
         p.name = rig.correctives[static_cast<size_t>(k)].name();
@@ -1186,7 +1182,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
           p.initial_smoothness = std::max(o.initial_smoothness_mm, o.corrective_smoothness_mm);
           p.initial_max_distance = o.initial_max_distance_mm;
         }
-        reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], threads_each(o.threads, group.size()));
+        reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], share);
       });
       for (size_t gj = 0; gj < group.size(); ++gj) {
         rig.correctives[static_cast<size_t>(group[gj])].delta = updated[gj];
@@ -1199,7 +1195,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       // Muscles re-solved over every capture that contains them, correctives fixed.
       for (int k = 0; k < ns; ++k) {
         if (containing[static_cast<size_t>(k)].empty()) continue;
-        solve_muscle(k, muscle_problem(k, containing[static_cast<size_t>(k)], false, false), false, o.threads);
+        solve_muscle(k, muscle_problem(k, containing[static_cast<size_t>(k)], false, false), false, all_threads);
       }
     }
   }
