@@ -185,6 +185,9 @@ struct RigFitOptions {
   // The bending term relative to the rotated neutral too measured worse (AU09 fitted alone 0.534
   // -> 0.615 mm, against 0.429 with the membrane alone); so did the correctives' membrane relative
   // to their rotated members (no change: 0.371 / 1.172) and the neutral fit's (0.228 -> 0.230).
+  // Again with session 28's fit (score.py [neutral] singles median / worst; captures mean / median
+  // / worst; novel; corrective deltas), ict-dev off [0.159] 0.228 / 0.521; 0.290 / 0.234 / 0.781;
+  // 0.236; 0.435, on 0.223 / 0.560; 0.305 / 0.245 / 0.800; 0.250; 0.434 (AU18 0.521 -> 0.560).
   bool rotation_aware_membrane = false;
   // Skin motion along the surface from shape images (FlowPrior, flow_prior.hpp): the neutral
   // scan's and each capture's curvature seen from the front, registered by dense optical flow,
