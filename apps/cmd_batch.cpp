@@ -369,7 +369,7 @@ int cmd_batch(int argc, char** argv, const Console& con) {
     fit_options.push_back("--symmetry");
     fit_options.push_back(symmetry_text);
   }
-  if (sweeps.sweeps != 1) {
+  if (sweeps.sweeps != default_corrective_sweeps()) {
     fit_options.push_back("--corrective-sweeps");
     fit_options.push_back(std::to_string(sweeps.sweeps));
   }

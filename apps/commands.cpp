@@ -19,6 +19,7 @@
 #include "superpose/solver/consistency.hpp"
 #include "superpose/solver/fit_rig.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -274,17 +275,20 @@ std::string describe_scan_reduction(const io::SessionData& d) {
          " vertices at the median; --scan-spacing full keeps them as scanned)";
 }
 
+int default_corrective_sweeps() { return solver::RigFitOptions{}.corrective_sweeps; }
+
 CorrectiveSweeps corrective_sweeps_from(const Args& a) {
   CorrectiveSweeps c;
+  c.sweeps = default_corrective_sweeps();
   c.joint = a.flag("joint-refinement");
   if (a.has("corrective-sweeps")) {
     const std::string v = a.get("corrective-sweeps");
-    c.sweeps = a.get_int("corrective-sweeps", 1);
+    c.sweeps = a.get_int("corrective-sweeps", c.sweeps);
     if (c.sweeps < 1) throw UsageError("--corrective-sweeps: expected 1 or more sweeps, got " + v);
     if (c.joint && c.sweeps < 2)
       throw UsageError("--joint-refinement refits the muscles in the sweeps after the first: it needs --corrective-sweeps 2 or more, got " + v);
   } else if (c.joint) {
-    c.sweeps = 2;
+    c.sweeps = std::max(c.sweeps, 2);
   }
   return c;
 }

@@ -28,14 +28,15 @@ int cmd_init(int argc, char** argv, const Console& con);
 // For `fit FOLDER`: a folder with a session.json gives it; a folder of scans gets a session built by
 // init (written to .<OUT>.init/ beside the output, notes say what was assumed); anything else is returned as is.
 std::string session_from_folder_if_needed(const std::string& arg, const Args& args, std::vector<std::string>& notes);
-// `--corrective-sweeps N` (1 or more; default 1) and `--joint-refinement` (muscles re-solved with
-// the correctives in the sweeps after the first; alone it means two sweeps), as fit and batch take
-// them. A bad value is a UsageError naming the option.
+// `--corrective-sweeps N` (1 or more; default the fit's, default_corrective_sweeps()) and
+// `--joint-refinement` (muscles re-solved with the correctives in the sweeps after the first; it
+// needs two sweeps or more), as fit and batch take them. A bad value is a UsageError naming the option.
 struct CorrectiveSweeps {
-  int sweeps = 1;
+  int sweeps = 0;
   bool joint = false;
 };
 CorrectiveSweeps corrective_sweeps_from(const Args& a);
+int default_corrective_sweeps();  // solver::RigFitOptions::corrective_sweeps
 // `--scan-spacing auto|full|S`: the resolution scans are read at (io::LoadOptions::scan_spacing):
 // auto (the default, 0) keeps every sample within the scan vertex budget and reduces a session
 // beyond it, full (-1) keeps every scan as it is, S > 0 is that spacing in session units. A

@@ -933,9 +933,18 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     return p;
   };
   const ThreadShare all_threads(o.threads, 1);  // a fit alone
+  std::mutex superseded_mutex;
+  // A field's report, replacing the one of its earlier fit (kept in RigFitResult::superseded).
+  auto replace_report = [&](FieldReport& slot, FieldReport report) {
+    if (slot.iterations > 0) {
+      std::lock_guard<std::mutex> lock(superseded_mutex);
+      result.superseded.push_back(std::move(slot));
+    }
+    slot = std::move(report);
+  };
   auto solve_muscle = [&](int k, const FieldProblem& p, bool from_zero, const ThreadShare& threads) {
     RowMatrix3d D = from_zero ? RowMatrix3d(RowMatrix3d::Zero(nv, 3)) : rig.shapes[static_cast<size_t>(k)].delta;
-    result.muscles[static_cast<size_t>(k)] = fit_field(ctx, p, D, threads);
+    replace_report(result.muscles[static_cast<size_t>(k)], fit_field(ctx, p, D, threads));
     rig.shapes[static_cast<size_t>(k)].delta = D;
   };
 
@@ -1102,7 +1111,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
 
   // 3. Correctives, in order of size; the first sweep uses for each corrective the captures in
   //    which it is the largest active corrective (lower orders already in the model); later sweeps
-  //    refine every corrective over all captures that activate it.
+  //    refine every corrective over all captures that activate it, from the last sweep's deltas
+  //    (without the stiff phase unless RigFitOptions::corrective_resweep_stiff).
   const int ncorr = static_cast<int>(rig.correctives.size());
   result.correctives.resize(static_cast<size_t>(ncorr));
   if (ncorr > 0 && o.refine_combination_poses) {
@@ -1178,7 +1188,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         if (o.local_support) p.support = corr_support[static_cast<size_t>(k)];
         p.final_smoothness = p.initial_smoothness = o.corrective_smoothness_mm;
         p.initial_max_distance = o.final_max_distance_mm * 2;
-        if (o.corrective_stiff_phase) {  // the muscles' schedule (RigFitOptions::corrective_stiff_phase)
+        if (o.corrective_stiff_phase && (sweep == 0 || o.corrective_resweep_stiff)) {  // the muscles' schedule (RigFitOptions::corrective_stiff_phase)
           p.initial_smoothness = std::max(o.initial_smoothness_mm, o.corrective_smoothness_mm);
           p.initial_max_distance = o.initial_max_distance_mm;
         }
@@ -1186,7 +1196,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       });
       for (size_t gj = 0; gj < group.size(); ++gj) {
         rig.correctives[static_cast<size_t>(group[gj])].delta = updated[gj];
-        result.correctives[static_cast<size_t>(group[gj])] = reports[gj];
+        replace_report(result.correctives[static_cast<size_t>(group[gj])], std::move(reports[gj]));
       }
       ctx.say("[correctives] sweep " + std::to_string(sweep + 1) + ", order " + std::to_string(size) + ": " +
               std::to_string(group.size()) + " fitted");

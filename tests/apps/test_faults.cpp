@@ -593,7 +593,7 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
 
 // Not a fault, but it needs the suite's clean fit to compare with: --joint-refinement (two sweeps in
 // which the muscles are refitted with the correctives) reaches the solver, moves the shapes, and
-// rig.json records it; the default fit records one sweep without it.
+// rig.json records it; the default fit records two sweeps without it.
 TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   const std::string d = test::temp_dir("faults-joint");
   const Proc r = run("fit " + clean() + "/session.json --out " + d + "/rig --joint-refinement" + kFitArgs, d);
@@ -602,7 +602,7 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   const json plain = io::read_json(clean_rig() + "/rig.json")["fit"];
   EXPECT_EQ(joint.value("corrective_sweeps", 0), 2);
   EXPECT_TRUE(joint.value("joint_refinement", false));
-  EXPECT_EQ(plain.value("corrective_sweeps", 0), 1);
+  EXPECT_EQ(plain.value("corrective_sweeps", 0), 2);
   EXPECT_FALSE(plain.value("joint_refinement", true));
   EXPECT_EQ(plain.value("corrective_overlap_members", 0), 2);  // where a corrective may live
   // The neutral refinement's smoothing length, chosen from the scans' noise as the alignment

@@ -226,6 +226,7 @@ static int run(int argc, char** argv) {
   ro.corrective_stiff_phase = get("corr_stiff", ro.corrective_stiff_phase ? 1 : 0) != 0;
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
+  ro.corrective_resweep_stiff = get("resweep_stiff", ro.corrective_resweep_stiff ? 1 : 0) != 0;
   ro.refine_combination_poses = get("pose", 1) != 0;
   ro.repose_max_static_fraction = get("repose_static", ro.repose_max_static_fraction);
   ro.refine_single_poses = get("single_pose", 0) != 0;
@@ -301,7 +302,7 @@ static int run(int argc, char** argv) {
     double tc = 0, ts = 0, tl = 0, ta = 0, tf = 0;
     int iters = 0, nfact = 0;
     long long nback = 0;
-    for (const auto* reps : {&fr.muscles, &fr.correctives})
+    for (const auto* reps : {&fr.muscles, &fr.correctives, &fr.superseded})
       for (const auto& r : *reps) {
         tc += r.seconds_closest;
         ts += r.seconds_scan_to_model;

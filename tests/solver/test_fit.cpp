@@ -301,6 +301,94 @@ TEST(FitRig, RecoversPairAndTripleCorrectivesUnderEachRule) {
   }
 }
 
+// The second corrective sweep (RigFitOptions::corrective_sweeps 2, the default) refits each
+// corrective from every capture that activates it, starting from the first sweep's: the pair
+// that the first sweep fitted from its own capture alone now also takes the triple's, and without
+// the stiff phase (corrective_resweep_stiff) it runs only the final smoothing's iterations. The
+// rig it gives is as close to the truth as the first sweep's.
+TEST(FitRig, TheSecondCorrectiveSweepRefitsFromEveryCaptureWithoutTheStiffPhase) {
+  const World w = make_world();
+  const Eigen::Vector3d cC = test::head_surface_point(1.5, 1.4);
+  auto delta_c = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, cC, 35.0, 2.0 * cC.normalized()); };
+  const Eigen::Vector3d mABC = (kCentreA + kCentreB + cC) / 3.0;
+  auto corrective_abc = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, mABC, 16.0, -1.4 * mABC.normalized()); };
+  auto sum = [&](std::initializer_list<Expression> parts) {
+    std::vector<Expression> v(parts);
+    return Expression([v](const Eigen::Vector3d& p) {
+      Eigen::Vector3d d = Eigen::Vector3d::Zero();
+      for (const Expression& e : v) d += e(p);
+      return d;
+    });
+  };
+  const Expression ab = sum({delta_a, delta_b, corrective_ab});
+  const Expression abc = sum({delta_a, delta_b, delta_c, corrective_ab, corrective_abc});
+  const std::vector<solver::CaptureData> caps =
+      full_weight_captures(w, {{{"AU01_L"}, delta_a, 40}, {{"AU02_L"}, delta_b, 41}, {{"AU04_L"}, delta_c, 42},
+                               {{"AU01_L", "AU02_L"}, ab, 43}, {{"AU01_L", "AU02_L", "AU04_L"}, abc, 44}});
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
+  s.correctives = {{"AU01_L", "AU02_L"}, {"AU01_L", "AU02_L", "AU04_L"}};
+  auto fit = [&](int sweeps, bool stiff) {
+    solver::RigFitOptions o;
+    o.refine_combination_poses = false;
+    o.corrective_sweeps = sweeps;
+    o.corrective_resweep_stiff = stiff;
+    std::vector<solver::CaptureData> c = caps;
+    return solver::fit_rig(w.true_neutral, w.neutral, s, c, o);
+  };
+  const solver::RigFitResult one = fit(1, false), two = fit(2, false), two_stiff = fit(2, true);
+  EXPECT_EQ(solver::RigFitOptions{}.corrective_sweeps, 2);
+  EXPECT_FALSE(solver::RigFitOptions{}.corrective_resweep_stiff);
+  const int pair = one.rig.corrective_index({"AU01_L", "AU02_L"});
+  ASSERT_GE(pair, 0);
+  const auto& r1 = one.correctives[static_cast<size_t>(pair)];
+  const auto& r2 = two.correctives[static_cast<size_t>(pair)];
+  const auto& r2s = two_stiff.correctives[static_cast<size_t>(pair)];
+  EXPECT_EQ(r1.captures, std::vector<std::string>({"AU01_L+AU02_L"}));
+  EXPECT_EQ(r2.captures, std::vector<std::string>({"AU01_L+AU02_L", "AU01_L+AU02_L+AU04_L"}));
+  EXPECT_GT(r1.stiff_iterations, 0);
+  EXPECT_EQ(r2.stiff_iterations, 0);
+  EXPECT_LE(r2.iterations, solver::RigFitOptions{}.max_iterations);
+  EXPECT_GT(r2s.stiff_iterations, 0);
+  // The first sweep's fits are kept as superseded reports (for the totals of the field work).
+  auto superseded = [&](const solver::RigFitResult& r, const std::string& name) {
+    std::vector<const solver::FieldReport*> out;
+    for (const auto& f : r.superseded)
+      if (f.name == name) out.push_back(&f);
+    return out;
+  };
+  EXPECT_TRUE(superseded(one, "AU01_L+AU02_L").empty());
+  const auto first = superseded(two, "AU01_L+AU02_L");
+  ASSERT_EQ(first.size(), 1u);
+  EXPECT_EQ(first[0]->captures, r1.captures);
+  EXPECT_EQ(first[0]->iterations, r1.iterations);
+  // Against the truth, where the pair's corrective lives (the template's open border aside).
+  const std::vector<bool> rim = dilate(boundary_vertices(w.true_neutral.num_vertices(), w.true_neutral.F), w.true_neutral.F, 4);
+  auto error = [&](const solver::RigFitResult& r) {
+    const RowMatrix3d& C = r.rig.correctives[static_cast<size_t>(pair)].delta;
+    double e2 = 0;
+    int n = 0;
+    for (int v = 0; v < C.rows(); ++v) {
+      if (rim[static_cast<size_t>(v)]) continue;
+      const Eigen::Vector3d p = w.true_neutral.V.row(v).transpose();
+      const Eigen::Vector3d t = corrective_ab(p - identity_field(p));
+      if (t.norm() < 0.05) continue;
+      e2 += (C.row(v).transpose() - t).squaredNorm();
+      ++n;
+    }
+    return std::sqrt(e2 / n);
+  };
+  double mean1 = 0, mean2 = 0;
+  for (size_t c = 3; c < caps.size(); ++c) {
+    mean1 += one.captures[c].corrected_rms_mm / 2;
+    mean2 += two.captures[c].corrected_rms_mm / 2;
+  }
+  std::printf("pair corrective error: one sweep %.4f, two %.4f, two with the stiff phase %.4f mm; combinations' residual %.4f -> %.4f mm\n",
+              error(one), error(two), error(two_stiff), mean1, mean2);
+  EXPECT_LT(error(two), 1.1 * error(one) + 0.01);
+  EXPECT_LT(mean2, 1.05 * mean1);
+}
+
 // A higher-order corrective lives where any two of its members overlap, not only where all of
 // them move: a chain A - B - C (A and C far apart, so no skin moves under all three) whose triple
 // capture holds interference between A and B. Only the triple is declared, as a session with a

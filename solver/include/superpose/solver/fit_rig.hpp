@@ -325,9 +325,26 @@ struct RigFitOptions {
   // captures, mean / worst): ict-dev 0.547 / 1.514 mm with 2, 0.546 / 1.523 with 1; ict-dev with
   // 0.3 mm noise 0.574 / 1.392 with 2, 0.578 / 1.413 with 1; one sweep takes about a third less
   // field-fit time, so it is the default.
-  int corrective_sweeps = 1;
+  // Sessions 3-27 ran one sweep. A second sweep refits each corrective from every capture that
+  // activates it (the first takes only the captures where it is the largest active corrective)
+  // after the combinations' second re-pose, starting from the first sweep's correctives, so it
+  // skips the stiff phase (corrective_resweep_stiff). score.py captures mean / median / worst;
+  // novel; corrective deltas, one sweep -> two (session 28, the singles and neutral unchanged):
+  //   ict-dev        0.290 / 0.234 / 0.781; 0.236; 0.435 -> 0.287 / 0.233 / 0.747; 0.234; 0.434
+  //   0.26 mm noise  0.329 / 0.265 / 0.756; 0.287; 0.498 -> 0.324 / 0.262 / 0.714; 0.285; 0.501
+  //   held-out-like  0.350 / 0.291 / 0.801; 0.305; 0.511 -> 0.345 / 0.291 / 0.771; 0.304; 0.511
+  //   ragged borders 0.384 / 0.319 / 0.864; 0.334; 0.515 -> 0.381 / 0.319 / 0.851; 0.332; 0.519
+  // (13 of ict-dev's 16 combinations better, AU15_L+AU15_R+AU17 0.435 -> 0.447 the most worse)
+  // for about 3 s more rig stage on ict-dev (a tenth). With the stiff phase in the second sweep
+  // too: ict-dev 0.286 / 0.233 / 0.738; 0.234; 0.425, 0.26 mm noise 0.323 / 0.262 / 0.705;
+  // 0.285; 0.500, held-out-like 0.345 / 0.291 / 0.776; 0.304; 0.504, for about 12 s more.
+  int corrective_sweeps = 2;
+  bool corrective_resweep_stiff = false;  // the sweeps after the first run the stiff phase again
   // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
   // capture that contains them (correctives fixed), alternating with the correctives. Off: on
+  // ict-dev (session 28, two sweeps with the stiff phase: 0.286 / 0.233 / 0.738; 0.234; 0.425
+  // without, 0.285 / 0.234 / 0.736; 0.233; 0.428 with, singles median 0.228 -> 0.221, for a
+  // fifth more rig stage again; sessions 3-4 below, when one sweep was the default) on
   // ict-dev (score.py all captures mean / worst, novel, corrective deltas; rig stage) one sweep
   // measures 0.384 / 1.063, 0.378, 0.602 (18 s); two sweeps 0.380 / 1.047, 0.380, 0.609 (21 s);
   // two sweeps joint 0.387 / 1.037, 0.387, 0.601 (32 s); three joint 0.389 / 1.021, 0.384, 0.600
@@ -413,6 +430,9 @@ struct RigFitResult {
   double alignment_noise_mm = 0.0;         // the per-scan noise it was chosen for (0: not known)
   std::vector<FieldReport> muscles;
   std::vector<FieldReport> correctives;
+  // The reports of fits a later one replaced (a muscle refitted, a corrective's earlier sweeps):
+  // with muscles and correctives, all the field work the fit did (in no particular order).
+  std::vector<FieldReport> superseded;
   std::vector<CaptureResidual> captures;
   std::vector<InterferenceSuggestion> suggestions;
   // Robust spread of the final fit's residuals at the model's vertices (median over captures): the

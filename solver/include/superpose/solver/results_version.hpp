@@ -83,6 +83,8 @@ namespace superpose::solver {
 // scan's density; was every second vertex whatever the density).
 // 2026-12-21.6: a stiff level of the muscle and corrective fits ends once 95 % of the field moved
 // less than 0.005 mm in an iteration (RigFitOptions::level_convergence_mm; was 0.01).
-inline constexpr const char* kFitResultsVersion = "2026-12-21.6";
+// 2026-12-24.1: two corrective sweeps by default (RigFitOptions::corrective_sweeps; was one), the
+// second from every capture that activates a corrective, without the stiff phase.
+inline constexpr const char* kFitResultsVersion = "2026-12-24.1";
 
 }  // namespace superpose::solver
