@@ -337,15 +337,20 @@ struct RigFitOptions {
   // (13 of ict-dev's 16 combinations better, AU15_L+AU15_R+AU17 0.435 -> 0.447 the most worse)
   // for about 3 s more rig stage on ict-dev (a tenth). With the stiff phase in the second sweep
   // too: ict-dev 0.286 / 0.233 / 0.738; 0.234; 0.425, 0.26 mm noise 0.323 / 0.262 / 0.705;
-  // 0.285; 0.500, held-out-like 0.345 / 0.291 / 0.776; 0.304; 0.504, for about 12 s more.
+  // 0.285; 0.500, held-out-like 0.345 / 0.291 / 0.776; 0.304; 0.504, for about 12 s more. A third
+  // sweep: ict-dev 0.286 / 0.233 / 0.741; 0.233; 0.435, 0.26 mm noise 0.324 / 0.262 / 0.707;
+  // 0.285; 0.504, not worth its time.
   int corrective_sweeps = 2;
   bool corrective_resweep_stiff = false;  // the sweeps after the first run the stiff phase again
   // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
   // capture that contains them (correctives fixed), alternating with the correctives. Off: on
   // ict-dev (session 28, two sweeps with the stiff phase: 0.286 / 0.233 / 0.738; 0.234; 0.425
   // without, 0.285 / 0.234 / 0.736; 0.233; 0.428 with, singles median 0.228 -> 0.221, for a
-  // fifth more rig stage again; sessions 3-4 below, when one sweep was the default) on
-  // ict-dev (score.py all captures mean / worst, novel, corrective deltas; rig stage) one sweep
+  // fifth more rig stage again; with the default second sweep, ict-dev singles 0.221 / 0.523,
+  // captures 0.285 / 0.234 / 0.735; 0.233; 0.434, but on the 0.26 mm noise copy singles 0.247 /
+  // 0.548 and captures 0.325 / 0.266 / 0.770 against 0.251 / 0.541 and 0.324 / 0.262 / 0.714
+  // without). Sessions 3-4, when one sweep was the default, on ict-dev (score.py all captures
+  // mean / worst, novel, corrective deltas; rig stage): one sweep
   // measures 0.384 / 1.063, 0.378, 0.602 (18 s); two sweeps 0.380 / 1.047, 0.380, 0.609 (21 s);
   // two sweeps joint 0.387 / 1.037, 0.387, 0.601 (32 s); three joint 0.389 / 1.021, 0.384, 0.600
   // (50 s): the combinations' misfit (motion along the skin) leaks into the muscles.
