@@ -349,7 +349,7 @@ struct RigFitOptions {
   // fifth more rig stage again; with the default second sweep, ict-dev singles 0.221 / 0.523,
   // captures 0.285 / 0.234 / 0.735; 0.233; 0.434, but on the 0.26 mm noise copy singles 0.247 /
   // 0.548 and captures 0.325 / 0.266 / 0.770 against 0.251 / 0.541 and 0.324 / 0.262 / 0.714
-  // without). Sessions 3-4, when one sweep was the default, on ict-dev (score.py all captures
+  // without). Session 8, when one sweep was the default, on ict-dev (score.py all captures
   // mean / worst, novel, corrective deltas; rig stage): one sweep
   // measures 0.384 / 1.063, 0.378, 0.602 (18 s); two sweeps 0.380 / 1.047, 0.380, 0.609 (21 s);
   // two sweeps joint 0.387 / 1.037, 0.387, 0.601 (32 s); three joint 0.389 / 1.021, 0.384, 0.600
