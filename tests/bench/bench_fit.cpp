@@ -3,7 +3,7 @@
 // usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|refine|muscles|all] [--set key=value ...]
 //   refine: the neutral fit and its refinement from the captures, no field iterations
 //   gt/ may be ict-dev's or ict-demo's lighter one (vertex lists, no face region or capture surfaces)
-//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, pose(0/1), single_pose(0/1), joint(0/1)
+//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, resweep_stiff(0/1), pose(0/1), single_pose(0/1), joint(0/1)
 #include "bench_util.hpp"
 
 #include <array>
