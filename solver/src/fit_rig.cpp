@@ -1383,6 +1383,9 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       result.suggestions.push_back(s);
     }
   }
+  // Refits of different fields may have finished in any order; one field's are in fit order.
+  std::stable_sort(result.superseded.begin(), result.superseded.end(),
+                   [](const FieldReport& a, const FieldReport& b) { return a.name < b.name; });
   return result;
 }
 

@@ -70,9 +70,20 @@ TEST(FitRig, SameRigOnOneAndTwoThreads) {
     std::vector<solver::CaptureData> c = caps;  // the fit refines the poses in place
     solver::RigFitOptions o;
     o.threads = threads;
-    return solver::fit_rig(neutral, neutral_scan, s, c, o).rig;
+    return solver::fit_rig(neutral, neutral_scan, s, c, o);
   };
-  const Rig one = fit(1), two = fit(2), again = fit(2);
+  const solver::RigFitResult r_one = fit(1), r_two = fit(2), r_again = fit(2);
+  const Rig &one = r_one.rig, &two = r_two.rig, &again = r_again.rig;
+  // The reports of the fits later ones replaced (the correctives' first sweep at least) come in
+  // the same order with the same work whatever the threads.
+  auto summary = [](const solver::RigFitResult& r) {
+    std::vector<std::pair<std::string, int>> out;
+    for (const auto& f : r.superseded) out.emplace_back(f.name, f.iterations);
+    return out;
+  };
+  EXPECT_GE(r_one.superseded.size(), 2u);
+  EXPECT_EQ(summary(r_one), summary(r_two));
+  EXPECT_EQ(summary(r_two), summary(r_again));
   ASSERT_EQ(one.shapes.size(), 3u);
   ASSERT_EQ(one.correctives.size(), 2u);
   double worst = max_abs_difference(one.neutral.V, two.neutral.V);

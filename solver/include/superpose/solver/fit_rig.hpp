@@ -436,7 +436,7 @@ struct RigFitResult {
   std::vector<FieldReport> muscles;
   std::vector<FieldReport> correctives;
   // The reports of fits a later one replaced (a muscle refitted, a corrective's earlier sweeps):
-  // with muscles and correctives, all the field work the fit did (in no particular order).
+  // with muscles and correctives, all the field work the fit did (by name, a field's in fit order).
   std::vector<FieldReport> superseded;
   std::vector<CaptureResidual> captures;
   std::vector<InterferenceSuggestion> suggestions;
