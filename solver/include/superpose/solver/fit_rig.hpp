@@ -323,9 +323,9 @@ struct RigFitOptions {
   double convergence_mm = 2e-3;          // stop when no vertex moves more than this
   // 1: staged only; more: block-coordinate refinement over all captures. Measured (score.py, all
   // captures, mean / worst): ict-dev 0.547 / 1.514 mm with 2, 0.546 / 1.523 with 1; ict-dev with
-  // 0.3 mm noise 0.574 / 1.392 with 2, 0.578 / 1.413 with 1; one sweep takes about a third less
-  // field-fit time, so it is the default.
-  // Sessions 3-27 ran one sweep. A second sweep refits each corrective from every capture that
+  // 0.3 mm noise 0.574 / 1.392 with 2, 0.578 / 1.413 with 1 (session 3, when the second sweep ran
+  // the whole schedule again: a third more field-fit time, so one sweep was the default until
+  // session 27). Since session 28 the second sweep refits each corrective from every capture that
   // activates it (the first takes only the captures where it is the largest active corrective)
   // after the combinations' second re-pose, starting from the first sweep's correctives, so it
   // skips the stiff phase (corrective_resweep_stiff). score.py captures mean / median / worst;
