@@ -2,7 +2,7 @@
 """Make a copy of a capture session whose scans are dense, independent samples of the truth: a
 stand-in for a denser scanner, where every sample carries noise of its own.
 
-usage: resample_truth.py DATASET OUT [--split N] [--noise MM] [--seed N]
+usage: resample_truth.py DATASET OUT [--split N] [--noise MM] [--seed N] [--scale ACTION=S ...]
 
   --split N    the true surface of every capture (gt/neutral.obj, gt/surfaces/<capture>.obj) split
                1:4 at its edge midpoints N times (default 2: ict-dev's 2.8 mm truth becomes 0.7 mm
@@ -11,6 +11,13 @@ usage: resample_truth.py DATASET OUT [--split N] [--noise MM] [--seed N]
   --noise MM   Gaussian noise of MM per axis on every sample, independent from sample to sample
                (default 0.15, ict-dev's scans' noise)
   --seed N     the noise's seed (default 1)
+  --scale ACTION=S
+               an actor whose ACTION is S times the one in DATASET (repeatable; e.g. AU12_R=0.6 for
+               a smile weaker on one side): the truth of every capture of ACTION alone
+               (gt/surfaces/<capture>.obj) and the action's true shape (gt/shapes/<ACTION>.obj)
+               become neutral + S x their motion before sampling, and are written so into OUT/gt.
+               Combinations, novel meshes and correctives keep DATASET's truth, so score.py's
+               captures compare and its novel and corrective figures do not.
 
 Each dense surface is posed into its scan's frame (the inverse of gt/rigid), and only the part the
 original scan covers is kept: the dense triangles whose corners all lie within 0.7 times the
@@ -52,6 +59,36 @@ def median_edge(V, F):
     return float(np.median(np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)))
 
 
+def scale_obj(path, N, s):
+    """Rewrites an OBJ's vertices as N + s (V - N), every other line as it was."""
+    lines, k = [], 0
+    for line in open(path):
+        w = line.split()
+        if w and w[0] == "v":
+            if k >= len(N):
+                raise SystemExit("%s: more vertices than gt/neutral.obj (%d)" % (path, len(N)))
+            v = N[k] + s * (np.array([float(x) for x in w[1:4]]) - N[k])
+            lines.append("v %.6f %.6f %.6f\n" % tuple(v))
+            k += 1
+        else:
+            lines.append(line)
+    if k != len(N):
+        raise SystemExit("%s: %d vertices, gt/neutral.obj has %d" % (path, k, len(N)))
+    open(path, "w").writelines(lines)
+
+
+def scale_truth(src, out, scales):
+    """--scale: the captures of one action alone, and its true shape, scaled about the true neutral."""
+    session = json.load(open(os.path.join(src, "session.json")))
+    N, _ = read_obj(os.path.join(src, "gt", "neutral.obj"))
+    for name, s in sorted(scales.items()):
+        scale_obj(os.path.join(out, "gt", "shapes", name + ".obj"), N, s)
+        caps = [c["name"] for c in session["scans"] if set(k for k, w in c["activations"].items() if w > 0) == {name}]
+        for cap in caps:
+            scale_obj(os.path.join(out, "gt", "surfaces", cap + ".obj"), N, s)
+        print("%s: truth scaled by %g (shape and captures %s)" % (name, s, ", ".join(caps) or "none"))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("dataset")
@@ -59,17 +96,32 @@ def main():
     ap.add_argument("--split", type=int, default=2)
     ap.add_argument("--noise", type=float, default=0.15)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--scale", action="append", default=[], metavar="ACTION=S")
     a = ap.parse_args()
     if a.split < 0 or a.noise < 0:
         raise SystemExit("--split and --noise must not be negative")
+    scales = {}
+    for item in a.scale:
+        name, eq, value = item.partition("=")
+        try:
+            scales[name] = float(value)
+        except ValueError:
+            eq = ""
+        if not eq or not name:
+            raise SystemExit("--scale %s: expected ACTION=FACTOR, e.g. AU12_R=0.6" % item)
     src, out = a.dataset, a.out
     if os.path.exists(out):
         raise SystemExit("%s exists; give a new folder" % out)
+    shapes = {sh["name"] for sh in json.load(open(os.path.join(src, "session.json")))["shapes"]}
+    for name in sorted(set(scales) - shapes):
+        raise SystemExit("--scale %s: no shape of that name in %s/session.json" % (name, src))
     shutil.copytree(src, out, ignore=shutil.ignore_patterns("scans"))
     os.makedirs(os.path.join(out, "scans"))
     for name in sorted(os.listdir(os.path.join(src, "scans"))):
         if not name.endswith(".ply"):
             shutil.copy(os.path.join(src, "scans", name), os.path.join(out, "scans", name))
+    if scales:
+        scale_truth(src, out, scales)
     rng = np.random.default_rng(a.seed)
     for name in sorted(os.listdir(os.path.join(src, "scans"))):
         if not name.endswith(".ply"):
@@ -78,7 +130,7 @@ def main():
         path = os.path.join(src, "scans", name)
         head, S, tail = read_ply(path)
         SF = ply_triangles(path, head, tail)
-        truth = os.path.join(src, "gt", "neutral.obj") if cap == "neutral" else os.path.join(src, "gt", "surfaces", cap + ".obj")
+        truth = os.path.join(out, "gt", "neutral.obj") if cap == "neutral" else os.path.join(out, "gt", "surfaces", cap + ".obj")
         rigid = os.path.join(src, "gt", "rigid", cap + ".json")
         if not os.path.exists(truth) or not os.path.exists(rigid):
             raise SystemExit("%s: no %s or %s" % (path, truth, rigid))

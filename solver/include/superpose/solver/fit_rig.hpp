@@ -246,6 +246,13 @@ struct RigFitOptions {
   // - ict-demo (session 18): the scans' point data moved patches at the sides of the head and
   //   around the eyes and mouth by 0.6-1.2 mm where the truth does not move (scans of a third of
   //   ict-dev's density sample the ears' folds differently in each capture).
+  // The refit starts from zero with the whole schedule, so it is the fit of the capture with that
+  // skin held still, whatever the stray pull did to the first fit's stiff levels. Starting it
+  // from the first fit with the held skin zeroed, final smoothing only, was measured (session
+  // 29) and not kept: 120 of ict-dev's 3025 field iterations saved (AU17 0.313 -> 0.307 mm), 467
+  // of ict-demo's 3397 (its refitted shapes' vertex errors moved -0.010 to +0.012 mm), but the
+  // refit then keeps what the stray motion did elsewhere: in the FitRig test of a second motion
+  // the action ends 0.147 mm from the clean capture's fit instead of 0.062.
   bool refit_stray_motion = true;
   // Rounds of that check and refit: a refit can leave a patch the first check did not count as
   // apart (its main patch shrinks).
@@ -273,6 +280,13 @@ struct RigFitOptions {
   double symmetry_weight = 0.0;
   double symmetry_seen_share = 0.1;
   double symmetry_max_mirror_mm = 3.0;   // vertices whose mirror image is farther from the face get none
+  // Measured and not kept (session 29): the right-hand side of each sided pair fitted after its
+  // partner, from the partner's mirror image and only at the final smoothing. It saves 23 % of the
+  // field iterations (ict-dev 3025 -> 2317; the muscles' stage about a fifth), and the right-hand
+  // sides then inherit their partner's error: per shape -0.015 to +0.005 mm on ict-dev, AU12_R
+  // 0.261 -> 0.310 on the 0.26 mm noise copy. Over seven copies (two with the right-hand actions
+  // scaled to 0.6 and 1.4 of the truth) the captures' mean moved -0.012 to +0.005 mm, the worst
+  // -0.028 to +0.027; worse on the noisier copies (docs/benchmarks.md, Session 29).
   // The correctives' smoothing length. 2 mm since session 13 (was 1): with correctives living in
   // the pairwise overlap, a smoother field fills the skin their captures do not see better.
   // score.py, captures mean / median / worst, novel, corrective deltas, 1 -> 2 mm (3 mm):
