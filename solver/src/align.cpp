@@ -461,7 +461,8 @@ void icp_refine(const Scan& scan, const AlignmentTarget& target, const RigidTran
       res.flags.push_back(buf);
     }
     if (res.marker_shift_mm > io.flag_max_marker_shift_mm) {
-      std::snprintf(buf, sizeof buf, "ICP moved %.2f mm away from the marker alignment (markers or surface wrong?)", res.marker_shift_mm);
+      std::snprintf(buf, sizeof buf, "ICP moved %.2f mm away from the marker alignment (markers moved or wrong, or too little still skin in the scan "
+                    "to hold its pose: check this capture's pose)", res.marker_shift_mm);
       res.flags.push_back(buf);
     }
     if (res.uncertainty_mm > io.flag_uncertainty_mm) {

@@ -120,6 +120,24 @@ TEST(Align, RecoversMotionWithNoiseExpressionHolesOutliersAndFlippedNormals) {
   }
 }
 
+TEST(Align, ASurfacePoseFarFromTheMarkersIsFlagged) {
+  // The capture's markers all off its surface by the same shift (as when the action moves most of
+  // the scanned surface and the surface's pose is the wrong one, or markers that slipped): the
+  // pose stays the surface's, and a disagreement of 2 mm is flagged while 0.5 mm (markers riding
+  // a raised brow, about 0.9 mm on the bundled data) is not.
+  for (const double shift : {0.5, 2.0}) {
+    Fixture fx = make_fixture(11, 0.15, false, 0, 0, false);
+    for (auto& [name, p] : fx.moved.markers) p += shift * Eigen::Vector3d(0.6, 0.0, 0.8);
+    const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+    const auto r = solver::align_scan(fx.moved, target);
+    bool flagged = false;
+    for (const auto& f : r.flags) flagged = flagged || f.find("away from the marker alignment") != std::string::npos;
+    EXPECT_LT(error_over_face(fx, r.scan_to_neutral), 0.05) << shift;
+    EXPECT_NEAR(r.marker_shift_mm, shift, 0.1 * shift + 0.05);
+    EXPECT_EQ(flagged, shift > 1.0) << shift << " mm: " << r.marker_shift_mm;
+  }
+}
+
 TEST(Align, InvariantToVertexOrderAndCommutesWithRigidMotion) {
   const Fixture fx = make_fixture(21, 0.15, true, 0, 0, false);
   const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);

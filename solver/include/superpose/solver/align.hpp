@@ -68,7 +68,12 @@ struct IcpOptions {
   double flag_rms_noise_ratio = 2.0;       // (a noisy session is not a misaligned capture; about 1 when fine)
   double flag_noise_ratio = 1.5;           // align_scans: a capture whose noise_mm is this many times the
                                            // session's median (0: off)
-  double flag_max_marker_shift_mm = 3.0;   // ICP moved the face this far from the marker alignment
+  // ICP moved the face this far from the marker alignment (mean over the face). Markers on skin
+  // that moves (a raised brow) put it at up to 0.93 mm on ict-dev, its copies and ict-demo, where
+  // the surface's pose is right; scans trimmed to the face of an action that moves most of it
+  // (AU09 with AU10 and AU17, resample_truth.py copies) at 1.8-2.2 mm, where the surface's pose is
+  // 1.8-2.3 mm off and the markers' 0.24 (session 29; 3 mm until then, which caught none of them).
+  double flag_max_marker_shift_mm = 1.5;
   double flag_uncertainty_mm = 0.05;       // 1-sigma pose uncertainty over the face
 };
 
