@@ -763,6 +763,7 @@ std::vector<CaptureData> make_captures(std::vector<Scan>&& scans, const std::vec
     c.scan = std::move(scans[i]);
     c.pose = alignment[i].scan_to_neutral;
     c.static_fraction = alignment[i].inlier_fraction;
+    c.marker_shift_mm = alignment[i].marker_shift_mm;
     c.noise_mm = alignment[i].noise_mm;
     caps.push_back(std::move(c));
   }
@@ -1082,13 +1083,19 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     }
     return m;
   };
+  // Combinations whose alignment lies far from their markers' pose: re-posed whatever their
+  // static share (RigFitOptions::repose_far_from_markers).
+  auto far_from_markers = [&](size_t c) {
+    return o.repose_far_from_markers && captures[c].activations.size() > 1 &&
+           captures[c].marker_shift_mm > o.pose.icp.flag_max_marker_shift_mm;
+  };
   auto refine_poses = [&](bool combos, bool singles) {
     parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
       const size_t c = static_cast<size_t>(ci);
       if (!captures[c].use) return;
       const bool is_combo = captures[c].activations.size() > 1;
       if ((is_combo && !combos) || (!is_combo && !singles)) return;
-      if (captures[c].static_fraction >= o.repose_max_static_fraction) return;
+      if (captures[c].static_fraction >= o.repose_max_static_fraction && !far_from_markers(c)) return;
       Mesh model = neutral;
       model.V = ctx.model(c);
       compute_normals(model);
@@ -1118,7 +1125,12 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   if (ncorr > 0 && o.refine_combination_poses) {
     refine_poses(true, false);
     if (o.flow_correctives) compute_flow(reposed());
-    ctx.say("[pose] combination captures re-posed against the sum of their muscle actions");
+    std::string far;
+    for (size_t c = 0; c < nc; ++c)
+      if (captures[c].use && far_from_markers(c)) far += (far.empty() ? "" : ", ") + captures[c].name;
+    ctx.say("[pose] combination captures re-posed against the sum of their muscle actions" +
+            (far.empty() ? std::string()
+                         : " (also " + far + ": aligned more than " + fmt_mm(o.pose.icp.flag_max_marker_shift_mm) + " mm from its markers' pose)"));
   }
   std::vector<Eigen::VectorXd> corr_mu(static_cast<size_t>(ncorr));
   std::vector<std::vector<int>> corr_support(static_cast<size_t>(ncorr));

@@ -3,7 +3,7 @@
 // usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|refine|muscles|all] [--set key=value ...]
 //   refine: the neutral fit and its refinement from the captures, no field iterations
 //   gt/ may be ict-dev's or ict-demo's lighter one (vertex lists, no face region or capture surfaces)
-//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, resweep_stiff(0/1), pose(0/1), single_pose(0/1), joint(0/1)
+//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, resweep_stiff(0/1), far_markers(0/1), pose(0/1), single_pose(0/1), joint(0/1)
 #include "bench_util.hpp"
 
 #include <array>
@@ -226,6 +226,7 @@ static int run(int argc, char** argv) {
   ro.corrective_stiff_phase = get("corr_stiff", ro.corrective_stiff_phase ? 1 : 0) != 0;
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
+  ro.repose_far_from_markers = get("far_markers", ro.repose_far_from_markers ? 1 : 0) != 0;
   ro.corrective_resweep_stiff = get("resweep_stiff", ro.corrective_resweep_stiff ? 1 : 0) != 0;
   ro.refine_combination_poses = get("pose", 1) != 0;
   ro.repose_max_static_fraction = get("repose_static", ro.repose_max_static_fraction);

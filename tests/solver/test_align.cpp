@@ -242,6 +242,7 @@ TEST(MakeCaptures, CopyingAndTakingGiveTheSameCaptures) {
     scans[static_cast<size_t>(i)].activations = i == 0 ? Activations{{"AU01_L", 1.0}} : Activations{{"AU01_L", 1.0}, {"AU02_L", 0.5}};
     al[static_cast<size_t>(i)].scan_to_neutral.translation = Eigen::Vector3d(i + 1.0, 0, 0);
     al[static_cast<size_t>(i)].inlier_fraction = 0.25 * (i + 1);
+    al[static_cast<size_t>(i)].marker_shift_mm = 0.7 * (i + 1);
     al[static_cast<size_t>(i)].noise_mm = 0.1 * (i + 1);
   }
   const std::vector<solver::CaptureData> copied = solver::make_captures(scans, al);
@@ -259,6 +260,7 @@ TEST(MakeCaptures, CopyingAndTakingGiveTheSameCaptures) {
       EXPECT_TRUE(c->scan.mesh.F == scans[i].mesh.F);
       EXPECT_EQ(c->pose.translation, al[i].scan_to_neutral.translation);
       EXPECT_EQ(c->static_fraction, al[i].inlier_fraction);
+      EXPECT_EQ(c->marker_shift_mm, al[i].marker_shift_mm);
       EXPECT_EQ(c->noise_mm, al[i].noise_mm);
       EXPECT_TRUE(c->use);
     }

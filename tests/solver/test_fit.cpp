@@ -1070,6 +1070,50 @@ Mesh symmetric_head(int rings, int segments, unsigned seed, double jitter) {
 }
 }  // namespace
 
+TEST(FitRig, ACombinationAlignedFarFromItsMarkersIsReposedWhateverItsStaticShare) {
+  // The combination's alignment put it 2 mm off (a pitch and a shift, as on scans trimmed to the
+  // face of an action that moves most of it) while vouching for it with a large static share,
+  // which keeps a combination's pose as it is. The alignment's distance from the markers' own pose
+  // is what says it is in doubt: over the flag's 1.5 mm the capture is re-posed against its
+  // members' fitted sum, under it (or with the option off) its pose is kept.
+  const World w = make_world();
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}};
+  s.correctives = {{"AU01_L", "AU02_L"}};
+  std::vector<solver::CaptureData> caps = full_weight_captures(
+      w, {{{"AU01_L"}, delta_a, 2}, {{"AU02_L"}, delta_b, 3},
+          {{"AU01_L", "AU02_L"}, [](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); }, 4}});
+  RigidTransform off;
+  off.rotation = Eigen::AngleAxisd(0.8 * M_PI / 180.0, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  off.translation = Eigen::Vector3d(0.0, 1.8, -0.9);
+  const double off_mm = transform_difference(off, RigidTransform::identity(), w.true_neutral.V).mean;
+  ASSERT_GT(off_mm, 1.5);
+  caps[2].pose = off;
+  caps[2].static_fraction = 0.6;
+  for (const auto& [shift, on] : {std::pair{2.0, true}, {0.5, true}, {2.0, false}}) {
+    std::vector<solver::CaptureData> c = caps;
+    c[2].marker_shift_mm = shift;
+    solver::RigFitOptions o;
+    o.repose_far_from_markers = on;
+    std::string said;
+    solver::fit_rig(w.true_neutral, w.neutral, s, c, o, [&](const std::string& m) {
+      if (m.find("[pose] combination") != std::string::npos) said = m;
+    });
+    const double error = transform_difference(c[2].pose, RigidTransform::identity(), w.true_neutral.V).mean;
+    std::printf("marker shift %.1f mm, option %s: pose error %.3f mm (aligned %.3f)\n", shift, on ? "on" : "off", error, off_mm);
+    if (shift > 1.5 && on) {
+      // What is left is the model's own misfit to the capture (measured 0.244 of 1.593 mm).
+      EXPECT_LT(error, 0.25 * off_mm);
+      EXPECT_NE(said.find("also AU01_L+AU02_L: aligned more than 1.50 mm from its markers' pose"), std::string::npos) << said;
+    } else {
+      EXPECT_NEAR(error, off_mm, 1e-9);
+      EXPECT_NE(said.find("[pose] combination"), std::string::npos);
+      EXPECT_EQ(said.find("also"), std::string::npos) << said;
+    }
+  }
+  EXPECT_TRUE(solver::RigFitOptions{}.repose_far_from_markers);
+}
+
 TEST(FitRig, SymmetryPriorFillsOneSidesHoleFromTheOtherSide) {
   // A symmetric actor with a sided pair of mirrored actions. The left action's only scan has a
   // hole over its peak; the right one is fully seen. With the symmetry prior the left shape over

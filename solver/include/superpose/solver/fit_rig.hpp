@@ -23,6 +23,8 @@ struct CaptureData {
   RigidTransform pose;  // scan -> neutral frame (from the alignment; the fit may refine it)
   bool use = true;      // false: left out of the fit (e.g. --drop-bad)
   double static_fraction = 1.0;  // share of the scan the alignment found static (its inlier fraction)
+  // How far the alignment's pose lies from the markers' own (AlignmentResult::marker_shift_mm).
+  double marker_shift_mm = 0.0;
   // The alignment's estimate of the noise between this scan and the neutral scan (AlignmentResult::
   // noise_mm: both scans' noise, so about sqrt(2) times one scan's); 0: not known.
   double noise_mm = 0.0;
@@ -374,6 +376,24 @@ struct RigFitOptions {
   // static region is large, the alignment's pose is better than one fitted against the muscles'
   // sum (measured on ict-dev: the re-pose made 14 of 16 well-aligned combinations worse).
   double repose_max_static_fraction = 0.25;
+  // ... and, whatever their static share, those whose alignment lies farther from their markers'
+  // pose than the alignment's flag allows (pose.icp.flag_max_marker_shift_mm, 1.5 mm): the
+  // alignment says its pose is in doubt, and the static share that vouched for it may be static
+  // skin in the wrong place. Measured (session 29) on the resampled copies, whose five-way
+  // AU17+AU23+AU10_L+AU10_R+AU09 capture (trimmed to the face, most of it moving) aligns 1.8-2.3
+  // mm off with a static share of 0.27-0.37 (score.py captures mean / median / worst; novel;
+  // corrective deltas; that capture's pose error after the fit):
+  //   rs1 (0.15 mm noise) 0.292 / 0.242 / 0.884; 0.260; 0.513; 2.23 -> 0.281 / 0.242 / 0.819; 0.260; 0.473; 0.90
+  //   rs2 (0.30 mm)       0.327 / 0.238 / 0.929; 0.286; 0.484; 1.79 -> 0.321 / 0.238 / 0.902; 0.286; 0.476; 1.43
+  //   rs0 (noise-free)    0.379 / 0.305 / 1.096; 0.379; 0.475; 2.32 -> 0.378 / 0.305 / 1.080; 0.379; 0.476; 1.04
+  // ict-dev, its copies and ict-demo have no such capture (at most 0.93 mm from the markers: the
+  // brow combinations, whose forehead markers ride the skin), so their rigs do not change. Taking
+  // the markers' pose instead (0.24 mm off on all three) scored the captures' mean a little better
+  // (0.279, 0.313, 0.374) and the corrective deltas worse (0.491, 0.512, 0.496): the muscles
+  // carry their own captures' pose errors (AU09's, 0.6-0.9 mm on these copies), and the re-pose
+  // against them keeps the combination consistent with them. A re-pose started from the markers'
+  // pose ends where the one from the alignment's does.
+  bool repose_far_from_markers = true;
   bool refine_single_poses = false;      // re-pose single-action captures against their fit
   AlignOptions pose;                     // ICP used for the pose refinement
   // Undeclared combinations: the misfit over the members' overlap above this many residual sigmas

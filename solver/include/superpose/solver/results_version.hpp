@@ -85,6 +85,9 @@ namespace superpose::solver {
 // less than 0.005 mm in an iteration (RigFitOptions::level_convergence_mm; was 0.01).
 // 2026-12-24.1: two corrective sweeps by default (RigFitOptions::corrective_sweeps; was one), the
 // second from every capture that activates a corrective, without the stiff phase.
-inline constexpr const char* kFitResultsVersion = "2026-12-24.1";
+// 2026-12-24.2: a combination whose alignment lies more than 1.5 mm from its markers' pose is
+// re-posed against its members whatever its static share (RigFitOptions::repose_far_from_markers);
+// the bundled datasets have none, so their rigs are unchanged.
+inline constexpr const char* kFitResultsVersion = "2026-12-24.2";
 
 }  // namespace superpose::solver
