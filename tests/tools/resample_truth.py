@@ -77,9 +77,8 @@ def scale_obj(path, N, s):
     open(path, "w").writelines(lines)
 
 
-def scale_truth(src, out, scales):
+def scale_truth(src, out, session, scales):
     """--scale: the captures of one action alone, and its true shape, scaled about the true neutral."""
-    session = json.load(open(os.path.join(src, "session.json")))
     N, _ = read_obj(os.path.join(src, "gt", "neutral.obj"))
     for name, s in sorted(scales.items()):
         scale_obj(os.path.join(out, "gt", "shapes", name + ".obj"), N, s)
@@ -112,16 +111,17 @@ def main():
     src, out = a.dataset, a.out
     if os.path.exists(out):
         raise SystemExit("%s exists; give a new folder" % out)
-    shapes = {sh["name"] for sh in json.load(open(os.path.join(src, "session.json")))["shapes"]}
-    for name in sorted(set(scales) - shapes):
-        raise SystemExit("--scale %s: no shape of that name in %s/session.json" % (name, src))
+    session = json.load(open(os.path.join(src, "session.json")))
+    unknown = sorted(set(scales) - {sh["name"] for sh in session["shapes"]})
+    if unknown:
+        raise SystemExit("--scale %s: no shape of that name in %s/session.json" % (unknown[0], src))
     shutil.copytree(src, out, ignore=shutil.ignore_patterns("scans"))
     os.makedirs(os.path.join(out, "scans"))
     for name in sorted(os.listdir(os.path.join(src, "scans"))):
         if not name.endswith(".ply"):
             shutil.copy(os.path.join(src, "scans", name), os.path.join(out, "scans", name))
     if scales:
-        scale_truth(src, out, scales)
+        scale_truth(src, out, session, scales)
     rng = np.random.default_rng(a.seed)
     for name in sorted(os.listdir(os.path.join(src, "scans"))):
         if not name.endswith(".ply"):
