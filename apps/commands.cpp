@@ -135,6 +135,8 @@ json alignment_json(const solver::AlignmentResult& r) {
 }  // namespace
 
 // ---------------------------------------------------------------------------------------- info
+// The session's summary: as text, or with --json as one JSON object on stdout (docs/cli.md) for
+// pipelines that check a capture folder before a batch fit.
 int cmd_info(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv, {"threads", "scan-spacing"}, {"json"});
   if (a.positional.size() != 1) throw UsageError("info takes one SESSION (session.json)");
@@ -144,27 +146,55 @@ int cmd_info(int argc, char** argv, const Console& con) {
   const io::SessionData d = load(a.positional[0], quiet, a.get_int("threads", 0), scan_spacing_from(a));
   const Session& s = d.session;
   std::ostringstream o;
+  json j;
   std::vector<std::string> problems;
   o << "session   " << s.name << "  (" << s.file << ")\n";
   o << "units     " << to_string(s.units) << "    rule " << to_string(s.rule) << "\n";
+  j["session"] = {{"name", s.name}, {"file", s.file}, {"units", to_string(s.units)}, {"rule", to_string(s.rule)}};
   const TopologyReport tt = check_topology(d.template_mesh);
   o << "template  " << d.template_mesh.num_vertices() << " vertices, " << d.template_mesh.num_faces() << " faces, "
     << d.template_markers.size() << " markers" << (d.template_mesh.has_uvs() ? ", UVs" : "") << "; " << tt.summary() << "\n";
+  j["template"] = {{"vertices", d.template_mesh.num_vertices()},
+                   {"faces", d.template_mesh.num_faces()},
+                   {"markers", d.template_markers.size()},
+                   {"uvs", d.template_mesh.has_uvs()},
+                   {"topology",
+                    {{"manifold", tt.manifold()},
+                     {"border_loops", tt.num_boundary_loops},
+                     {"border_edges", tt.num_boundary_edges},
+                     {"non_manifold_edges", tt.num_non_manifold_edges},
+                     {"non_manifold_vertices", tt.num_non_manifold_vertices},
+                     {"degenerate_faces", tt.num_degenerate_faces},
+                     {"duplicate_faces", tt.num_duplicate_faces},
+                     {"isolated_vertices", tt.num_isolated_vertices}}}};
   if (!tt.manifold()) problems.push_back("the template is not a manifold surface (" + tt.summary() + ")");
   const auto nt = shared_marker_names(d.neutral.markers, d.template_markers);
+  const double spacing = median_edge_length(d.neutral.mesh.V, d.neutral.mesh.F);
   o << "neutral   " << d.neutral.mesh.num_vertices() << " vertices, " << d.neutral.mesh.num_faces() << " faces, "
     << d.neutral.markers.size() << " markers (" << nt.size() << " on the template), spacing "
-    << fmt("%.2f", median_edge_length(d.neutral.mesh.V, d.neutral.mesh.F)) << " " << to_string(s.units) << "\n";
-  if (const std::string reduced = describe_scan_reduction(d); !reduced.empty()) o << "scans     " << reduced << "\n";
+    << fmt("%.2f", spacing) << " " << to_string(s.units) << "\n";
+  j["neutral"] = {{"vertices", d.neutral.mesh.num_vertices()},
+                  {"faces", d.neutral.mesh.num_faces()},
+                  {"markers", d.neutral.markers.size()},
+                  {"markers_on_template", nt.size()},
+                  {"spacing", spacing}};
+  const std::string reduced = describe_scan_reduction(d);
+  if (!reduced.empty()) o << "scans     " << reduced << "\n";
+  j["scan_reduction"] = reduced.empty() ? json(nullptr) : json{{"scans_reduced", d.num_scans_reduced()}, {"spacing", d.scan_spacing}, {"summary", reduced}};
   o << "\ncaptures (" << d.scans.size() << ")\n";
   char line[512];
   std::snprintf(line, sizeof line, "  %-40s %8s %8s %7s  %s\n", "name", "vertices", "faces", "markers", "activations");
   o << line;
   std::set<std::string> solo, in_combo;
+  j["captures"] = json::array();
   for (size_t i = 0; i < d.scans.size(); ++i) {
     const Scan& sc = d.scans[i];
     std::string act;
-    for (const auto& [k, w] : sc.activations) act += (act.empty() ? "" : " ") + k + "=" + fmt("%g", w);
+    json activations = json::object();
+    for (const auto& [k, w] : sc.activations) {
+      act += (act.empty() ? "" : " ") + k + "=" + fmt("%g", w);
+      activations[k] = w;
+    }
     const auto shared = shared_marker_names(sc.markers, d.neutral.markers);
     std::snprintf(line, sizeof line, "  %-40s %8d %8d %7zu  %s\n", sc.name.c_str(), sc.mesh.num_vertices(), sc.mesh.num_faces(),
                   shared.size(), act.c_str());
@@ -172,9 +202,16 @@ int cmd_info(int argc, char** argv, const Console& con) {
     if (sc.activations.size() == 1) solo.insert(sc.activations.begin()->first);
     else for (const auto& [k, w] : sc.activations) in_combo.insert(k);
     const double ratio = marker_scale_ratio(sc.markers, d.neutral.markers);
+    j["captures"].push_back({{"name", sc.name},
+                             {"vertices", sc.mesh.num_vertices()},
+                             {"faces", sc.mesh.num_faces()},
+                             {"markers_shared_with_neutral", shared.size()},
+                             {"marker_scale_to_neutral", shared.size() >= 2 ? json(ratio) : json(nullptr)},  // 2 to compare
+                             {"activations", activations}});
     if (std::abs(std::log10(ratio)) > 0.5)
       problems.push_back("capture " + sc.name + ": its markers are " + fmt("%.3g", ratio) +
-                         " times the neutral's size (a scan in other units? see --scan-units)");
+                         " times the neutral's size (a scan in other units? convert it and its markers to the session's " +
+                         to_string(s.units) + ")");
     else if (std::abs(ratio - 1) > 0.05)
       problems.push_back("capture " + sc.name + ": its marker distances differ from the neutral's by " +
                          fmt("%.1f", 100 * std::abs(ratio - 1)) + " % (markers misplaced or swapped?)");
@@ -182,16 +219,22 @@ int cmd_info(int argc, char** argv, const Console& con) {
       problems.push_back("capture " + sc.name + ": far fewer vertices than the neutral (" + std::to_string(sc.mesh.num_vertices()) + ")");
   }
   o << "\nmuscle actions (" << s.shapes.size() << ")\n";
+  j["shapes"] = json::array();
   for (const auto& sh : s.shapes) {
     const auto region = facs_region(sh.name);
-    std::string status = solo.count(sh.name) ? "own capture" : in_combo.count(sh.name) ? "combinations only" : "NO CAPTURE";
+    const bool own = solo.count(sh.name) > 0, combined = in_combo.count(sh.name) > 0;
+    std::string status = own ? "own capture" : combined ? "combinations only" : "NO CAPTURE";
     std::snprintf(line, sizeof line, "  %-10s %-34s %-7s %s\n", sh.name.c_str(), sh.label.c_str(),
                   region ? to_string(*region).c_str() : "other", status.c_str());
     o << line;
-    if (!solo.count(sh.name) && !in_combo.count(sh.name))
-      problems.push_back("muscle action " + sh.name + " appears in no capture: it cannot be fitted");
+    j["shapes"].push_back({{"name", sh.name},
+                           {"label", sh.label},
+                           {"region", region ? to_string(*region) : std::string("other")},
+                           {"captures", own ? "own" : combined ? "combinations_only" : "none"}});
+    if (!own && !combined) problems.push_back("muscle action " + sh.name + " appears in no capture: it cannot be fitted");
   }
   o << "\ncorrectives (" << s.correctives.size() << ")\n";
+  j["correctives"] = json::array();
   for (const auto& c : s.correctives) {
     int support = 0;
     for (const auto& sc : d.scans) {
@@ -201,13 +244,17 @@ int cmd_info(int argc, char** argv, const Console& con) {
     }
     std::snprintf(line, sizeof line, "  %-44s %d capture%s\n", corrective_name(c).c_str(), support, support == 1 ? "" : "s");
     o << line;
+    j["correctives"].push_back({{"name", corrective_name(c)}, {"members", c}, {"captures", support}});
     if (support == 0) problems.push_back("corrective " + corrective_name(c) + " has no capture that activates all its members");
   }
   o << "\n" << (problems.empty() ? "nothing looks wrong\n" : "looks wrong:\n");
   for (const auto& p : problems) o << "  - " << p << "\n";
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   o << "(read in " << fmt("%.2f", secs) << " s)\n";
-  std::cout << o.str();
+  j["looks_wrong"] = problems;
+  j["read_seconds"] = secs;
+  if (a.flag("json")) std::cout << j.dump(2) << "\n";
+  else std::cout << o.str();
   return kOk;
 }
 

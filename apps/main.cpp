@@ -22,6 +22,7 @@ usage: superpose COMMAND [ARGS] [OPTIONS]
 commands:
   info SESSION                 summarise a capture session: captures, markers, activations,
                                correctives, which muscle actions have a capture of their own
+                               (--json: the same as one JSON object on stdout)
   align SESSION -o OUT         bring every scan into the neutral scan's frame:
                                OUT/aligned/<capture>.ply and OUT/alignment.json
   fit SESSION -o OUT           the whole fit: align, neutral, muscles, correctives, validation,

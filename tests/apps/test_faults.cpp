@@ -272,6 +272,16 @@ TEST_F(Faults, ScanInCentimetresOrMetresInAMillimetreSessionIsRefused) {
     EXPECT_EQ(i.code, 0) << i.err;
     EXPECT_TRUE(has(i.out, "capture AU01_L: its markers are ")) << i.out;
     EXPECT_TRUE(has(i.out, "times the neutral's size (a scan in other units?")) << i.out;
+    // and so does info --json, with the scale it measured.
+    const Proc ij = run("info --json " + d + "/session.json", d);
+    EXPECT_EQ(ij.code, 0) << ij.err;
+    const json report = json::parse(ij.out);
+    bool listed = false;
+    for (const auto& p : report["looks_wrong"]) listed = listed || has(p.get<std::string>(), "capture AU01_L: its markers are ");
+    EXPECT_TRUE(listed) << report["looks_wrong"].dump();
+    for (const auto& c : report["captures"])
+      EXPECT_NEAR(c["marker_scale_to_neutral"].get<double>(), c["name"] == "AU01_L" ? factor : 1.0, 0.02 * (c["name"] == "AU01_L" ? factor : 1.0))
+          << c["name"];
     // fit refuses it before fitting anything, naming the capture and its markers file; an earlier rig stays.
     const std::string out = earlier_rig_in(d);
     const auto before = tree(out);
