@@ -19,6 +19,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <set>
 
 namespace superpose::solver {
@@ -700,6 +701,38 @@ TemplateMarkers face_markers(const Mesh& neutral, const RigFitOptions& o, const 
   return markers;
 }
 
+// Per vertex of `neutral`, the distance (mm) to the nearest eye opening: the vertices of the
+// template's inner border loops (all but the longest) within 20 mm of an eye_* marker. Empty
+// when there is no eye marker or no such loop.
+std::vector<double> eye_opening_distances(const Mesh& neutral, const TemplateMarkers& markers) {
+  const int nv = neutral.num_vertices();
+  std::vector<Eigen::Vector3d> eyes;
+  for (const auto& [name, v] : markers)
+    if (name.rfind("eye_", 0) == 0 && v >= 0 && v < nv) eyes.push_back(neutral.V.row(v).transpose());
+  if (eyes.empty()) return {};
+  const std::vector<bool> outer = longest_border_loop(nv, neutral.F), border = boundary_vertices(nv, neutral.F);
+  std::vector<int> rim;
+  for (int v = 0; v < nv; ++v) {
+    if (!border[static_cast<size_t>(v)] || outer[static_cast<size_t>(v)]) continue;
+    for (const Eigen::Vector3d& e : eyes)
+      if ((neutral.V.row(v).transpose() - e).norm() < 20.0) {
+        rim.push_back(v);
+        break;
+      }
+  }
+  if (rim.empty()) return {};
+  RowMatrix3d P(static_cast<Eigen::Index>(rim.size()), 3);
+  for (size_t i = 0; i < rim.size(); ++i) P.row(static_cast<Eigen::Index>(i)) = neutral.V.row(rim[i]);
+  const KdTree tree(P);
+  std::vector<double> out(static_cast<size_t>(nv));
+  for (int v = 0; v < nv; ++v) {
+    double d2 = 0;
+    tree.nearest(neutral.V.row(v).transpose(), &d2);
+    out[static_cast<size_t>(v)] = std::sqrt(d2);
+  }
+  return out;
+}
+
 // RigFitOptions::refit_stray_motion: the muscles (of `muscles`, fitted from their single-action
 // captures `single`) whose fit moves skin apart from its action get that skin, and two rings
 // around it, held still (`still`, per shape: no data there, their captures' flow targets included).
@@ -915,6 +948,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::vector<std::vector<bool>> still(static_cast<size_t>(ns));  // per muscle: skin held still (refit_stray_motion)
   // One muscle's problem over `caps`: from the neutral (single-action captures) or from the rest of
   // each capture's model; `stiff` starts with the wide smoothing and correspondence distance.
+  // RigFitOptions::lid_anchor_reach_mm: each vertex's distance to the nearest eye opening (empty:
+  // off, or no eye marker or opening to anchor to).
+  const std::vector<double> eye_opening_mm =
+      o.lid_anchor_reach_mm > 0 && o.lid_anchor_magnitude > 0 ? eye_opening_distances(neutral, face_markers(neutral, o, neutral_markers)) : std::vector<double>();
   auto muscle_problem = [&](int k, const std::vector<size_t>& caps, bool from_neutral, bool stiff) {
     FieldProblem p;
     p.name = rig.shapes[static_cast<size_t>(k)].name;
@@ -924,6 +961,18 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       p.bases.push_back(from_neutral ? neutral.V : ctx.model(c, k));
     }
     p.magnitude = muscle_mu;
+    const std::optional<FaceRegion> region = facs_region(p.name);
+    if (from_neutral && !eye_opening_mm.empty() && !ctx.seen_by.empty() && region && *region == FaceRegion::brows) {
+      Eigen::VectorXd mu = Eigen::VectorXd::Constant(nv, o.muscle_magnitude);
+      for (int v = 0; v < nv; ++v) {
+        const double d = eye_opening_mm[static_cast<size_t>(v)] / o.lid_anchor_reach_mm;
+        if (!(d < 1)) continue;
+        bool seen = false;
+        for (size_t c : caps) seen = seen || ctx.seen_by[c][static_cast<size_t>(v)] != 0;
+        if (!seen) mu(v) = std::max(mu(v), o.lid_anchor_magnitude * (1 - d) * (1 - d));
+      }
+      p.magnitude = mu;
+    }
     p.still = still[static_cast<size_t>(k)];
     p.adaptive_support = true;
     p.rotation_aware = o.rotation_aware_membrane;

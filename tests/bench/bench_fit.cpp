@@ -249,6 +249,8 @@ static int run(int argc, char** argv) {
   ro.outside_magnitude = get("out_mu", ro.outside_magnitude);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;
   ro.muscle_magnitude = get("muscle_mu", ro.muscle_magnitude);
+  ro.lid_anchor_reach_mm = get("lid_mm", ro.lid_anchor_reach_mm);
+  ro.lid_anchor_magnitude = get("lid_mu", ro.lid_anchor_magnitude);
   ro.flow_weight = get("flow", ro.flow_weight);
   ro.flow_final_share = get("flow_final", ro.flow_final_share);
   ro.flow_significance = get("flow_sig", ro.flow_significance);

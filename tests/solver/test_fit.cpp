@@ -1189,6 +1189,99 @@ TEST(FitRig, SymmetryPriorFillsOneSidesHoleFromTheOtherSide) {
   EXPECT_LT(other[1], other[0] + kNoise);
 }
 
+TEST(FitRig, ABrowActionsFillStaysStillTowardsTheEyeWhereItsCaptureSeesNothing) {
+  // A template with an eye opening; a brow action whose skin stays still at the opening and rises
+  // across a band 9-19 mm from the eye's centre to a broad bump above it; its capture misses
+  // the opening and the band. The fill of that hole has no data on the opening's side, so
+  // without an anchor it carries the brow's motion down to the eye; RigFitOptions::lid_anchor_*
+  // holds it there. An action outside the brows (an eye action, whose lid does move) is left
+  // alone.
+  const Eigen::Vector3d eye = test::head_surface_point(1.3, 0.0), brow = test::head_surface_point(1.02, 0.0);
+  auto still_near_eye = [&](const Eigen::Vector3d& p) {
+    const double t = std::clamp(((p - eye).norm() - 9.0) / 10.0, 0.0, 1.0);
+    return t * t * (3 - 2 * t);
+  };
+  auto brow_raise = [&](const Eigen::Vector3d& p) { return still_near_eye(p) * test::bump(p, brow, 40.0, 3.0 * brow.normalized()); };
+  // The template: a head with the eye's faces removed and its vertices renumbered.
+  Mesh head = test::make_head(60, 120, 0, 0.0);
+  test::cut_hole(head, eye, 8.0);
+  std::vector<int> index(static_cast<size_t>(head.num_vertices()), -1);
+  int used = 0;
+  for (Eigen::Index f = 0; f < head.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k)
+      if (index[static_cast<size_t>(head.F(f, k))] < 0) index[static_cast<size_t>(head.F(f, k))] = used++;
+  Mesh neutral;
+  neutral.V.resize(used, 3);
+  for (int v = 0; v < head.num_vertices(); ++v)
+    if (index[static_cast<size_t>(v)] >= 0) neutral.V.row(index[static_cast<size_t>(v)]) = head.V.row(v);
+  neutral.F = head.F;
+  for (Eigen::Index f = 0; f < neutral.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k) neutral.F(f, k) = index[static_cast<size_t>(head.F(f, k))];
+  compute_normals(neutral);
+  auto nearest = [&](const Eigen::Vector3d& p) {
+    int best = 0;
+    for (int v = 1; v < neutral.num_vertices(); ++v)
+      if ((neutral.V.row(v).transpose() - p).norm() < (neutral.V.row(best).transpose() - p).norm()) best = v;
+    return best;
+  };
+  auto scan = [&](const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& f, unsigned seed, double hole_mm) {
+    Mesh m = test::make_head(90, 180, seed, 0.3);
+    test::displace(m, f);
+    test::cut_hole(m, eye, hole_mm);
+    test::add_noise(m, kNoise, seed + 100);
+    return m;
+  };
+  Scan neutral_scan;
+  neutral_scan.name = "neutral";
+  neutral_scan.mesh = scan([](const Eigen::Vector3d&) { return Eigen::Vector3d::Zero(); }, 1, 8.0);
+  int i = 0;
+  for (auto [th, ph] : {std::pair{0.5, 0.6}, {0.9, 1.9}, {1.2, 3.5}, {1.5, 5.0}, {0.7, 4.2}})
+    neutral_scan.markers["m" + std::to_string(i++)] = test::head_surface_point(th, ph);
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  o.template_markers = {{"eye_outer_R", nearest(eye + Eigen::Vector3d(0, 9, 0))}, {"eye_inner_R", nearest(eye - Eigen::Vector3d(0, 9, 0))}};
+  // Vertex error of a fitted delta against the truth in the band the capture misses, and on the
+  // brow it sees.
+  auto error = [&](const RowMatrix3d& D, double from, double to) {
+    double s2 = 0;
+    int n = 0;
+    for (int v = 0; v < neutral.num_vertices(); ++v) {
+      const Eigen::Vector3d p = neutral.V.row(v).transpose();
+      const double d = (p - eye).norm();
+      if (d < from || d > to) continue;
+      s2 += (D.row(v).transpose() - brow_raise(p)).squaredNorm();
+      ++n;
+    }
+    return std::sqrt(s2 / std::max(n, 1));
+  };
+  double band[2][2], seen[2][2];
+  for (int action = 0; action < 2; ++action) {
+    Session s;
+    const std::string name = action == 0 ? "AU02_R" : "AU43_R";
+    s.shapes = {{name, "raised"}};
+    for (int on = 0; on < 2; ++on) {
+      std::vector<solver::CaptureData> caps(1);
+      caps[0] = {name, {{name, 1.0}}, {}, RigidTransform::identity(), true};
+      caps[0].scan.mesh = scan(brow_raise, 2, 19.0);
+      caps[0].scan.name = name;
+      caps[0].scan.markers = neutral_scan.markers;
+      solver::RigFitOptions oo = o;
+      oo.lid_anchor_reach_mm = on ? 10.0 : 0.0;
+      const solver::RigFitResult r = solver::fit_rig(neutral, neutral_scan, s, caps, oo);
+      band[action][on] = error(r.rig.shapes[0].delta, 8.0, 14.0);
+      seen[action][on] = error(r.rig.shapes[0].delta, 22.0, 40.0);
+    }
+  }
+  std::printf("brow action, delta vertex RMS within 14 mm of the eye (its capture's hole): %.3f mm without the anchor, %.3f with; "
+              "on the seen brow %.3f / %.3f; an eye action %.3f / %.3f\n",
+              band[0][0], band[0][1], seen[0][0], seen[0][1], band[1][0], band[1][1]);
+  EXPECT_GT(band[0][0], 0.3);                 // the fixture: the fill carries the brow's motion down
+  EXPECT_LT(band[0][1], 0.6 * band[0][0]);    // the anchor holds the lid
+  EXPECT_LT(seen[0][1], seen[0][0] + kNoise);  // and leaves the seen brow to its data
+  EXPECT_EQ(band[1][0], band[1][1]);          // an eye action is not anchored
+  EXPECT_EQ(seen[1][0], seen[1][1]);
+}
+
 TEST(FitRig, SkinBeyondTheScansAtTheOuterBorderStaysStillWhereAStraySheetWouldPullIt) {
   // The scans stop short of the template's outer border (everything below z = -20 mm is trimmed,
   // the template reaches z = -40), and the capture's scan also holds a stray sheet 8 mm outside the

@@ -266,6 +266,27 @@ struct RigFitOptions {
   FlowPriorOptions flow;
   double muscle_smoothness_mm = 1.0;
   double muscle_magnitude = 1e-4;        // small-magnitude prior (per unit area)
+  // A brow action's fill towards the eyes. Where none of a brow action's (FACS region brows)
+  // captures sees the skin within lid_anchor_reach_mm of an eye opening (the template's inner
+  // border loops within 20 mm of an eye_* marker), its magnitude prior rises to
+  // lid_anchor_magnitude * (1 - d / reach)^2 at distance d from the opening: the upper lid moves
+  // far less than the brow above it, and without an anchor on the opening's side the fill of a
+  // capture's hole there carries the brow's motion down to the eye. On the 0.26 mm noise copy of
+  // ict-dev AU02_R's capture misses 122 vertices within 15 mm of the right eye's outer corner; the
+  // truth moves them 0.53 mm on average, the fill moved them 1.46 (2.21 with another neutral). Measured (session 30,
+  // score.py [neutral] singles median / worst; captures mean / median / worst; novel; corrective
+  // deltas; off -> on):
+  //   ict-dev        0.228 / 0.521; 0.287 / 0.233 / 0.747; 0.234; 0.434 -> 0.228 / 0.521; 0.282 / 0.233 / 0.747; 0.234; 0.435
+  //   0.26 mm noise  0.251 / 0.541; 0.324 / 0.262 / 0.714; 0.285; 0.501 -> 0.251 / 0.541; 0.321 / 0.262 / 0.714; 0.284; 0.497
+  //   held-out-like  0.271 / 0.551; 0.345 / 0.291 / 0.771; 0.304; 0.511 -> 0.271 / 0.551; 0.344 / 0.291 / 0.771; 0.305; 0.510
+  //   ragged borders 0.308 / 0.565; 0.381 / 0.319 / 0.851; 0.332; 0.519 -> 0.308 / 0.565; 0.376 / 0.319 / 0.851; 0.331; 0.518
+  //   rs1            0.219 / 0.481; 0.281 / 0.242 / 0.819; 0.260; 0.473 -> 0.219 / 0.481; 0.280 / 0.242 / 0.819; 0.259; 0.472
+  // (ict-dev AU02_R 0.209 -> 0.165, AU01_L+AU01_R+AU02_R 0.220 -> 0.175). 15 mm or a magnitude of 5
+  // give the same to 0.001. For every action it made AU43_L/R, whose lids move, 0.09 mm worse on
+  // the noise copy; for every action outside the eye region it still moved the mouth actions'
+  // stiff levels (AU18 +0.04): brows only. 0: off.
+  double lid_anchor_reach_mm = 10.0;
+  double lid_anchor_magnitude = 1.0;
   // Left/right symmetry prior for sided pairs (X_L with X_R, both with captures of their own):
   // after their independent fits each is refitted with a pull towards its partner's mirror image
   // (reflected across the face's mid-sagittal plane, found from the neutral scan's *_L / *_R

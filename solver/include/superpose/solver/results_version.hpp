@@ -88,6 +88,8 @@ namespace superpose::solver {
 // 2026-12-24.2: a combination whose alignment lies more than 1.5 mm from its markers' pose is
 // re-posed against its members whatever its static share (RigFitOptions::repose_far_from_markers);
 // the bundled datasets have none, so their rigs are unchanged.
-inline constexpr const char* kFitResultsVersion = "2026-12-24.2";
+// 2026-12-24.3: a brow action's fill within 10 mm of an eye opening, where none of its captures
+// sees the skin, is held towards zero (RigFitOptions::lid_anchor_reach_mm / _magnitude).
+inline constexpr const char* kFitResultsVersion = "2026-12-24.3";
 
 }  // namespace superpose::solver
