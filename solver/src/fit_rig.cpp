@@ -950,8 +950,9 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   // each capture's model; `stiff` starts with the wide smoothing and correspondence distance.
   // RigFitOptions::lid_anchor_reach_mm: each vertex's distance to the nearest eye opening (empty:
   // off, or no eye marker or opening to anchor to).
-  const std::vector<double> eye_opening_mm =
-      o.lid_anchor_reach_mm > 0 && o.lid_anchor_magnitude > 0 ? eye_opening_distances(neutral, face_markers(neutral, o, neutral_markers)) : std::vector<double>();
+  std::vector<double> eye_opening_mm;
+  if (o.lid_anchor_reach_mm > 0 && o.lid_anchor_magnitude > 0)
+    eye_opening_mm = eye_opening_distances(neutral, face_markers(neutral, o, neutral_markers));
   auto muscle_problem = [&](int k, const std::vector<size_t>& caps, bool from_neutral, bool stiff) {
     FieldProblem p;
     p.name = rig.shapes[static_cast<size_t>(k)].name;

@@ -1201,7 +1201,7 @@ TEST(FitRig, ABrowActionsFillStaysStillTowardsTheEyeWhereItsCaptureSeesNothing) 
     const double t = std::clamp(((p - eye).norm() - 9.0) / 10.0, 0.0, 1.0);
     return t * t * (3 - 2 * t);
   };
-  auto brow_raise = [&](const Eigen::Vector3d& p) { return still_near_eye(p) * test::bump(p, brow, 40.0, 3.0 * brow.normalized()); };
+  auto brow_raise = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return still_near_eye(p) * test::bump(p, brow, 40.0, 3.0 * brow.normalized()); };
   // The template: a head with the eye's faces removed and its vertices renumbered.
   Mesh head = test::make_head(60, 120, 0, 0.0);
   test::cut_hole(head, eye, 8.0);
