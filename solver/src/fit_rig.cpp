@@ -702,35 +702,16 @@ TemplateMarkers face_markers(const Mesh& neutral, const RigFitOptions& o, const 
 }
 
 // Per vertex of `neutral`, the distance (mm) to the nearest eye opening: the vertices of the
-// template's inner border loops (all but the longest) within 20 mm of an eye_* marker. Empty
-// when there is no eye marker or no such loop.
+// template's openings within 20 mm of an eye_* marker. Empty when there is no eye marker or no
+// such opening.
 std::vector<double> eye_opening_distances(const Mesh& neutral, const TemplateMarkers& markers) {
-  const int nv = neutral.num_vertices();
   std::vector<Eigen::Vector3d> eyes;
   for (const auto& [name, v] : markers)
-    if (name.rfind("eye_", 0) == 0 && v >= 0 && v < nv) eyes.push_back(neutral.V.row(v).transpose());
+    if (name.rfind("eye_", 0) == 0 && v >= 0 && v < neutral.num_vertices()) eyes.push_back(neutral.V.row(v).transpose());
   if (eyes.empty()) return {};
-  const std::vector<bool> outer = longest_border_loop(nv, neutral.F), border = boundary_vertices(nv, neutral.F);
-  std::vector<int> rim;
-  for (int v = 0; v < nv; ++v) {
-    if (!border[static_cast<size_t>(v)] || outer[static_cast<size_t>(v)]) continue;
-    for (const Eigen::Vector3d& e : eyes)
-      if ((neutral.V.row(v).transpose() - e).norm() < 20.0) {
-        rim.push_back(v);
-        break;
-      }
-  }
-  if (rim.empty()) return {};
-  RowMatrix3d P(static_cast<Eigen::Index>(rim.size()), 3);
-  for (size_t i = 0; i < rim.size(); ++i) P.row(static_cast<Eigen::Index>(i)) = neutral.V.row(rim[i]);
-  const KdTree tree(P);
-  std::vector<double> out(static_cast<size_t>(nv));
-  for (int v = 0; v < nv; ++v) {
-    double d2 = 0;
-    tree.nearest(neutral.V.row(v).transpose(), &d2);
-    out[static_cast<size_t>(v)] = std::sqrt(d2);
-  }
-  return out;
+  return distance_to_openings(neutral.V, neutral.F, [&](int v) {
+    return std::any_of(eyes.begin(), eyes.end(), [&](const Eigen::Vector3d& e) { return (neutral.V.row(v).transpose() - e).norm() < 20.0; });
+  });
 }
 
 // RigFitOptions::refit_stray_motion: the muscles (of `muscles`, fitted from their single-action

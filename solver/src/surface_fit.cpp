@@ -277,24 +277,31 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   return out;
 }
 
-std::vector<bool> near_openings(const RowMatrix3d& V, const RowMatrix3i& F, double reach_mm) {
+std::vector<double> distance_to_openings(const RowMatrix3d& V, const RowMatrix3i& F, const std::function<bool(int)>& rim) {
   const int nv = static_cast<int>(V.rows());
-  std::vector<bool> out(static_cast<size_t>(nv), false);
-  if (!(reach_mm > 0) || nv == 0) return out;
   const std::vector<bool> outer = longest_border_loop(nv, F);
   const std::vector<bool> border = boundary_vertices(nv, F);
   std::vector<int> openings;
   for (int v = 0; v < nv; ++v)
-    if (border[static_cast<size_t>(v)] && !outer[static_cast<size_t>(v)]) openings.push_back(v);
-  if (openings.empty()) return out;
+    if (border[static_cast<size_t>(v)] && !outer[static_cast<size_t>(v)] && (!rim || rim(v))) openings.push_back(v);
+  if (openings.empty()) return {};
   RowMatrix3d P(static_cast<Eigen::Index>(openings.size()), 3);
   for (size_t k = 0; k < openings.size(); ++k) P.row(static_cast<Eigen::Index>(k)) = V.row(openings[k]);
   const KdTree tree(P);
+  std::vector<double> out(static_cast<size_t>(nv));
   for (int v = 0; v < nv; ++v) {
     double d2 = 0;
     tree.nearest(V.row(v).transpose(), &d2);
-    out[static_cast<size_t>(v)] = d2 <= reach_mm * reach_mm;
+    out[static_cast<size_t>(v)] = std::sqrt(d2);
   }
+  return out;
+}
+
+std::vector<bool> near_openings(const RowMatrix3d& V, const RowMatrix3i& F, double reach_mm) {
+  std::vector<bool> out(static_cast<size_t>(V.rows()), false);
+  if (!(reach_mm > 0)) return out;
+  const std::vector<double> d = distance_to_openings(V, F);
+  for (size_t v = 0; v < d.size(); ++v) out[v] = d[v] <= reach_mm;
   return out;
 }
 

@@ -17,6 +17,7 @@
 #include "superpose/mesh/mesh.hpp"
 
 #include <array>
+#include <functional>
 #include <memory>
 #include <vector>
 
@@ -166,6 +167,9 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan
 // than the longest (a face's eyes and mouth; the longest is its outer border). All false when it
 // has none or reach_mm <= 0.
 std::vector<bool> near_openings(const RowMatrix3d& V, const RowMatrix3i& F, double reach_mm);
+// Per vertex, the distance to the nearest vertex of the mesh's openings (as above) for which
+// `rim(v)` holds (empty function: all of them). Empty when there is no such vertex.
+std::vector<double> distance_to_openings(const RowMatrix3d& V, const RowMatrix3i& F, const std::function<bool(int)>& rim = {});
 
 // A soft point constraint on one vertex (landmarks): weight * |x_v - position|^2.
 struct PointConstraint {
