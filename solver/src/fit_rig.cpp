@@ -92,15 +92,19 @@ struct Context {
   // do the eye and mouth openings' insides: leaving them out too measured worse (ict-dev captures
   // mean 0.391 against 0.388, novel 0.388 against 0.381). Skin marked `still` (FieldProblem::still)
   // is held the same way.
+  // Whether one of `caps`' scans reaches vertex v (seen_by; false when it was not computed).
+  bool seen_by_any(const std::vector<size_t>& caps, size_t v) const {
+    for (size_t c : caps)
+      if (c < seen_by.size() && seen_by[c][v] != 0) return true;
+    return false;
+  }
   SkinMask skin_mask(const std::vector<size_t>& caps, const std::vector<bool>& still) const {
     SkinMask m;
     if (!seen_neutral.empty()) {
       const size_t nv = seen_neutral.size();
       std::vector<bool> unseen(nv);
       for (size_t v = 0; v < nv; ++v) {
-        bool seen = seen_neutral[v] != 0;
-        for (size_t c : caps) seen = seen || seen_by[c][v] != 0;
-        unseen[v] = !seen;
+        unseen[v] = seen_neutral[v] == 0 && !seen_by_any(caps, v);
       }
       m.outside = flood_fill(outer_border, unseen, neutral.F);
     }
@@ -927,13 +931,13 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   result.muscles.resize(static_cast<size_t>(ns));
   const Eigen::VectorXd muscle_mu = Eigen::VectorXd::Constant(1, o.muscle_magnitude);
   std::vector<std::vector<bool>> still(static_cast<size_t>(ns));  // per muscle: skin held still (refit_stray_motion)
-  // One muscle's problem over `caps`: from the neutral (single-action captures) or from the rest of
-  // each capture's model; `stiff` starts with the wide smoothing and correspondence distance.
   // RigFitOptions::lid_anchor_reach_mm: each vertex's distance to the nearest eye opening (empty:
   // off, or no eye marker or opening to anchor to).
   std::vector<double> eye_opening_mm;
   if (o.lid_anchor_reach_mm > 0 && o.lid_anchor_magnitude > 0)
     eye_opening_mm = eye_opening_distances(neutral, face_markers(neutral, o, neutral_markers));
+  // One muscle's problem over `caps`: from the neutral (single-action captures) or from the rest of
+  // each capture's model; `stiff` starts with the wide smoothing and correspondence distance.
   auto muscle_problem = [&](int k, const std::vector<size_t>& caps, bool from_neutral, bool stiff) {
     FieldProblem p;
     p.name = rig.shapes[static_cast<size_t>(k)].name;
@@ -949,9 +953,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       for (int v = 0; v < nv; ++v) {
         const double d = eye_opening_mm[static_cast<size_t>(v)] / o.lid_anchor_reach_mm;
         if (!(d < 1)) continue;
-        bool seen = false;
-        for (size_t c : caps) seen = seen || ctx.seen_by[c][static_cast<size_t>(v)] != 0;
-        if (!seen) mu(v) = std::max(mu(v), o.lid_anchor_magnitude * (1 - d) * (1 - d));
+        if (!ctx.seen_by_any(caps, static_cast<size_t>(v))) mu(v) = std::max(mu(v), o.lid_anchor_magnitude * (1 - d) * (1 - d));
       }
       p.magnitude = mu;
     }
