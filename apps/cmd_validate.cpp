@@ -48,7 +48,7 @@ std::vector<std::string> suggestions_from(const json& rig_json) {
 int cmd_validate(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "jobs", "max-rms", "max-p95", "alignment", "colour-max", "max-distance",
-                             "coverage-mm", "scan-spacing"},
+                             "coverage-mm", "miss-mm", "scan-spacing"},
                             {"holdout", "realign"});
   if (a.positional.size() != 2) throw UsageError("validate takes SESSION and RIG_DIR");
   const int threads = a.has("threads") ? a.get_int("threads", 0) : a.get_int("jobs", 0);
@@ -61,7 +61,9 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   vo.threads = threads;
   vo.max_distance_mm = a.get_double("max-distance", vo.max_distance_mm);
   vo.coverage_mm = a.get_double("coverage-mm", vo.coverage_mm);
-  if (!(vo.max_distance_mm > 0) || !(vo.coverage_mm > 0)) throw UsageError("--max-distance/--coverage-mm: expected > 0");
+  vo.miss_mm = a.get_double("miss-mm", vo.miss_mm);
+  if (!(vo.max_distance_mm > 0) || !(vo.coverage_mm > 0) || !(vo.miss_mm > 0))
+    throw UsageError("--max-distance/--coverage-mm/--miss-mm: expected > 0");
 
   const std::string session_path = a.positional[0], rig_path = a.positional[1];
   std::vector<std::string> warnings;
@@ -141,6 +143,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   }
   st.options = {{"max_distance_mm", vo.max_distance_mm},
                 {"coverage_mm", vo.coverage_mm},
+                {"miss_mm", vo.miss_mm},
                 {"max_normal_angle_deg", vo.max_normal_angle_deg},
                 {"max_stretch", vo.max_stretch},
                 {"visible_only", vo.visible_only},
@@ -162,14 +165,16 @@ int cmd_validate(int argc, char** argv, const Console& con) {
     return (std::isfinite(rx) ? rx : 1e300) > (std::isfinite(ry) ? ry : 1e300);
   });
   char line[512];
-  std::snprintf(line, sizeof line, "%-44s %8s %8s %8s %8s %8s %7s\n", "capture (worst first)", "rms", "p95", "max",
-                "pure_rms", "s2r_rms", "cover");
+  std::snprintf(line, sizeof line, "%-44s %8s %8s %8s %8s %8s %7s %7s\n", "capture (worst first)", "rms", "p95", "max",
+                "pure_rms", "s2r_rms", "cover", "missed");
   std::cout << line;
   for (size_t i : order) {
     const auto& c = res.captures[i];
-    std::snprintf(line, sizeof line, "%-44s %8s %8s %8s %8s %8s %6.1f%%\n", c.name.c_str(), mm(c.rig_to_scan.rms_mm).c_str(),
+    char missed[16] = "-";
+    if (std::isfinite(c.scan_missed)) std::snprintf(missed, sizeof missed, "%.1f%%", 100 * c.scan_missed);
+    std::snprintf(line, sizeof line, "%-44s %8s %8s %8s %8s %8s %6.1f%% %7s\n", c.name.c_str(), mm(c.rig_to_scan.rms_mm).c_str(),
                   mm(c.rig_to_scan.p95_mm).c_str(), mm(c.rig_to_scan.max_mm).c_str(), mm(c.rig_to_scan_pure.rms_mm).c_str(),
-                  mm(c.scan_to_rig.rms_mm).c_str(), 100 * c.coverage);
+                  mm(c.scan_to_rig.rms_mm).c_str(), 100 * c.coverage, missed);
     std::cout << line;
   }
   std::cout << "mean rig->scan RMS " << mm(res.summary.mean_rms_mm) << " mm (pure sum " << mm(res.summary.mean_rms_pure_mm)

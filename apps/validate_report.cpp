@@ -118,6 +118,7 @@ std::vector<solver::ThresholdViolation> write_validation_report(const std::strin
     top = nice_ceil(worst);
   }
   rep.colour_max_mm = top;
+  rep.miss_mm = res.miss_mm;
   io::ColourScale scale;
   scale.min = 0.0;
   scale.max = top;
@@ -159,6 +160,8 @@ std::vector<solver::ThresholdViolation> write_validation_report(const std::strin
     rc.scan_to_rig_pure = to_report(c.scan_to_rig_pure);
     rc.coverage = c.coverage;
     rc.coverage_pure = c.coverage_pure;
+    rc.scan_missed = c.scan_missed;
+    rc.scan_missed_pure = c.scan_missed_pure;
     for (const auto& g : c.regions)
       rc.regions.push_back({to_string(g.region), to_report(g.rig_to_scan), to_report(g.rig_to_scan_pure), g.coverage});
     if (c.holdout) rc.holdout = to_report(*c.holdout);

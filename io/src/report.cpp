@@ -31,6 +31,11 @@ std::string fixed(double x, int digits = 3) {
   return b;
 }
 
+// A share as "12.3 %" followed by `what`; "&ndash;" without data (HTML).
+std::string percent(double share, const char* what = "") {
+  return std::isfinite(share) ? fixed(100 * share, 1) + " %" + what : std::string("&ndash;");
+}
+
 std::string activations_text(const Activations& a, const char* sep) {
   std::string o;
   char b[32];
@@ -136,6 +141,7 @@ json report_to_json(const Report& r) {
   j["rig"] = r.rig;
   j["rule"] = r.rule;
   j["colour_scale"] = {{"min_mm", 0.0}, {"max_mm", r.colour_max_mm}, {"map", r.colour_map}};
+  j["miss_mm"] = r.miss_mm;
   j["summary"] = r.summary;
   j["options"] = r.options;
   j["versions"] = r.versions;
@@ -153,6 +159,8 @@ json report_to_json(const Report& r) {
     cj["scan_to_rig_pure"] = stats_json(c.scan_to_rig_pure);
     cj["coverage"] = number(c.coverage);
     cj["coverage_pure"] = number(c.coverage_pure);
+    cj["scan_missed"] = number(c.scan_missed);
+    cj["scan_missed_pure"] = number(c.scan_missed_pure);
     json regions = json::object();
     for (const auto& g : c.regions)
       regions[g.region] = {{"rig_to_scan", stats_json(g.rig_to_scan)},
@@ -182,8 +190,8 @@ std::string report_to_csv(const Report& r) {
   std::ostringstream o;
   o << "capture,n_active,activations,rig_to_scan_rms_mm,rig_to_scan_p95_mm,rig_to_scan_max_mm,scan_to_rig_rms_mm,"
        "scan_to_rig_p95_mm,scan_to_rig_max_mm,pure_rig_to_scan_rms_mm,pure_rig_to_scan_p95_mm,pure_rig_to_scan_max_mm,"
-       "pure_scan_to_rig_rms_mm,coverage,coverage_pure,holdout_rms_mm,align_rms_mm,align_inlier_fraction,align_flags,"
-       "threshold_violations";
+       "pure_scan_to_rig_rms_mm,coverage,coverage_pure,scan_missed,scan_missed_pure,holdout_rms_mm,align_rms_mm,"
+       "align_inlier_fraction,align_flags,threshold_violations";
   for (const auto& g : regions) o << "," << g << "_rms_mm";
   o << "\n";
   for (const auto& c : r.captures) {
@@ -193,6 +201,7 @@ std::string report_to_csv(const Report& r) {
       << fixed(c.scan_to_rig.max_mm, 4) << "," << fixed(c.rig_to_scan_pure.rms_mm, 4) << ","
       << fixed(c.rig_to_scan_pure.p95_mm, 4) << "," << fixed(c.rig_to_scan_pure.max_mm, 4) << ","
       << fixed(c.scan_to_rig_pure.rms_mm, 4) << "," << fixed(c.coverage, 4) << "," << fixed(c.coverage_pure, 4) << ","
+      << fixed(c.scan_missed, 4) << "," << fixed(c.scan_missed_pure, 4) << ","
       << (c.holdout ? fixed(c.holdout->rms_mm, 4) : std::string()) << "," << fixed(c.alignment.rms_mm, 4) << ","
       << fixed(c.alignment.inlier_fraction, 4) << "," << csv_field(join(c.alignment.flags, "; ")) << ","
       << csv_field(join(c.threshold_violations, "; "));
@@ -240,14 +249,17 @@ std::string report_to_html(const Report& r) {
   const auto order = worst_first(r);
   h << "<h2>Captures, worst first</h2>\n<table><tr><th rowspan=2>capture</th><th colspan=3>rig&rarr;scan</th>"
        "<th colspan=3>scan&rarr;rig</th><th colspan=3>rig&rarr;scan, pure sum</th><th rowspan=2>coverage</th>"
-       "<th rowspan=2>holdout rms</th><th rowspan=2>align rms</th><th rowspan=2>inliers</th></tr>\n<tr>";
+       "<th rowspan=2>scan missed by "
+    << html_escape(fixed(r.miss_mm, 1))
+    << " mm</th><th rowspan=2>holdout rms</th><th rowspan=2>align rms</th><th rowspan=2>inliers</th></tr>\n<tr>";
   for (int k = 0; k < 3; ++k) h << "<th>rms</th><th>p95</th><th>max</th>";
   h << "</tr>\n";
   for (int i : order) {
     const auto& c = r.captures[static_cast<size_t>(i)];
     h << "<tr" << (c.threshold_violations.empty() ? "" : " class=bad") << "><td class=name><a href=\"#c" << i << "\">"
       << html_escape(c.name) << "</a></td>" << cell(c.rig_to_scan) << cell(c.scan_to_rig) << cell(c.rig_to_scan_pure)
-      << "<td>" << fixed(100 * c.coverage, 1) << " %</td><td>" << (c.holdout ? fixed(c.holdout->rms_mm) : "") << "</td><td>"
+      << "<td>" << fixed(100 * c.coverage, 1) << " %</td><td>" << percent(c.scan_missed) << "</td><td>"
+      << (c.holdout ? fixed(c.holdout->rms_mm) : "") << "</td><td>"
       << fixed(c.alignment.rms_mm) << "</td><td>" << fixed(100 * c.alignment.inlier_fraction, 0) << " %</td></tr>\n";
   }
   h << "</table>\n";
@@ -271,12 +283,14 @@ std::string report_to_html(const Report& r) {
       << "</p>\n";
     if (!c.threshold_violations.empty())
       h << "<p class=flags>over the limits: " << html_escape(join(c.threshold_violations, "; ")) << "</p>\n";
-    h << "<table><tr><th></th><th>rms</th><th>p95</th><th>max</th><th>coverage</th></tr>"
+    h << "<table><tr><th></th><th>rms</th><th>p95</th><th>max</th><th>coverage / scan missed by "
+      << html_escape(fixed(r.miss_mm, 1)) << " mm</th></tr>"
       << "<tr><td class=name>corrected rig&rarr;scan</td>" << cell(c.rig_to_scan) << "<td>" << fixed(100 * c.coverage, 1)
       << " %</td></tr><tr><td class=name>pure sum rig&rarr;scan</td>" << cell(c.rig_to_scan_pure) << "<td>"
       << fixed(100 * c.coverage_pure, 1) << " %</td></tr><tr><td class=name>corrected scan&rarr;rig</td>"
-      << cell(c.scan_to_rig) << "<td></td></tr><tr><td class=name>pure sum scan&rarr;rig</td>" << cell(c.scan_to_rig_pure)
-      << "<td></td></tr>";
+      << cell(c.scan_to_rig) << "<td>" << percent(c.scan_missed, " missed")
+      << "</td></tr><tr><td class=name>pure sum scan&rarr;rig</td>"
+      << cell(c.scan_to_rig_pure) << "<td>" << percent(c.scan_missed_pure, " missed") << "</td></tr>";
     if (c.holdout) h << "<tr><td class=name>holdout rig&rarr;scan</td>" << cell(*c.holdout) << "<td></td></tr>";
     for (const auto& g : c.regions)
       h << "<tr><td class=name>" << html_escape(g.region) << "</td>" << cell(g.rig_to_scan) << "<td>"

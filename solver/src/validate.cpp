@@ -427,6 +427,17 @@ double coverage(const std::vector<double>& d, const Eigen::VectorXd& area, const
   return total > 0 ? covered / total : 0.0;
 }
 
+// Share of the finite entries of d above threshold (CaptureValidation::scan_missed); NaN without any.
+double share_over(const std::vector<double>& d, double threshold) {
+  size_t n = 0, over = 0;
+  for (double x : d)
+    if (std::isfinite(x)) {
+      ++n;
+      over += x > threshold ? 1 : 0;
+    }
+  return n > 0 ? static_cast<double>(over) / static_cast<double>(n) : kNaN;
+}
+
 std::vector<double> select(const std::vector<double>& d, const std::vector<int>& region, int which) {
   std::vector<double> out;
   for (size_t i = 0; i < d.size(); ++i)
@@ -446,9 +457,12 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     throw InvalidInputError("validate: max_normal_angle_deg must be <= 180, got " + std::to_string(options.max_normal_angle_deg));
   if (!(options.coverage_mm > 0))
     throw InvalidInputError("validate: coverage_mm must be > 0, got " + std::to_string(options.coverage_mm));
+  if (!(options.miss_mm > 0))
+    throw InvalidInputError("validate: miss_mm must be > 0, got " + std::to_string(options.miss_mm));
   if (options.holdout && !options.refit)
     throw SolverError("validate: holdout asked for but no refit function was given (the corrective solve is needed)");
   ValidationResult res;
+  res.miss_mm = options.miss_mm;
   const ActivationPlan plan = rig.plan();
   // Check the activations before any heavy work.
   std::vector<Eigen::VectorXd> weights(scans.size());
@@ -523,6 +537,8 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     const Eigen::VectorXd area0 = out.correctives_active ? vertex_areas(X0, rig.neutral.F) : area;
     out.coverage = coverage(dc.rig_to_scan, area, region, -1, options.coverage_mm);
     out.coverage_pure = coverage(dp.rig_to_scan, area0, region0, -1, options.coverage_mm);
+    out.scan_missed = share_over(dc.scan_to_rig, options.miss_mm);
+    out.scan_missed_pure = share_over(dp.scan_to_rig, options.miss_mm);
     for (int r = 0; r < kNumRegions; ++r) {
       if (!present[static_cast<size_t>(r)]) continue;
       RegionValidation rv;

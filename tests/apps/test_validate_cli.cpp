@@ -82,6 +82,19 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
   for (const auto& c : jb.at("captures"))
     if (c.at("name") == "AU12_L") flagged = !c.at("threshold_violations").empty();
   EXPECT_TRUE(flagged);
+  // The true shapes reach every scan within a millimetre but for a few samples at the scans' rims;
+  // AU12_L doubled misses the mouth corner's skin.
+  double gt_missed = 0.0, wrong_missed = 0.0;
+  for (const auto& c : j.at("captures")) {
+    ASSERT_TRUE(c.at("scan_missed").is_number()) << c.at("name");
+    gt_missed = std::max(gt_missed, c.at("scan_missed").get<double>());
+  }
+  for (const auto& c : jb.at("captures"))
+    if (c.at("name") == "AU12_L") wrong_missed = c.at("scan_missed").get<double>();
+  EXPECT_DOUBLE_EQ(j.at("miss_mm").get<double>(), 1.0);
+  EXPECT_LT(gt_missed, 0.01);
+  EXPECT_GT(wrong_missed, 0.05);
+  std::printf("scan missed by 1 mm: true rig at most %.4f, AU12_L doubled %.4f\n", gt_missed, wrong_missed);
   bool noted = false;
   for (const auto& n : jb.at("notes")) noted = noted || n.get<std::string>().find("shape AU04_L: AU04_L also moves skin") == 0;
   EXPECT_TRUE(noted) << jb.at("notes").dump();
@@ -93,6 +106,7 @@ TEST(ValidateCli, BadCommandLinesAndRigs) {
   const std::string session = kDemo + "/session.json";
   EXPECT_EQ(run("validate " + session).code, 2);                          // no RIG_DIR
   EXPECT_EQ(run("validate " + session + " x --max-rms abc").code, 2);      // not a number
+  EXPECT_EQ(run("validate " + session + " x --miss-mm 0").code, 2);        // not > 0
   EXPECT_EQ(run("validate " + session + " x --frobnicate").code, 2);       // unknown option
   EXPECT_EQ(run("validate " + session + " /nonexistent/rig").code, 4);     // no rig there
   // A rig of another topology than the session's template.

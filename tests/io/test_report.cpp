@@ -63,6 +63,8 @@ io::Report sample_report() {
     c.scan_to_rig_pure = stats(rms[i] * 1.6);
     c.coverage = 0.9;
     c.coverage_pure = 0.85;
+    c.scan_missed = 0.01 * (i + 1);
+    c.scan_missed_pure = i == 0 ? std::nan("") : 0.1 * (i + 1);
     c.regions.push_back({"brows", stats(rms[i]), stats(rms[i] * 2), 0.95});
     c.alignment.rms_mm = 0.12;
     c.alignment.stop = "converged";
@@ -137,6 +139,10 @@ TEST(Report, JsonAndCsvReadBack) {
   EXPECT_EQ(j.at("interference_suggestions").size(), 1u);
   EXPECT_EQ(j["captures"][0].at("images").size(), 2u);
   EXPECT_EQ(j["captures"][0]["images"][0].at("width"), 150);
+  EXPECT_DOUBLE_EQ(c1.at("scan_missed").get<double>(), 0.02);
+  EXPECT_DOUBLE_EQ(c1.at("scan_missed_pure").get<double>(), 0.2);
+  EXPECT_TRUE(j["captures"][0].at("scan_missed_pure").is_null());  // no data
+  EXPECT_DOUBLE_EQ(j.at("miss_mm").get<double>(), 1.0);
 
   const std::string csv = io::read_file(dir + "/report.csv");
   std::istringstream in(csv);
@@ -145,6 +151,9 @@ TEST(Report, JsonAndCsvReadBack) {
   ASSERT_EQ(lines.size(), 4u);  // header + one row per capture
   EXPECT_EQ(lines[0].rfind("capture,n_active,activations,rig_to_scan_rms_mm", 0), 0u);
   EXPECT_NE(lines[0].find(",brows_rms_mm"), std::string::npos);
+  EXPECT_NE(lines[0].find(",coverage,coverage_pure,scan_missed,scan_missed_pure,"), std::string::npos);
+  EXPECT_NE(lines[2].find(",0.9000,0.8500,0.0200,0.2000,"), std::string::npos) << lines[2];
+  EXPECT_NE(lines[1].find(",0.9000,0.8500,0.0100,,"), std::string::npos) << lines[1];  // no data: empty
   EXPECT_EQ(lines[2].rfind("AU01_L+AU01_R,2,AU01_L=1;AU01_R=0.5,0.9000,1.8000,2.7000", 0), 0u) << lines[2];
   EXPECT_EQ(lines[3].rfind("\"AU12_L, \"\"odd\"\" name\",", 0), 0u) << lines[3];  // quoted CSV field
   // Every row has as many fields as the header (quoted commas aside).
@@ -167,6 +176,9 @@ TEST(Report, JsonAndCsvReadBack) {
   ASSERT_NE(best, std::string::npos);
   EXPECT_LT(worst, best);  // worst first
   EXPECT_NE(html.find("&lt;declare it&gt;"), std::string::npos);  // escaped
+  EXPECT_NE(html.find("scan missed by 1.0 mm"), std::string::npos);
+  EXPECT_NE(html.find(">2.0 % missed<"), std::string::npos);
+  EXPECT_NE(html.find(">20.0 % missed<"), std::string::npos);
   const std::regex img("<img src=\"data:image/png;base64,");
   EXPECT_EQ(std::distance(std::sregex_iterator(html.begin(), html.end(), img), std::sregex_iterator()), 7);
 }

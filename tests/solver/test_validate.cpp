@@ -276,6 +276,52 @@ TEST(Validate, HolesAreExcludedFromBothDirections) {
   EXPECT_GT(res_full.captures[0].scan_to_rig.count, c.scan_to_rig.count);
 }
 
+TEST(Validate, ScanMissedCountsTheScanSamplesTheRigDoesNotReach) {
+  // The rig a flat sheet; the scan the same sheet with a disc of radius 4 raised by 2 mm (a feature
+  // the rig does not follow). The RMS averages the disc into the sheet; the missed share is the
+  // disc's share of the scan samples with data.
+  Rig rig;
+  rig.neutral = test::make_grid(31, 31, 1.0);
+  TemplateMarkers markers = {{"nose_tip", 0}, {"chin", static_cast<int>(rig.neutral.V.rows()) - 1}};
+  Scan scan;
+  scan.name = "AU12_L";
+  scan.mesh = test::make_grid(45, 45, 0.8);
+  scan.mesh.V.col(0).array() -= 2.6;
+  scan.mesh.V.col(1).array() -= 2.6;
+  const Eigen::RowVector2d centre(15.3, 14.7);
+  int inner = 0, disc = 0;
+  for (Eigen::Index i = 0; i < scan.mesh.V.rows(); ++i) {
+    const double r = (scan.mesh.V.row(i).head<2>() - centre).norm();
+    if (r < 4.0) {
+      scan.mesh.V(i, 2) += 2.0;
+      ++disc;
+      inner += r < 3.0 ? 1 : 0;  // the disc's rim ring has tilted normals and may lose its data
+    }
+  }
+  solver::ValidateOptions o;
+  o.regions = all_face();
+  o.threads = 1;
+  const auto res = solver::validate(rig, {scan}, Scan(), markers, o, {exact_alignment("AU12_L", RigidTransform())});
+  const auto& c = res.captures[0];
+  ASSERT_GT(c.scan_to_rig.count, 900);
+  EXPECT_DOUBLE_EQ(res.miss_mm, 1.0);
+  EXPECT_GE(c.scan_missed, static_cast<double>(inner) / c.scan_to_rig.count);
+  EXPECT_LE(c.scan_missed, static_cast<double>(disc) / c.scan_to_rig.count);
+  EXPECT_GT(c.scan_missed, 0.03);
+  EXPECT_EQ(c.scan_missed_pure, c.scan_missed);  // no corrective: the pure sum is the rig
+  EXPECT_NEAR(c.scan_to_rig.max_mm, 2.0, 1e-9);
+  EXPECT_LT(c.scan_to_rig.rms_mm, 0.6);  // the RMS alone does not say a feature is 2 mm off
+  // The disc is 2 mm off: a 2.5 mm miss distance finds nothing, a 1.5 mm one the same as 1 mm.
+  o.miss_mm = 2.5;
+  const auto wide = solver::validate(rig, {scan}, Scan(), markers, o, {exact_alignment("AU12_L", RigidTransform())});
+  EXPECT_EQ(wide.captures[0].scan_missed, 0.0);
+  o.miss_mm = 1.5;
+  EXPECT_EQ(solver::validate(rig, {scan}, Scan(), markers, o, {exact_alignment("AU12_L", RigidTransform())}).captures[0].scan_missed,
+            c.scan_missed);
+  o.miss_mm = 0.0;
+  EXPECT_THROW(solver::validate(rig, {scan}, Scan(), markers, o, {exact_alignment("AU12_L", RigidTransform())}), InvalidInputError);
+}
+
 TEST(Validate, ThresholdsFlagAWrongShapeAndOnlyTheCapturesItDrives) {
   std::mt19937 rng(3);
   std::vector<Scan> scans;

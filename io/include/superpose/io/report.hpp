@@ -62,6 +62,8 @@ struct ReportCapture {
   bool correctives_active = false;
   ReportStats rig_to_scan, scan_to_rig, rig_to_scan_pure, scan_to_rig_pure;
   double coverage = 0.0, coverage_pure = 0.0;
+  // Share of the scan's samples farther than the report's miss distance from the rig (NaN: no data).
+  double scan_missed = 0.0, scan_missed_pure = 0.0;
   std::vector<ReportRegion> regions;
   ReportAlignment alignment;
   std::optional<ReportStats> holdout;
@@ -75,6 +77,7 @@ struct Report {
   std::string rig;          // rig folder
   std::string rule;         // the rig's activation rule
   double colour_max_mm = 1.0;   // the colour scale of the renders: 0 .. colour_max_mm
+  double miss_mm = 1.0;         // ReportCapture::scan_missed counts scan samples farther than this
   std::string colour_map = "viridis";
   std::optional<ReportImage> colour_bar;
   std::vector<ReportCapture> captures;  // session order; the HTML sorts worst first

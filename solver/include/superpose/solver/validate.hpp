@@ -108,6 +108,11 @@ struct CaptureValidation {
   DistanceStats rig_to_scan_pure, scan_to_rig_pure;  // correctives switched off
   double coverage = 0.0;       // share of the face area whose rig->scan distance is within coverage_mm
   double coverage_pure = 0.0;
+  // Share of the scan's samples with scan->rig data that lie farther than ValidateOptions::miss_mm
+  // from the rig (NaN without such data). The RMS figures hide a feature the rig does not follow
+  // (a mouth corner slid along the skin): a few per cent of the scan millimetres away show it.
+  double scan_missed = 0.0;
+  double scan_missed_pure = 0.0;
   std::vector<RegionValidation> regions;  // the regions present on the template, in FaceRegion order
   // Per rig vertex (#V) rig->scan distance, NaN where there is no data (and outside the face).
   std::vector<double> rig_to_scan_distance;
@@ -135,6 +140,7 @@ struct ValidateOptions {
   double max_normal_angle_deg = 45.0;  // ... and those whose normals differ more (<= 0: no check)
   double max_stretch = 0.0;       // scan triangles longer than this x median edge are no data (<= 0: off)
   double coverage_mm = 2.0;       // a vertex covers its area when its rig->scan distance is within this
+  double miss_mm = 1.0;           // a scan sample farther than this from the rig is missed (scan_missed)
   bool scan_to_rig = true;        // measure the scan->rig direction too
   // Leave out the rig vertices hidden from the front in the capture's own pose (the face region's
   // step 4 applied to the evaluated rig: lips pressed together, a closed eyelid's fold): no data,
@@ -156,6 +162,7 @@ struct ValidationResult {
   std::vector<AlignmentResult> alignment;   // the alignment used (passed in, or computed)
   FaceFrame frame;
   ValidationSummary summary;
+  double miss_mm = 0.0;                     // ValidateOptions::miss_mm as used (scan_missed)
   double seconds = 0.0;
 };
 
