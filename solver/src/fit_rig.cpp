@@ -764,6 +764,51 @@ std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet
 
 }  // namespace
 
+AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& o) {
+  if (corrective < 0 || static_cast<size_t>(corrective) >= rig.correctives.size())
+    throw InvalidInputError("corrective_attenuation: no corrective " + std::to_string(corrective));
+  const Corrective& cr = rig.correctives[static_cast<size_t>(corrective)];
+  const int nv = rig.neutral.num_vertices();
+  if (normals.rows() != nv || cr.delta.rows() != nv)
+    throw InvalidInputError("corrective_attenuation: " + std::to_string(normals.rows()) + " normals and " +
+                            std::to_string(cr.delta.rows()) + " delta rows for " + std::to_string(nv) + " vertices");
+  const std::set<int> members(cr.member_indices.begin(), cr.member_indices.end());
+  RowMatrix3d base = RowMatrix3d::Zero(nv, 3);
+  for (int m : cr.member_indices) base += rig.shapes[static_cast<size_t>(m)].delta;
+  for (size_t q = 0; q < rig.correctives.size(); ++q) {
+    const auto& mq = rig.correctives[q].member_indices;
+    if (static_cast<int>(q) != corrective && mq.size() < members.size() &&
+        std::all_of(mq.begin(), mq.end(), [&](int m) { return members.count(m) > 0; }))
+      base += rig.correctives[q].delta;
+  }
+  const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm, o.overlap_members);
+  const Eigen::VectorXd bn = (base.array() * normals.array()).rowwise().sum();
+  const Eigen::VectorXd dn = (cr.delta.array() * normals.array()).rowwise().sum();
+  double bb = 0, bd = 0, dd = 0;
+  for (int v = 0; v < nv; ++v)
+    if (ov(v) >= 1.0) {
+      bb += bn(v) * bn(v);
+      bd += bn(v) * dn(v);
+      dd += dn(v) * dn(v);
+    }
+  AttenuationEstimate e;
+  e.target = RowMatrix3d::Zero(nv, 3);
+  e.weight = Eigen::VectorXd::Zero(nv);
+  if (!(bb > 0) || !(dd > 0)) return e;
+  e.beta = std::clamp(-bd / bb, -1.0, 1.0);
+  double rr = 0;
+  for (int v = 0; v < nv; ++v)
+    if (ov(v) >= 1.0) rr += (dn(v) + e.beta * bn(v)) * (dn(v) + e.beta * bn(v));
+  e.r2 = std::clamp(1.0 - rr / dd, 0.0, 1.0);
+  for (int v = 0; v < nv; ++v) {
+    if (!(ov(v) > 0.05)) continue;
+    const Eigen::RowVector3d n = normals.row(v);
+    e.target.row(v) = dn(v) * n - e.beta * (base.row(v) - bn(v) * n);
+    e.weight(v) = o.corrective_attenuation_weight * e.r2 * ov(v);
+  }
+  return e;
+}
+
 int scan_to_model_stride(const RigFitOptions& o, int scan_vertices, int model_vertices) {
   if (o.scan_to_model_stride > 0) return o.scan_to_model_stride;
   const double per_vertex = static_cast<double>(scan_vertices) / std::max(1, model_vertices);
@@ -1180,11 +1225,21 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   }
   std::set<size_t> sizes(order_size.begin(), order_size.end());
   const int sweeps = std::max(1, o.corrective_sweeps);
+  std::vector<Correspondences> attenuation(static_cast<size_t>(ncorr));  // RigFitOptions::corrective_attenuation_weight
+  const RowMatrix3d neutral_normals = vertex_normals(neutral.V, neutral.F);
   for (int sweep = 0; sweep < sweeps && ncorr > 0; ++sweep) {
     if (sweep > 0 && o.refine_combination_poses) {
       refine_poses(true, false);
       if (o.flow_correctives) compute_flow(reposed());
     }
+    if (sweep > 0 && o.corrective_attenuation_weight > 0)
+      parallel_for(ncorr, o.threads, [&](int k) {
+        const AttenuationEstimate e = corrective_attenuation(rig, k, neutral_normals, o);
+        Correspondences& prior = attenuation[static_cast<size_t>(k)];
+        prior.target = e.target;
+        prior.weight = e.weight;
+        prior.residual = Eigen::VectorXd::Zero(nv);
+      });
     for (size_t size : sizes) {
       std::vector<int> group;
       for (int k = 0; k < ncorr; ++k)
@@ -1231,6 +1286,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         }
         p.magnitude = corr_mu[static_cast<size_t>(k)];
         if (o.local_support) p.support = corr_support[static_cast<size_t>(k)];
+        if (sweep > 0 && o.corrective_attenuation_weight > 0) p.prior = &attenuation[static_cast<size_t>(k)];
         p.final_smoothness = p.initial_smoothness = o.corrective_smoothness_mm;
         p.initial_max_distance = o.final_max_distance_mm * 2;
         if (o.corrective_stiff_phase && (sweep == 0 || o.corrective_resweep_stiff)) {  // the muscles' schedule (RigFitOptions::corrective_stiff_phase)

@@ -175,6 +175,69 @@ TEST(FitRig, RecoversMusclesAndTheirCorrectiveUnderEachRule) {
   }
 }
 
+// RigFitOptions::corrective_attenuation_weight's estimate on a rig built by hand: a corrective that
+// takes back a share of its base's motion (normal and along the skin) gives that share and r^2 = 1,
+// and its target is the corrective itself; the base of a triple holds the pair it contains; a
+// corrective whose normal part is not such a share gets r^2 near 0 and no weight.
+TEST(FitRig, AttenuationEstimateFindsTheShareOfItsBaseACorrectiveTakesBack) {
+  Rig rig;
+  rig.neutral = test::make_grid(41, 41, 1.0);  // flat: every normal +-z
+  const RowMatrix3d normals = vertex_normals(rig.neutral.V, rig.neutral.F);
+  const int nv = rig.neutral.num_vertices();
+  const std::vector<Eigen::Vector3d> centres = {{14, 20, 0}, {26, 20, 0}, {20, 27, 0}};
+  const std::vector<Eigen::Vector3d> dirs = {{0.8, 0.3, 2.0}, {-0.5, 0.9, 1.5}, {0.2, -0.7, 1.8}};
+  for (int k = 0; k < 3; ++k) {
+    Shape sh;
+    sh.name = "AU0" + std::to_string(k + 1) + "_L";
+    sh.delta = RowMatrix3d::Zero(nv, 3);
+    for (int v = 0; v < nv; ++v)
+      sh.delta.row(v) = test::bump(rig.neutral.V.row(v).transpose(), centres[static_cast<size_t>(k)], 16.0, dirs[static_cast<size_t>(k)]).transpose();
+    rig.shapes.push_back(sh);
+  }
+  auto corrective = [&](std::vector<int> m, RowMatrix3d delta) {
+    Corrective c;
+    for (int i : m) c.members.push_back(rig.shapes[static_cast<size_t>(i)].name);
+    c.member_indices = std::move(m);
+    c.delta = std::move(delta);
+    rig.correctives.push_back(std::move(c));
+  };
+  const RowMatrix3d pair_base = rig.shapes[0].delta + rig.shapes[1].delta;
+  corrective({0, 1}, -0.25 * pair_base);
+  corrective({0, 1, 2}, -0.1 * (pair_base + rig.shapes[2].delta + rig.correctives[0].delta));
+  solver::RigFitOptions o;
+  o.corrective_attenuation_weight = 0.4;
+  const solver::AttenuationEstimate pair = solver::corrective_attenuation(rig, 0, normals, o);
+  EXPECT_NEAR(pair.beta, 0.25, 1e-12);
+  EXPECT_NEAR(pair.r2, 1.0, 1e-12);
+  double reached = 0, max_weight = 0;
+  int weighted = 0;
+  for (int v = 0; v < nv; ++v) {
+    max_weight = std::max(max_weight, pair.weight(v));
+    if (pair.weight(v) > 0) {
+      ++weighted;
+      reached = std::max(reached, (pair.target.row(v) - rig.correctives[0].delta.row(v)).norm());
+    } else {
+      EXPECT_EQ(pair.target.row(v).norm(), 0.0);
+    }
+  }
+  EXPECT_GT(weighted, 100);
+  EXPECT_LT(reached, 1e-12);  // the corrective is its own attenuation: the target is itself
+  EXPECT_NEAR(max_weight, 0.4, 1e-12);  // weight x r^2 x overlap, the overlap 1 where both move 0.5 mm
+  const solver::AttenuationEstimate triple = solver::corrective_attenuation(rig, 1, normals, o);
+  EXPECT_NEAR(triple.beta, 0.1, 1e-12);  // against the members and the pair they contain
+  EXPECT_NEAR(triple.r2, 1.0, 1e-12);
+  // The pair's corrective bulging out where the first member moves and in where the second does:
+  // no share of the base explains it.
+  RowMatrix3d odd = RowMatrix3d::Zero(nv, 3);
+  for (int v = 0; v < nv; ++v) odd(v, 2) = (rig.neutral.V(v, 0) < 20 ? 1.0 : -1.0) * pair_base(v, 2) * 0.3;
+  rig.correctives[0].delta = odd;
+  const solver::AttenuationEstimate bulge = solver::corrective_attenuation(rig, 0, normals, o);
+  EXPECT_LT(bulge.r2, 0.1) << bulge.beta;
+  EXPECT_LT(bulge.weight.maxCoeff(), 0.04);
+  EXPECT_THROW(solver::corrective_attenuation(rig, 2, normals, o), InvalidInputError);
+  EXPECT_THROW(solver::corrective_attenuation(rig, 0, normals.topRows(10), o), InvalidInputError);
+}
+
 // Two pairs and a triple with known correctives, captured at partial weights so that the rules
 // give different activations: under each rule the truth is generated with that rule's own plan.
 // The rig evaluated under its rule reproduces the captures and combinations no capture has within

@@ -378,6 +378,32 @@ struct RigFitOptions {
   // sweep: ict-dev 0.286 / 0.233 / 0.741; 0.233; 0.435, 0.26 mm noise 0.324 / 0.262 / 0.707;
   // 0.285; 0.504, not worth its time.
   int corrective_sweeps = 2;
+  // The correctives' motion along the skin from the motion the scans show across it. Point data
+  // see a corrective's normal part everywhere a scan sees the skin and its tangential part only
+  // at features, so elsewhere the tangential part is whatever the regulariser leaves. In the sweeps
+  // after the first each corrective is pulled, with this weight per unit area (data weigh up to 1)
+  // times the overlap and times the share r^2 of its normal part that the fit explains, towards
+  // its normal part as fitted plus -beta times its base's tangential motion (the members' deltas
+  // and the smaller correctives it contains, at unit weights), beta fitted to the normal parts over
+  // the members' overlap: where the scans show the combination moving less far across the skin
+  // than the sum, it is taken to move less far along it too. A corrective whose normal part is
+  // not such an attenuation (r^2 near 0) keeps its data and regulariser alone. 0: off.
+  // Measured (session 31; score.py captures mean / median / worst; novel; corrective deltas):
+  //   ict-dev        off 0.282 / 0.233 / 0.747; 0.234; 0.435   0.1: 0.282 / 0.233 / 0.727; 0.235; 0.409
+  //                  0.3 0.283 / 0.233 / 0.721; 0.236; 0.391   1.0: 0.285 / 0.233 / 0.730; 0.237; 0.380
+  //   held-out-like  off 0.344 / 0.291 / 0.771; 0.305; 0.510   0.1: 0.345 / 0.291 / 0.770; 0.306; 0.473
+  //                  0.3 0.347 / 0.291 / 0.765; 0.307; 0.449   1.0: 0.349 / 0.291 / 0.782; 0.307; 0.431
+  //   rs1            off 0.280 / 0.242 / 0.819; 0.259; 0.472   0.3: 0.281 / 0.242 / 0.771; 0.260; 0.427
+  //   bulge copy     off 0.415 / 0.216 / 2.268; 0.258; 0.620   0.3: 0.414 / 0.216 / 2.266; 0.258; 0.601
+  //   twist copy     off 0.348 / 0.234 / 1.663; 0.263; 0.656   0.3: 0.341 / 0.234 / 1.567; 0.263; 0.625
+  //   0.26 mm noise  off 0.321 / 0.249 / 0.780; 0.271; 0.492   0.3: 0.323 / 0.249 / 0.765; 0.272; 0.443
+  //   ragged borders off 0.376 / 0.319 / 0.851; 0.331; 0.518   0.3: 0.376 / 0.319 / 0.834; 0.333; 0.457
+  // (bulge and twist: resample_truth.py --interference, correctives along the normal or turned 90
+  // degrees along the skin; docs/benchmarks.md, Fit, Session 31; bulge's large correctives get r^2
+  // 0.00-0.26; the 0.26 mm noise copy is perturb_dataset.py --noise 0.26 --seed 5.) At 0.3 the
+  // corrective deltas and the worst capture gain on every copy (at 1.0 the held-out-like copy's
+  // worst loses); the captures' mean loses up to 0.003 mm and the novel mean up to 0.002.
+  double corrective_attenuation_weight = 0.3;
   bool corrective_resweep_stiff = false;  // the sweeps after the first run the stiff phase again
   // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
   // capture that contains them (correctives fixed), alternating with the correctives. Off: on
@@ -429,6 +455,21 @@ struct RigFitOptions {
 // The scan-to-model stride of a scan of `scan_vertices` against a model of `model_vertices`
 // (RigFitOptions::scan_to_model_stride, scan_points_per_vertex).
 int scan_to_model_stride(const RigFitOptions& options, int scan_vertices, int model_vertices);
+
+// RigFitOptions::corrective_attenuation_weight's prior for corrective `corrective` of `rig`, from
+// its current delta: beta and r^2 of the fit delta_n ~ -beta base_n of its normal part (along
+// `normals`, the neutral's, #V) against its base's (the members' deltas and the smaller correctives
+// it contains, at unit weights) over the members' overlap (overlap_scale_mm, overlap_members);
+// beta clamped to [-1, 1]. Where the overlap exceeds 0.05 the target is the delta's normal part
+// plus -beta times the base's tangential part, with weight corrective_attenuation_weight * r^2 *
+// overlap; zero elsewhere (and everywhere when the base or the delta has no normal part there).
+struct AttenuationEstimate {
+  double beta = 0.0;
+  double r2 = 0.0;
+  RowMatrix3d target;      // #V x 3
+  Eigen::VectorXd weight;  // #V, per unit area
+};
+AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& options);
 
 // How one field's fit ended.
 struct FieldReport {

@@ -90,6 +90,9 @@ namespace superpose::solver {
 // the bundled datasets have none, so their rigs are unchanged.
 // 2026-12-24.3: a brow action's fill within 10 mm of an eye opening, where none of its captures
 // sees the skin, is held towards zero (RigFitOptions::lid_anchor_reach_mm / _magnitude).
-inline constexpr const char* kFitResultsVersion = "2026-12-24.3";
+// 2026-12-24.4: in the corrective sweeps after the first, each corrective's motion along the skin
+//   is pulled towards the share of its base's that its normal part takes back (RigFitOptions::
+//   corrective_attenuation_weight 0.3, corrective_attenuation).
+inline constexpr const char* kFitResultsVersion = "2026-12-24.4";
 
 }  // namespace superpose::solver
