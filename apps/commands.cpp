@@ -500,6 +500,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"pose_refinement", ropt.refine_combination_poses},
                   {"symmetry_weight", ropt.symmetry_weight},
                   {"corrective_overlap_members", ropt.overlap_members},
+                  {"corrective_attenuation_weight", ropt.corrective_attenuation_weight},
                   {"stray_motion_refit", ropt.refit_stray_motion},
                   {"stray_motion_refits", refits_json},
                   {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}},
