@@ -1,4 +1,4 @@
-// superpose validate SESSION RIG_DIR [-o REPORT_DIR] [--max-rms MM] [--max-p95 MM] [--holdout] ...
+// superpose validate SESSION RIG_DIR [-o REPORT_DIR] [--max-rms MM] [--max-p95 MM] [--max-missed PERCENT] [--holdout] ...
 #include "commands.hpp"
 #include "validate_report.hpp"
 
@@ -47,16 +47,13 @@ std::vector<std::string> suggestions_from(const json& rig_json) {
 // ---------------------------------------------------------------------------------------- validate
 int cmd_validate(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
-                            {"out", "threads", "jobs", "max-rms", "max-p95", "alignment", "colour-max", "max-distance",
+                            {"out", "threads", "jobs", "max-rms", "max-p95", "max-missed", "alignment", "colour-max", "max-distance",
                              "coverage-mm", "miss-mm", "scan-spacing"},
                             {"holdout", "realign"});
   if (a.positional.size() != 2) throw UsageError("validate takes SESSION and RIG_DIR");
   const int threads = a.has("threads") ? a.get_int("threads", 0) : a.get_int("jobs", 0);
   if (threads < 0) throw UsageError("--threads: expected a non-negative number");
-  solver::Thresholds th;
-  th.max_rms_mm = a.get_double("max-rms", 0.0);
-  th.max_p95_mm = a.get_double("max-p95", 0.0);
-  if (th.max_rms_mm < 0 || th.max_p95_mm < 0) throw UsageError("--max-rms/--max-p95: expected a positive number of mm");
+  const solver::Thresholds th = thresholds_from(a);
   solver::ValidateOptions vo;
   vo.threads = threads;
   vo.max_distance_mm = a.get_double("max-distance", vo.max_distance_mm);
@@ -152,6 +149,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
                 {"alignment", alignment_source},
                 {"max_rms_mm", th.max_rms_mm},
                 {"max_p95_mm", th.max_p95_mm},
+                {"max_missed", th.max_missed},
                 {"holdout", a.flag("holdout")}};
   con.progress("rendering and writing the report");
   const auto violations = write_validation_report(out.path(), data, rig, res, st);

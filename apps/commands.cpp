@@ -322,6 +322,18 @@ std::string describe_scan_reduction(const io::SessionData& d) {
          " vertices at the median; --scan-spacing full keeps them as scanned)";
 }
 
+solver::Thresholds thresholds_from(const Args& a) {
+  solver::Thresholds t;
+  t.max_rms_mm = a.get_double("max-rms", 0.0);
+  t.max_p95_mm = a.get_double("max-p95", 0.0);
+  if (!(t.max_rms_mm >= 0) || !(t.max_p95_mm >= 0)) throw UsageError("--max-rms/--max-p95: expected a positive number of mm");
+  const double missed = a.get_double("max-missed", 0.0);
+  if (!(missed >= 0) || !(missed <= 100))
+    throw UsageError("--max-missed: expected a share of the scan in per cent, 0 to 100, got " + a.get("max-missed", ""));
+  t.max_missed = missed / 100.0;
+  return t;
+}
+
 int default_corrective_sweeps() { return solver::RigFitOptions{}.corrective_sweeps; }
 
 CorrectiveSweeps corrective_sweeps_from(const Args& a) {
@@ -343,7 +355,7 @@ CorrectiveSweeps corrective_sweeps_from(const Args& a) {
 // ---------------------------------------------------------------------------------------- fit
 int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
-                            {"out", "threads", "export", "max-rms", "max-p95", "template", "template-markers", "name", "units", "rule", "symmetry",
+                            {"out", "threads", "export", "max-rms", "max-p95", "max-missed", "template", "template-markers", "name", "units", "rule", "symmetry",
                              "corrective-sweeps", "scan-spacing"},
                             {"write-aligned", "no-pose-refinement", "no-report", "drop-bad", "joint-refinement", "keep-stray-motion"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
@@ -366,6 +378,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     throw UsageError("--symmetry: expected a weight of 0 (off) or more, got " + a.get("symmetry", ""));
   const CorrectiveSweeps sweeps = corrective_sweeps_from(a);
   const double scan_spacing = scan_spacing_from(a);
+  const solver::Thresholds thresholds = thresholds_from(a);
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   std::vector<std::string> notes;
@@ -540,8 +553,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     st.session_path = d.session.file;
     st.rig_path = out.final_path();
     st.threads = threads;
-    st.thresholds.max_rms_mm = a.get_double("max-rms", 0.0);
-    st.thresholds.max_p95_mm = a.get_double("max-p95", 0.0);
+    st.thresholds = thresholds;
     for (const auto& sg : fr.suggestions) st.interference_suggestions.push_back(sg.text);
     for (const auto& r : fr.stray_motion_refits)
       st.notes.push_back("shape " + r.shape + ": its first fit moved skin " + fmt("%.2f", r.motion_mm) + " mm apart from its action (" + r.where +

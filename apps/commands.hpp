@@ -3,6 +3,7 @@
 #include "cli.hpp"
 
 #include "superpose/io/session_io.hpp"
+#include "superpose/solver/validate.hpp"
 
 #include <string>
 #include <vector>
@@ -46,6 +47,10 @@ double scan_spacing_from(const Args& a, std::string* text = nullptr);
 // What the reduction did, for a "[read] ..." progress line and info's "scans" line ("N of M scans
 // reduced to a spacing of ..."; empty when every scan kept its own resolution).
 std::string describe_scan_reduction(const io::SessionData& d);
+// `--max-rms MM`, `--max-p95 MM` (rig->scan with correctives) and `--max-missed PERCENT` (the share
+// of a scan farther than the miss distance from the rig), as fit and validate take them: 0 or
+// absent is no limit; a negative value, or a share above 100 %, is a UsageError naming the option.
+solver::Thresholds thresholds_from(const Args& a);
 // apps/cmd_batch.cpp: many actors, one child process each, summary.csv/html, unchanged ones skipped
 int cmd_batch(int argc, char** argv, const Console& con);
 // apps/cmd_view.cpp: the rig viewer (apps/viewer), served on 127.0.0.1 or written with --out

@@ -28,7 +28,8 @@ commands:
   fit SESSION -o OUT           the whole fit: align, neutral, muscles, correctives, validation,
                                export (OUT/neutral.obj, shapes/, correctives/, rig.json, report)
   validate SESSION RIG_DIR     residuals of a rig against the captures: report.html/json/csv in
-                               RIG_DIR/report or -o DIR; --max-rms MM, --max-p95 MM exit 6 naming
+                               RIG_DIR/report or -o DIR; --max-rms MM, --max-p95 MM, --max-missed
+                               PERCENT (of the scan farther than --miss-mm, 1 mm) exit 6 naming
                                the captures over them; --alignment FILE reuses an alignment.json
                                (default: RIG_DIR/alignment.json if present, --realign to redo it);
                                --holdout refits without each combination capture (leave-one-out)

@@ -95,6 +95,11 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
   EXPECT_LT(gt_missed, 0.01);
   EXPECT_GT(wrong_missed, 0.05);
   std::printf("scan missed by 1 mm: true rig at most %.4f, AU12_L doubled %.4f\n", gt_missed, wrong_missed);
+  // ... and --max-missed gates on it: the true rig passes 1 %, the wrong one is named at 5 %.
+  EXPECT_EQ(run("validate " + session + " " + dir + "/gt -o " + dir + "/m1 -q --max-missed 1" + reuse).code, 0);
+  const CmdResult missed = run("validate " + session + " " + dir + "/wrong -o " + dir + "/m2 -q --max-missed 5" + reuse);
+  EXPECT_EQ(missed.code, 6) << missed.out;
+  EXPECT_NE(missed.out.find("over the limits: AU12_L: scan missed by 1 mm"), std::string::npos) << missed.out;
   bool noted = false;
   for (const auto& n : jb.at("notes")) noted = noted || n.get<std::string>().find("shape AU04_L: AU04_L also moves skin") == 0;
   EXPECT_TRUE(noted) << jb.at("notes").dump();
@@ -107,6 +112,8 @@ TEST(ValidateCli, BadCommandLinesAndRigs) {
   EXPECT_EQ(run("validate " + session).code, 2);                          // no RIG_DIR
   EXPECT_EQ(run("validate " + session + " x --max-rms abc").code, 2);      // not a number
   EXPECT_EQ(run("validate " + session + " x --miss-mm 0").code, 2);        // not > 0
+  EXPECT_EQ(run("validate " + session + " x --max-missed 150").code, 2);   // a share above 100 %
+  EXPECT_EQ(run("validate " + session + " x --max-missed -1").code, 2);    // negative
   EXPECT_EQ(run("validate " + session + " x --frobnicate").code, 2);       // unknown option
   EXPECT_EQ(run("validate " + session + " /nonexistent/rig").code, 4);     // no rig there
   // A rig of another topology than the session's template.

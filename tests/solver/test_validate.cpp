@@ -318,6 +318,15 @@ TEST(Validate, ScanMissedCountsTheScanSamplesTheRigDoesNotReach) {
   o.miss_mm = 1.5;
   EXPECT_EQ(solver::validate(rig, {scan}, Scan(), markers, o, {exact_alignment("AU12_L", RigidTransform())}).captures[0].scan_missed,
             c.scan_missed);
+  // A limit on the missed share flags the capture over it, and only then.
+  solver::Thresholds t;
+  t.max_missed = 0.5 * c.scan_missed;
+  const auto flagged = solver::check_thresholds(res, t);
+  ASSERT_EQ(flagged.size(), 1u);
+  EXPECT_EQ(flagged[0].capture, "AU12_L");
+  EXPECT_NE(flagged[0].reason.find("scan missed by 1 mm"), std::string::npos) << flagged[0].reason;
+  t.max_missed = 1.5 * c.scan_missed;
+  EXPECT_TRUE(solver::check_thresholds(res, t).empty());
   o.miss_mm = 0.0;
   EXPECT_THROW(solver::validate(rig, {scan}, Scan(), markers, o, {exact_alignment("AU12_L", RigidTransform())}), InvalidInputError);
 }

@@ -180,12 +180,14 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
 struct Thresholds {
   double max_rms_mm = 0.0;  // rig->scan RMS with correctives
   double max_p95_mm = 0.0;  // rig->scan p95 with correctives
+  double max_missed = 0.0;  // CaptureValidation::scan_missed with correctives (a share, 0..1)
 };
 struct ThresholdViolation {
   std::string capture;
   std::string reason;  // "rig->scan RMS 1.234 mm > 0.500 mm"
 };
-// The captures over the limits (a capture with no data at all is a violation when a limit is set).
+// The captures over the limits (a capture with no data at all is a violation when a limit is set;
+// so is one without scan->rig data when max_missed is).
 std::vector<ThresholdViolation> check_thresholds(const ValidationResult& result, const Thresholds& thresholds);
 
 }  // namespace superpose::solver
