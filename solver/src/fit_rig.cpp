@@ -1234,10 +1234,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     }
     if (sweep > 0 && o.corrective_attenuation_weight > 0)
       parallel_for(ncorr, o.threads, [&](int k) {
-        const AttenuationEstimate e = corrective_attenuation(rig, k, neutral_normals, o);
+        AttenuationEstimate e = corrective_attenuation(rig, k, neutral_normals, o);
         Correspondences& prior = attenuation[static_cast<size_t>(k)];
-        prior.target = e.target;
-        prior.weight = e.weight;
+        prior.target = std::move(e.target);
+        prior.weight = std::move(e.weight);
         prior.residual = Eigen::VectorXd::Zero(nv);
       });
     for (size_t size : sizes) {

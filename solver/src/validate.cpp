@@ -627,13 +627,13 @@ std::vector<ThresholdViolation> check_thresholds(const ValidationResult& result,
       out.push_back({c.name, "rig->scan RMS " + mm(c.rig_to_scan.rms_mm) + " > " + mm(t.max_rms_mm)});
     if (t.max_p95_mm > 0 && c.rig_to_scan.p95_mm > t.max_p95_mm)
       out.push_back({c.name, "rig->scan p95 " + mm(c.rig_to_scan.p95_mm) + " > " + mm(t.max_p95_mm)});
-    if (t.max_missed > 0) {
+    if (t.max_missed > 0 && !(c.scan_missed <= t.max_missed)) {  // NaN (no scan->rig data) is over too
       char b[160];
-      if (!std::isfinite(c.scan_missed))
-        std::snprintf(b, sizeof b, "no scan->rig data to measure the scan missed by %.3g mm", result.miss_mm);
-      else
+      if (std::isfinite(c.scan_missed))
         std::snprintf(b, sizeof b, "scan missed by %.3g mm %.2f %% > %.2f %%", result.miss_mm, 100 * c.scan_missed, 100 * t.max_missed);
-      if (!std::isfinite(c.scan_missed) || c.scan_missed > t.max_missed) out.push_back({c.name, b});
+      else
+        std::snprintf(b, sizeof b, "no scan->rig data to measure the scan missed by %.3g mm", result.miss_mm);
+      out.push_back({c.name, b});
     }
   }
   return out;
