@@ -185,6 +185,11 @@ struct FieldProblem {
   bool adaptive_support = false;
   // An extra soft target for the field itself (base zero, coefficient 1), e.g. the symmetry prior.
   const Correspondences* prior = nullptr;
+  // With it the prior is RigFitOptions::corrective_attenuation_weight's, and its target follows the
+  // field: at every iteration it is re-estimated from the field as it stands (its normal part, beta)
+  // against this base, the weights held (so the system's matrix does not change).
+  const AttenuationBase* attenuation = nullptr;
+  const RowMatrix3d* attenuation_normals = nullptr;
   // The membrane term relative to the locally rotated neutral (FieldSolver::rotated_membrane_rhs).
   bool rotation_aware = false;
   // The captures' flow targets pull the field (RigFitOptions::flow_weight).
@@ -230,6 +235,8 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
   std::vector<std::unique_ptr<MeshSurface>> model_surface(p.captures.size());
   const int nv = ctx.neutral.num_vertices();
   const RowMatrix3d zero_base = p.prior ? RowMatrix3d(RowMatrix3d::Zero(nv, 3)) : RowMatrix3d();
+  Correspondences live_prior;  // FieldProblem::attenuation: the prior with its target re-estimated
+  if (p.prior && p.attenuation) live_prior = *p.prior;
   std::vector<int> support = p.support;
   std::vector<bool> in_support;
   if (!support.empty()) {
@@ -343,6 +350,11 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       FieldData prior;
       prior.base = &zero_base;
       prior.correspondences = p.prior;
+      if (p.attenuation) {
+        AttenuationEstimate e = attenuation_estimate(*p.attenuation, D, *p.attenuation_normals, o);
+        if (e.r2 > 0) live_prior.target = std::move(e.target);  // else the last target stands
+        prior.correspondences = &live_prior;
+      }
       data.push_back(std::move(prior));
     }
     const auto t_solve = std::chrono::steady_clock::now();
@@ -764,7 +776,7 @@ std::vector<int> hold_stray_motion(Context& ctx, const Rig& rig, const MarkerSet
 
 }  // namespace
 
-AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& o) {
+AttenuationBase attenuation_base(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& o) {
   if (corrective < 0 || static_cast<size_t>(corrective) >= rig.correctives.size())
     throw InvalidInputError("corrective_attenuation: no corrective " + std::to_string(corrective));
   const Corrective& cr = rig.correctives[static_cast<size_t>(corrective)];
@@ -773,19 +785,28 @@ AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const
     throw InvalidInputError("corrective_attenuation: " + std::to_string(normals.rows()) + " normals and " +
                             std::to_string(cr.delta.rows()) + " delta rows for " + std::to_string(nv) + " vertices");
   const std::set<int> members(cr.member_indices.begin(), cr.member_indices.end());
-  RowMatrix3d base = RowMatrix3d::Zero(nv, 3);
-  for (int m : cr.member_indices) base += rig.shapes[static_cast<size_t>(m)].delta;
+  AttenuationBase b;
+  b.base = RowMatrix3d::Zero(nv, 3);
+  for (int m : cr.member_indices) b.base += rig.shapes[static_cast<size_t>(m)].delta;
   for (size_t q = 0; q < rig.correctives.size(); ++q) {
     const auto& mq = rig.correctives[q].member_indices;
     if (static_cast<int>(q) != corrective && mq.size() < members.size() &&
         std::all_of(mq.begin(), mq.end(), [&](int m) { return members.count(m) > 0; }))
-      base += rig.correctives[q].delta;
+      b.base += rig.correctives[q].delta;
   }
-  const Eigen::VectorXd ov = overlap(rig, cr, o.overlap_scale_mm, o.overlap_members);
-  const Eigen::VectorXd bn = (base.array() * normals.array()).rowwise().sum();
-  const Eigen::VectorXd dn = (cr.delta.array() * normals.array()).rowwise().sum();
+  b.overlap = overlap(rig, cr, o.overlap_scale_mm, o.overlap_members);
+  b.base_normal = (b.base.array() * normals.array()).rowwise().sum();
+  return b;
+}
+
+AttenuationEstimate attenuation_estimate(const AttenuationBase& b, const RowMatrix3d& delta, const RowMatrix3d& normals,
+                                         const RigFitOptions& o) {
+  const Eigen::Index nv = delta.rows();
+  const Eigen::VectorXd& bn = b.base_normal;
+  const Eigen::VectorXd& ov = b.overlap;
+  const Eigen::VectorXd dn = (delta.array() * normals.array()).rowwise().sum();
   double bb = 0, bd = 0, dd = 0;
-  for (int v = 0; v < nv; ++v)
+  for (Eigen::Index v = 0; v < nv; ++v)
     if (ov(v) >= 1.0) {
       bb += bn(v) * bn(v);
       bd += bn(v) * dn(v);
@@ -797,16 +818,21 @@ AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const
   if (!(bb > 0) || !(dd > 0)) return e;
   e.beta = std::clamp(-bd / bb, -1.0, 1.0);
   double rr = 0;
-  for (int v = 0; v < nv; ++v)
+  for (Eigen::Index v = 0; v < nv; ++v)
     if (ov(v) >= 1.0) rr += (dn(v) + e.beta * bn(v)) * (dn(v) + e.beta * bn(v));
   e.r2 = std::clamp(1.0 - rr / dd, 0.0, 1.0);
-  for (int v = 0; v < nv; ++v) {
+  for (Eigen::Index v = 0; v < nv; ++v) {
     if (!(ov(v) > 0.05)) continue;
     const Eigen::RowVector3d n = normals.row(v);
-    e.target.row(v) = dn(v) * n - e.beta * (base.row(v) - bn(v) * n);
+    e.target.row(v) = dn(v) * n - e.beta * (b.base.row(v) - bn(v) * n);
     e.weight(v) = o.corrective_attenuation_weight * e.r2 * ov(v);
   }
   return e;
+}
+
+AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& o) {
+  const AttenuationBase b = attenuation_base(rig, corrective, normals, o);
+  return attenuation_estimate(b, rig.correctives[static_cast<size_t>(corrective)].delta, normals, o);
 }
 
 int scan_to_model_stride(const RigFitOptions& o, int scan_vertices, int model_vertices) {
@@ -1226,24 +1252,29 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::set<size_t> sizes(order_size.begin(), order_size.end());
   const int sweeps = std::max(1, o.corrective_sweeps);
   std::vector<Correspondences> attenuation(static_cast<size_t>(ncorr));  // RigFitOptions::corrective_attenuation_weight
+  std::vector<AttenuationBase> attenuation_bases(static_cast<size_t>(ncorr));
   const RowMatrix3d neutral_normals = vertex_normals(neutral.V, neutral.F);
   for (int sweep = 0; sweep < sweeps && ncorr > 0; ++sweep) {
     if (sweep > 0 && o.refine_combination_poses) {
       refine_poses(true, false);
       if (o.flow_correctives) compute_flow(reposed());
     }
-    if (sweep > 0 && o.corrective_attenuation_weight > 0)
-      parallel_for(ncorr, o.threads, [&](int k) {
-        AttenuationEstimate e = corrective_attenuation(rig, k, neutral_normals, o);
-        Correspondences& prior = attenuation[static_cast<size_t>(k)];
-        prior.target = std::move(e.target);
-        prior.weight = std::move(e.weight);
-        prior.residual = Eigen::VectorXd::Zero(nv);
-      });
     for (size_t size : sizes) {
       std::vector<int> group;
       for (int k = 0; k < ncorr; ++k)
         if (order_size[static_cast<size_t>(k)] == size) group.push_back(k);
+      // This order's attenuation priors, from the smaller correctives as this sweep has refitted them.
+      if (sweep > 0 && o.corrective_attenuation_weight > 0)
+        parallel_for(static_cast<int>(group.size()), o.threads, [&](int gj) {
+          const int k = group[static_cast<size_t>(gj)];
+          attenuation_bases[static_cast<size_t>(k)] = attenuation_base(rig, k, neutral_normals, o);
+          AttenuationEstimate e =
+              attenuation_estimate(attenuation_bases[static_cast<size_t>(k)], rig.correctives[static_cast<size_t>(k)].delta, neutral_normals, o);
+          Correspondences& prior = attenuation[static_cast<size_t>(k)];
+          prior.target = std::move(e.target);
+          prior.weight = std::move(e.weight);
+          prior.residual = Eigen::VectorXd::Zero(nv);
+        });
       // Within one order the correctives are fitted from the same state (Jacobi), in parallel.
       std::vector<RowMatrix3d> updated(group.size());
       std::vector<FieldReport> reports(group.size());
@@ -1286,7 +1317,13 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
         }
         p.magnitude = corr_mu[static_cast<size_t>(k)];
         if (o.local_support) p.support = corr_support[static_cast<size_t>(k)];
-        if (sweep > 0 && o.corrective_attenuation_weight > 0) p.prior = &attenuation[static_cast<size_t>(k)];
+        if (sweep > 0 && o.corrective_attenuation_weight > 0) {
+          p.prior = &attenuation[static_cast<size_t>(k)];
+          if (o.corrective_attenuation_follows_fit) {
+            p.attenuation = &attenuation_bases[static_cast<size_t>(k)];
+            p.attenuation_normals = &neutral_normals;
+          }
+        }
         p.final_smoothness = p.initial_smoothness = o.corrective_smoothness_mm;
         p.initial_max_distance = o.final_max_distance_mm * 2;
         if (o.corrective_stiff_phase && (sweep == 0 || o.corrective_resweep_stiff)) {  // the muscles' schedule (RigFitOptions::corrective_stiff_phase)

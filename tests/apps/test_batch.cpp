@@ -122,7 +122,7 @@ TEST(Batch, BrokenActorsReportedGoodFinishedRerunSkips) {
     const std::string rec = superpose::io::read_file((out / "good" / ".superpose-input-hash").string());
     EXPECT_NE(rec.find("\nresults_version\t"), std::string::npos) << rec;
     EXPECT_NE(rec.find("\noption pose_refinement\ton\n"), std::string::npos) << rec;
-    EXPECT_NE(rec.find("\noption corrective_sweeps\t2\n"), std::string::npos) << rec;
+    EXPECT_NE(rec.find("\noption corrective_sweeps\t3\n"), std::string::npos) << rec;
     EXPECT_NE(rec.find("\noption joint_refinement\toff\n"), std::string::npos) << rec;
     EXPECT_NE(rec.find("\nscan AU01_L markers\t.json "), std::string::npos) << rec;
   }

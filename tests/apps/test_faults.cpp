@@ -601,18 +601,18 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   fs::remove_all(d);
 }
 
-// Not a fault, but it needs the suite's clean fit to compare with: --joint-refinement (two sweeps in
-// which the muscles are refitted with the correctives) reaches the solver, moves the shapes, and
-// rig.json records it; the default fit records two sweeps without it.
+// Not a fault, but it needs the suite's clean fit to compare with: --joint-refinement (the sweeps
+// after the first also refit the muscles with the correctives) reaches the solver, moves the
+// shapes, and rig.json records it; the default fit records three sweeps without it.
 TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   const std::string d = test::temp_dir("faults-joint");
   const Proc r = run("fit " + clean() + "/session.json --out " + d + "/rig --joint-refinement" + kFitArgs, d);
   ASSERT_EQ(r.code, 0) << r.err;
   const json joint = io::read_json(d + "/rig/rig.json")["fit"];
   const json plain = io::read_json(clean_rig() + "/rig.json")["fit"];
-  EXPECT_EQ(joint.value("corrective_sweeps", 0), 2);
+  EXPECT_EQ(joint.value("corrective_sweeps", 0), 3);
   EXPECT_TRUE(joint.value("joint_refinement", false));
-  EXPECT_EQ(plain.value("corrective_sweeps", 0), 2);
+  EXPECT_EQ(plain.value("corrective_sweeps", 0), 3);
   EXPECT_FALSE(plain.value("joint_refinement", true));
   EXPECT_EQ(plain.value("corrective_overlap_members", 0), 2);  // where a corrective may live
   // The neutral refinement's smoothing length, chosen from the scans' noise as the alignment

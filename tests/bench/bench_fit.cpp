@@ -227,6 +227,7 @@ static int run(int argc, char** argv) {
   ro.initial_max_distance_mm = get("initial_maxd", ro.initial_max_distance_mm);
   ro.corrective_sweeps = static_cast<int>(get("sweeps", ro.corrective_sweeps));
   ro.corrective_attenuation_weight = get("attn", ro.corrective_attenuation_weight);
+  ro.corrective_attenuation_follows_fit = get("attn_follow", ro.corrective_attenuation_follows_fit ? 1 : 0) != 0;
   ro.repose_far_from_markers = get("far_markers", ro.repose_far_from_markers ? 1 : 0) != 0;
   ro.corrective_resweep_stiff = get("resweep_stiff", ro.corrective_resweep_stiff ? 1 : 0) != 0;
   ro.refine_combination_poses = get("pose", 1) != 0;

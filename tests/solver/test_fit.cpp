@@ -36,6 +36,13 @@ Eigen::Vector3d corrective_ab(const Eigen::Vector3d& p) {
   const Eigen::Vector3d c = 0.5 * (kCentreA + kCentreB);
   return test::bump(p, c, 18.0, -1.2 * c.normalized());
 }
+// A third action overlapping both, and the triple's corrective (the corrective sweep tests).
+const Eigen::Vector3d kCentreC = test::head_surface_point(1.5, 1.4);
+Eigen::Vector3d delta_c_abc(const Eigen::Vector3d& p) { return test::bump(p, kCentreC, 35.0, 2.0 * kCentreC.normalized()); }
+Eigen::Vector3d corrective_abc_of(const Eigen::Vector3d& p) {
+  const Eigen::Vector3d m = (kCentreA + kCentreB + kCentreC) / 3.0;
+  return test::bump(p, m, 16.0, -1.4 * m.normalized());
+}
 
 // A scan of the actor in some expression: its own (finer) topology, noise, a hole.
 Mesh scan_of(const std::function<Eigen::Vector3d(const Eigen::Vector3d&)>& expression, unsigned seed, bool hole,
@@ -226,6 +233,20 @@ TEST(FitRig, AttenuationEstimateFindsTheShareOfItsBaseACorrectiveTakesBack) {
   const solver::AttenuationEstimate triple = solver::corrective_attenuation(rig, 1, normals, o);
   EXPECT_NEAR(triple.beta, 0.1, 1e-12);  // against the members and the pair they contain
   EXPECT_NEAR(triple.r2, 1.0, 1e-12);
+  // In two steps (a fit re-estimates its prior as its delta changes, the base held): the base
+  // taken with one delta, the estimate for another is the one-step estimate of the rig holding
+  // that other delta, and the delta the base was taken with does not enter the base.
+  const solver::AttenuationBase triple_base = solver::attenuation_base(rig, 1, normals, o);
+  const RowMatrix3d other = -0.3 * (pair_base + rig.shapes[2].delta + rig.correctives[0].delta);
+  const solver::AttenuationEstimate two_step = solver::attenuation_estimate(triple_base, other, normals, o);
+  Rig moved = rig;
+  moved.correctives[1].delta = other;
+  const solver::AttenuationEstimate one_step = solver::corrective_attenuation(moved, 1, normals, o);
+  EXPECT_NEAR(two_step.beta, 0.3, 1e-12);
+  EXPECT_NEAR(two_step.beta, one_step.beta, 1e-12);
+  EXPECT_LT((two_step.target - one_step.target).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((two_step.weight - one_step.weight).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_LT((solver::attenuation_base(moved, 1, normals, o).base - triple_base.base).cwiseAbs().maxCoeff(), 1e-12);
   // The pair's corrective bulging out where the first member moves and in where the second does:
   // no share of the base explains it.
   RowMatrix3d odd = RowMatrix3d::Zero(nv, 3);
@@ -364,17 +385,13 @@ TEST(FitRig, RecoversPairAndTripleCorrectivesUnderEachRule) {
   }
 }
 
-// The second corrective sweep (RigFitOptions::corrective_sweeps 2, the default) refits each
+// The second corrective sweep (RigFitOptions::corrective_sweeps, 3 by default) refits each
 // corrective from every capture that activates it, starting from the first sweep's: the pair
 // that the first sweep fitted from its own capture alone now also takes the triple's, and without
 // the stiff phase (corrective_resweep_stiff) it runs only the final smoothing's iterations. The
 // rig it gives is as close to the truth as the first sweep's.
 TEST(FitRig, TheSecondCorrectiveSweepRefitsFromEveryCaptureWithoutTheStiffPhase) {
   const World w = make_world();
-  const Eigen::Vector3d cC = test::head_surface_point(1.5, 1.4);
-  auto delta_c = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, cC, 35.0, 2.0 * cC.normalized()); };
-  const Eigen::Vector3d mABC = (kCentreA + kCentreB + cC) / 3.0;
-  auto corrective_abc = [&](const Eigen::Vector3d& p) -> Eigen::Vector3d { return test::bump(p, mABC, 16.0, -1.4 * mABC.normalized()); };
   auto sum = [&](std::initializer_list<Expression> parts) {
     std::vector<Expression> v(parts);
     return Expression([v](const Eigen::Vector3d& p) {
@@ -384,9 +401,9 @@ TEST(FitRig, TheSecondCorrectiveSweepRefitsFromEveryCaptureWithoutTheStiffPhase)
     });
   };
   const Expression ab = sum({delta_a, delta_b, corrective_ab});
-  const Expression abc = sum({delta_a, delta_b, delta_c, corrective_ab, corrective_abc});
+  const Expression abc = sum({delta_a, delta_b, delta_c_abc, corrective_ab, corrective_abc_of});
   const std::vector<solver::CaptureData> caps =
-      full_weight_captures(w, {{{"AU01_L"}, delta_a, 40}, {{"AU02_L"}, delta_b, 41}, {{"AU04_L"}, delta_c, 42},
+      full_weight_captures(w, {{{"AU01_L"}, delta_a, 40}, {{"AU02_L"}, delta_b, 41}, {{"AU04_L"}, delta_c_abc, 42},
                                {{"AU01_L", "AU02_L"}, ab, 43}, {{"AU01_L", "AU02_L", "AU04_L"}, abc, 44}});
   Session s;
   s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
@@ -400,7 +417,7 @@ TEST(FitRig, TheSecondCorrectiveSweepRefitsFromEveryCaptureWithoutTheStiffPhase)
     return solver::fit_rig(w.true_neutral, w.neutral, s, c, o);
   };
   const solver::RigFitResult one = fit(1, false), two = fit(2, false), two_stiff = fit(2, true);
-  EXPECT_EQ(solver::RigFitOptions{}.corrective_sweeps, 2);
+  EXPECT_EQ(solver::RigFitOptions{}.corrective_sweeps, 3);
   EXPECT_FALSE(solver::RigFitOptions{}.corrective_resweep_stiff);
   const int pair = one.rig.corrective_index({"AU01_L", "AU02_L"});
   ASSERT_GE(pair, 0);
@@ -450,6 +467,90 @@ TEST(FitRig, TheSecondCorrectiveSweepRefitsFromEveryCaptureWithoutTheStiffPhase)
               error(one), error(two), error(two_stiff), mean1, mean2);
   EXPECT_LT(error(two), 1.1 * error(one) + 0.01);
   EXPECT_LT(mean2, 1.05 * mean1);
+}
+
+// The attenuation prior's target follows the corrective as the second sweep fits it
+// (RigFitOptions::corrective_attenuation_follows_fit): re-estimated from the field at every
+// iteration instead of held at the first sweep's estimate. The pair's own capture has a hole
+// where its corrective peaks, so the first sweep (that capture alone) fills it and the second
+// (with the triple's capture) sees it: the held prior pulls towards the first sweep's fill there,
+// the following one does not. The synthetic members move along the normals, so the prior has
+// little motion along the skin to lend and the two rigs differ by little; asserted is that the
+// option reaches the fit, that the following prior ends no farther from what its own delta implies
+// and no farther from the truth, and that the captures are fitted as well. The gain it was built
+// for (ict-dev corrective deltas 0.391 -> 0.383 mm) is in docs/benchmarks.md, Fit, Session 32.
+TEST(FitRig, TheAttenuationPriorFollowsTheCorrectiveAsItIsFitted) {
+  const World w = make_world();
+  const Expression ab = [](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); };
+  const Expression abc = [ab](const Eigen::Vector3d& p) -> Eigen::Vector3d { return ab(p) + delta_c_abc(p) + corrective_abc_of(p); };
+  std::vector<solver::CaptureData> caps =
+      full_weight_captures(w, {{{"AU01_L"}, delta_a, 50}, {{"AU02_L"}, delta_b, 51}, {{"AU04_L"}, delta_c_abc, 52},
+                               {{"AU01_L", "AU02_L"}, ab, 53}, {{"AU01_L", "AU02_L", "AU04_L"}, abc, 54}});
+  // The pair's own capture has a hole where its corrective peaks: the first sweep fits the pair
+  // from that capture alone and fills the hole; the second also has the triple's capture there.
+  const Eigen::Vector3d mid = 0.5 * (kCentreA + kCentreB);
+  test::cut_hole(caps[3].scan.mesh, mid + identity_field(mid) + ab(mid), 12.0);
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}, {"AU04_L", "c"}};
+  s.correctives = {{"AU01_L", "AU02_L"}, {"AU01_L", "AU02_L", "AU04_L"}};
+  solver::RigFitOptions o;
+  o.refine_combination_poses = false;
+  o.corrective_sweeps = 2;
+  o.corrective_attenuation_weight = 1.0;
+  EXPECT_TRUE(solver::RigFitOptions{}.corrective_attenuation_follows_fit);
+  auto fit = [&](bool follow) {
+    solver::RigFitOptions of = o;
+    of.corrective_attenuation_follows_fit = follow;
+    std::vector<solver::CaptureData> c = caps;
+    return solver::fit_rig(w.true_neutral, w.neutral, s, c, of);
+  };
+  const solver::RigFitResult follow = fit(true), held = fit(false);
+  // How far each corrective's motion along the skin is from the prior its final delta implies,
+  // weighted as the prior weighs it.
+  auto mismatch = [&](const solver::RigFitResult& r, int k) {
+    const RowMatrix3d normals = vertex_normals(r.rig.neutral.V, r.rig.neutral.F);
+    const solver::AttenuationEstimate e = solver::corrective_attenuation(r.rig, k, normals, o);
+    const RowMatrix3d& C = r.rig.correctives[static_cast<size_t>(k)].delta;
+    double e2 = 0, ws = 0;
+    for (int v = 0; v < C.rows(); ++v) {
+      if (!(e.weight(v) > 0)) continue;
+      const Eigen::RowVector3d n = normals.row(v);
+      const Eigen::RowVector3d d = C.row(v) - e.target.row(v);
+      e2 += e.weight(v) * (d - d.dot(n) * n).squaredNorm();
+      ws += e.weight(v);
+    }
+    return ws > 0 ? std::sqrt(e2 / ws) : -1.0;
+  };
+  // The pair's error against the truth over the hole.
+  auto hole_error = [&](const solver::RigFitResult& r) {
+    const RowMatrix3d& C = r.rig.correctives[0].delta;
+    double e2 = 0;
+    int n = 0;
+    for (int v = 0; v < C.rows(); ++v) {
+      const Eigen::Vector3d p = w.true_neutral.V.row(v).transpose();
+      const Eigen::Vector3d q = p - identity_field(p);
+      if ((q - mid).norm() > 12.0) continue;
+      e2 += (C.row(v).transpose() - corrective_ab(q)).squaredNorm();
+      ++n;
+    }
+    return std::sqrt(e2 / std::max(n, 1));
+  };
+  std::printf("pair corrective over its capture's hole: %.4f mm off the truth following the fit, %.4f held\n", hole_error(follow),
+              hole_error(held));
+  for (int k = 0; k < 2; ++k) {
+    const double mf = mismatch(follow, k), mh = mismatch(held, k);
+    const double moved =
+        (follow.rig.correctives[static_cast<size_t>(k)].delta - held.rig.correctives[static_cast<size_t>(k)].delta).cwiseAbs().maxCoeff();
+    std::printf("%s: along the skin, off its own prior by %.4f mm following the fit, %.4f held; the two differ by up to %.4f mm\n",
+                follow.rig.correctives[static_cast<size_t>(k)].name().c_str(), mf, mh, moved);
+    EXPECT_GE(mf, 0.0) << k;  // the prior is active: it has weight somewhere
+    EXPECT_LT(mf, mh + 0.002) << k;
+    EXPECT_GT(moved, 1e-3) << k;  // the option reaches the fit
+  }
+  EXPECT_LT(hole_error(follow), hole_error(held) + 0.002);
+  // And the rig fits its captures as well either way.
+  for (size_t c = 3; c < caps.size(); ++c)
+    EXPECT_LT(follow.captures[c].corrected_rms_mm, 1.05 * held.captures[c].corrected_rms_mm + 0.005) << caps[c].name;
 }
 
 // A higher-order corrective lives where any two of its members overlap, not only where all of

@@ -265,9 +265,14 @@ TEST(FlowPrior, ACorrectiveTakesInterferenceAlongTheSkinFromItsCapturesFlow) {
       return Eigen::Vector3d(extra(neutral.V(v, 0), neutral.V(v, 1)), 0, 0);
     });
   };
+  // The flow's own part, with the corrective's attenuation prior (RigFitOptions::
+  // corrective_attenuation_weight) off: that prior extrapolates a corrective's motion along the
+  // skin from its motion across it, which on this bumpy texture is the slide's shadow, not a share
+  // of the base; with it on (the default, last) the flow still carries the interference.
   solver::RigFitOptions o;
   o.refine_neutral = false;
   o.refine_combination_poses = false;
+  o.corrective_attenuation_weight = 0;
   const double e = error(solver::fit_rig(neutral, neutral_scan, s, caps, o).rig);
   solver::RigFitOptions off = o;
   off.flow_correctives = false;
@@ -275,11 +280,16 @@ TEST(FlowPrior, ACorrectiveTakesInterferenceAlongTheSkinFromItsCapturesFlow) {
   solver::RigFitOptions tight = o;
   tight.corrective_flow_share = 0.05;
   const double e_tight = error(solver::fit_rig(neutral, neutral_scan, s, caps, tight).rig);
-  std::printf("interference of 2.5 mm along the skin: corrective RMS error %.2f mm with its flow, %.2f without, %.2f with a 0.05 bound\n",
-              e, e_off, e_tight);
+  solver::RigFitOptions defaults = o;
+  defaults.corrective_attenuation_weight = solver::RigFitOptions{}.corrective_attenuation_weight;
+  const double e_default = error(solver::fit_rig(neutral, neutral_scan, s, caps, defaults).rig);
+  std::printf("interference of 2.5 mm along the skin: corrective RMS error %.2f mm with its flow, %.2f without, %.2f with a 0.05 bound; "
+              "%.2f with the attenuation prior too\n",
+              e, e_off, e_tight, e_default);
   EXPECT_LT(e, 0.6 * e_off);
   EXPECT_LT(e, 0.6 * e_tight);
   EXPECT_GT(e_tight, 0.8 * e_off);
+  EXPECT_LT(e_default, 0.7 * e_off);
 }
 
 // AU09's capture slides the skin around `centre` by 6 mm and, 100 mm away, a patch around

@@ -376,8 +376,16 @@ struct RigFitOptions {
   // too: ict-dev 0.286 / 0.233 / 0.738; 0.234; 0.425, 0.26 mm noise 0.323 / 0.262 / 0.705;
   // 0.285; 0.500, held-out-like 0.345 / 0.291 / 0.776; 0.304; 0.504, for about 12 s more. A third
   // sweep: ict-dev 0.286 / 0.233 / 0.741; 0.233; 0.435, 0.26 mm noise 0.324 / 0.262 / 0.707;
-  // 0.285; 0.504, not worth its time.
-  int corrective_sweeps = 2;
+  // 0.285; 0.504, not worth its time. Three since session 32: with the attenuation prior
+  // (below) following the fit, a third sweep gains again on every copy measured (two -> three):
+  //   ict-dev        0.281 / 0.233 / 0.694; 0.235; 0.383 -> 0.281 / 0.233 / 0.682; 0.234; 0.373
+  //   held-out-like  0.346 / 0.291 / 0.770; 0.307; 0.440 -> 0.346 / 0.291 / 0.772; 0.306; 0.425
+  //   0.26 mm noise  0.321 / 0.249 / 0.749; 0.271; 0.436 -> 0.322 / 0.249 / 0.752; 0.271; 0.421
+  //   ragged borders 0.374 / 0.319 / 0.820; 0.332; 0.449 -> 0.374 / 0.319 / 0.813; 0.332; 0.431
+  //   rs1            0.280 / 0.242 / 0.738; 0.260; 0.418 -> 0.280 / 0.242 / 0.729; 0.260; 0.408
+  // for about 4.5 s more rig stage on ict-dev (a tenth; a fourth sweep, measured with the held
+  // prior, gained a third as much again: ict-dev deltas 0.380 -> 0.376).
+  int corrective_sweeps = 3;
   // The correctives' motion along the skin from the motion the scans show across it. Point data
   // see a corrective's normal part everywhere a scan sees the skin and its tangential part only
   // at features, so elsewhere the tangential part is whatever the regulariser leaves. In the sweeps
@@ -404,6 +412,19 @@ struct RigFitOptions {
   // corrective deltas and the worst capture gain on every copy (at 1.0 the held-out-like copy's
   // worst loses); the captures' mean loses up to 0.003 mm and the novel mean up to 0.002.
   double corrective_attenuation_weight = 0.3;
+  // The prior's target follows the corrective as it is fitted: at every iteration its normal part
+  // and beta are re-estimated from the field as it stands, against a base taken when the
+  // corrective's order is reached (so with the smaller correctives of the same sweep); the weights
+  // stay the ones estimated then, so the system's matrix does not change. Held instead at the
+  // previous sweep's delta (session 31), the second sweep pulled each corrective towards the first
+  // sweep's normal part, fitted from fewer captures and without the prior, and it took a third
+  // sweep to catch up. Measured (session 32; score.py captures mean / median / worst; novel;
+  // corrective deltas; two sweeps; no more field iterations):
+  //   ict-dev        held 0.283 / 0.233 / 0.721; 0.236; 0.391   following 0.281 / 0.233 / 0.694; 0.235; 0.383
+  //   held-out-like  held 0.347 / 0.291 / 0.765; 0.307; 0.449   following 0.346 / 0.291 / 0.770; 0.307; 0.440
+  // (held with three sweeps: 0.282 / 0.233 / 0.695; 0.235; 0.380 and 0.346 / 0.291 / 0.769; 0.307;
+  // 0.433; with per-order bases but held targets the rigs were session 31's within 0.001.)
+  bool corrective_attenuation_follows_fit = true;
   bool corrective_resweep_stiff = false;  // the sweeps after the first run the stiff phase again
   // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
   // capture that contains them (correctives fixed), alternating with the correctives. Off: on
@@ -470,6 +491,16 @@ struct AttenuationEstimate {
   Eigen::VectorXd weight;  // #V, per unit area
 };
 AttenuationEstimate corrective_attenuation(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& options);
+// The same in two steps, for a fit whose delta changes while its base does not: the base (its
+// motion, that motion's normal part, the members' overlap), then the estimate for any delta.
+struct AttenuationBase {
+  RowMatrix3d base;             // #V x 3: the members' deltas plus the smaller correctives it contains
+  Eigen::VectorXd base_normal;  // #V: base along the normals
+  Eigen::VectorXd overlap;      // #V: the members' overlap (overlap_scale_mm, overlap_members)
+};
+AttenuationBase attenuation_base(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& options);
+AttenuationEstimate attenuation_estimate(const AttenuationBase& base, const RowMatrix3d& delta, const RowMatrix3d& normals,
+                                         const RigFitOptions& options);
 
 // How one field's fit ended.
 struct FieldReport {

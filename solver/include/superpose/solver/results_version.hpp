@@ -93,6 +93,9 @@ namespace superpose::solver {
 // 2026-12-24.4: in the corrective sweeps after the first, each corrective's motion along the skin
 //   is pulled towards the share of its base's that its normal part takes back (RigFitOptions::
 //   corrective_attenuation_weight 0.3, corrective_attenuation).
-inline constexpr const char* kFitResultsVersion = "2026-12-24.4";
+// 2026-12-24.5: the attenuation prior's target follows the corrective as it is fitted
+//   (RigFitOptions::corrective_attenuation_follows_fit), and three corrective sweeps by default
+//   (corrective_sweeps; was two).
+inline constexpr const char* kFitResultsVersion = "2026-12-24.5";
 
 }  // namespace superpose::solver
