@@ -802,6 +802,9 @@ AttenuationBase attenuation_base(const Rig& rig, int corrective, const RowMatrix
 AttenuationEstimate attenuation_estimate(const AttenuationBase& b, const RowMatrix3d& delta, const RowMatrix3d& normals,
                                          const RigFitOptions& o) {
   const Eigen::Index nv = delta.rows();
+  if (normals.rows() != nv || b.base.rows() != nv || b.base_normal.size() != nv || b.overlap.size() != nv)
+    throw InvalidInputError("attenuation_estimate: a delta of " + std::to_string(nv) + " rows against " + std::to_string(normals.rows()) +
+                            " normals and a base of " + std::to_string(b.base.rows()) + " vertices");
   const Eigen::VectorXd& bn = b.base_normal;
   const Eigen::VectorXd& ov = b.overlap;
   const Eigen::VectorXd dn = (delta.array() * normals.array()).rowwise().sum();

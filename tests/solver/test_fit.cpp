@@ -247,6 +247,8 @@ TEST(FitRig, AttenuationEstimateFindsTheShareOfItsBaseACorrectiveTakesBack) {
   EXPECT_LT((two_step.target - one_step.target).cwiseAbs().maxCoeff(), 1e-12);
   EXPECT_LT((two_step.weight - one_step.weight).cwiseAbs().maxCoeff(), 1e-12);
   EXPECT_LT((solver::attenuation_base(moved, 1, normals, o).base - triple_base.base).cwiseAbs().maxCoeff(), 1e-12);
+  EXPECT_THROW(solver::attenuation_estimate(triple_base, other.topRows(10), normals, o), InvalidInputError);
+  EXPECT_THROW(solver::attenuation_estimate(triple_base, other, normals.topRows(10), o), InvalidInputError);
   // The pair's corrective bulging out where the first member moves and in where the second does:
   // no share of the base explains it.
   RowMatrix3d odd = RowMatrix3d::Zero(nv, 3);

@@ -267,8 +267,10 @@ TEST(FlowPrior, ACorrectiveTakesInterferenceAlongTheSkinFromItsCapturesFlow) {
   };
   // The flow's own part, with the corrective's attenuation prior (RigFitOptions::
   // corrective_attenuation_weight) off: that prior extrapolates a corrective's motion along the
-  // skin from its motion across it, which on this bumpy texture is the slide's shadow, not a share
-  // of the base; with it on (the default, last) the flow still carries the interference.
+  // skin from its motion across it, which on this bumpy texture is the slide's shadow, and it
+  // spreads the narrow extra slide over the whole overlap (docs/fitting.md, Known gaps: 0.63 ->
+  // 0.76 mm here at its default weight). With it on (last) the flow still carries the
+  // interference.
   solver::RigFitOptions o;
   o.refine_neutral = false;
   o.refine_combination_poses = false;
@@ -283,13 +285,16 @@ TEST(FlowPrior, ACorrectiveTakesInterferenceAlongTheSkinFromItsCapturesFlow) {
   solver::RigFitOptions defaults = o;
   defaults.corrective_attenuation_weight = solver::RigFitOptions{}.corrective_attenuation_weight;
   const double e_default = error(solver::fit_rig(neutral, neutral_scan, s, caps, defaults).rig);
+  solver::RigFitOptions defaults_off = defaults;
+  defaults_off.flow_correctives = false;
+  const double e_default_off = error(solver::fit_rig(neutral, neutral_scan, s, caps, defaults_off).rig);
   std::printf("interference of 2.5 mm along the skin: corrective RMS error %.2f mm with its flow, %.2f without, %.2f with a 0.05 bound; "
-              "%.2f with the attenuation prior too\n",
-              e, e_off, e_tight, e_default);
+              "with the attenuation prior too %.2f with the flow, %.2f without\n",
+              e, e_off, e_tight, e_default, e_default_off);
   EXPECT_LT(e, 0.6 * e_off);
   EXPECT_LT(e, 0.6 * e_tight);
   EXPECT_GT(e_tight, 0.8 * e_off);
-  EXPECT_LT(e_default, 0.7 * e_off);
+  EXPECT_LT(e_default, 0.8 * e_default_off);
 }
 
 // AU09's capture slides the skin around `centre` by 6 mm and, 100 mm away, a patch around

@@ -377,7 +377,8 @@ struct RigFitOptions {
   // 0.285; 0.500, held-out-like 0.345 / 0.291 / 0.776; 0.304; 0.504, for about 12 s more. A third
   // sweep: ict-dev 0.286 / 0.233 / 0.741; 0.233; 0.435, 0.26 mm noise 0.324 / 0.262 / 0.707;
   // 0.285; 0.504, not worth its time. Three since session 32: with the attenuation prior
-  // (below) following the fit, a third sweep gains again on every copy measured (two -> three):
+  // (below) following the fit (at weight 0.3), a third sweep gains again on every copy measured
+  // (two -> three):
   //   ict-dev        0.281 / 0.233 / 0.694; 0.235; 0.383 -> 0.281 / 0.233 / 0.682; 0.234; 0.373
   //   held-out-like  0.346 / 0.291 / 0.770; 0.307; 0.440 -> 0.346 / 0.291 / 0.772; 0.306; 0.425
   //   0.26 mm noise  0.321 / 0.249 / 0.749; 0.271; 0.436 -> 0.322 / 0.249 / 0.752; 0.271; 0.421
@@ -411,7 +412,22 @@ struct RigFitOptions {
   // 0.00-0.26; the 0.26 mm noise copy is perturb_dataset.py --noise 0.26 --seed 5.) At 0.3 the
   // corrective deltas and the worst capture gain on every copy (at 1.0 the held-out-like copy's
   // worst loses); the captures' mean loses up to 0.003 mm and the novel mean up to 0.002.
-  double corrective_attenuation_weight = 0.3;
+  // Since session 32 (the prior following the fit, three sweeps; below) the weight is 0.5
+  // (0.3 / 0.5 / 1.0):
+  //   ict-dev        0.281 / 0.233 / 0.682; 0.234; 0.373   0.281 / 0.233 / 0.659; 0.235; 0.367   0.281 / 0.233 / 0.637; 0.236; 0.364
+  //   held-out-like  0.346 / 0.291 / 0.772; 0.306; 0.425   0.347 / 0.291 / 0.771; 0.307; 0.416   0.346 / 0.291 / 0.769; 0.308; 0.408
+  //   0.26 mm noise  0.322 / 0.249 / 0.752; 0.271; 0.421   0.322 / 0.249 / 0.736; 0.271; 0.411   0.322 / 0.249 / 0.735; 0.271; 0.402
+  //   ragged borders 0.374 / 0.319 / 0.813; 0.332; 0.431   0.374 / 0.319 / 0.799; 0.333; 0.419   0.374 / 0.319 / 0.799; 0.334; 0.410
+  //   rs1            0.280 / 0.242 / 0.729; 0.260; 0.408   0.280 / 0.242 / 0.720; 0.260; 0.400
+  //   bulge copy     0.412 / 0.216 / 2.240; 0.258; 0.596                                         0.409 / 0.216 / 2.234; 0.257; 0.590
+  //   twist copy     0.333 / 0.234 / 1.444; 0.263; 0.621   0.329 / 0.234 / 1.376; 0.263; 0.621   0.328 / 0.234 / 1.343; 0.263; 0.628
+  // (0.2: ict-dev 0.281 / 0.233 / 0.690; 0.234; 0.381, held-out-like 0.345 / 0.291 / 0.773; 0.306;
+  // 0.436.) The copies with ict-dev's interference gain on up to 1.0; all of them share one
+  // interference model. The other models say stop short of it: twist's deltas lose at 1.0
+  // (+0.007), and on FlowPrior.ACorrectiveTakesInterferenceAlongTheSkinFromItsCapturesFlow's
+  // sheet, whose combination slides further along the skin where its members overlap, the
+  // corrective's error is 0.63 mm without the prior, 0.72 at 0.3, 0.76 at 0.5, 0.83 at 1.0.
+  double corrective_attenuation_weight = 0.5;
   // The prior's target follows the corrective as it is fitted: at every iteration its normal part
   // and beta are re-estimated from the field as it stands, against a base taken when the
   // corrective's order is reached (so with the smaller correctives of the same sweep); the weights
