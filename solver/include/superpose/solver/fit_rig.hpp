@@ -384,8 +384,8 @@ struct RigFitOptions {
   //   0.26 mm noise  0.321 / 0.249 / 0.749; 0.271; 0.436 -> 0.322 / 0.249 / 0.752; 0.271; 0.421
   //   ragged borders 0.374 / 0.319 / 0.820; 0.332; 0.449 -> 0.374 / 0.319 / 0.813; 0.332; 0.431
   //   rs1            0.280 / 0.242 / 0.738; 0.260; 0.418 -> 0.280 / 0.242 / 0.729; 0.260; 0.408
-  // for about 4.5 s more rig stage on ict-dev (a tenth; a fourth sweep, measured with the held
-  // prior, gained a third as much again: ict-dev deltas 0.380 -> 0.376).
+  // for 3.2 s of a 54 s rig stage on ict-dev (its re-pose included; a fourth sweep, measured with
+  // the held prior, gained a third as much again: ict-dev deltas 0.380 -> 0.376).
   int corrective_sweeps = 3;
   // The correctives' motion along the skin from the motion the scans show across it. Point data
   // see a corrective's normal part everywhere a scan sees the skin and its tangential part only
@@ -435,7 +435,7 @@ struct RigFitOptions {
   // previous sweep's delta (session 31), the second sweep pulled each corrective towards the first
   // sweep's normal part, fitted from fewer captures and without the prior, and it took a third
   // sweep to catch up. Measured (session 32; score.py captures mean / median / worst; novel;
-  // corrective deltas; two sweeps; no more field iterations):
+  // corrective deltas; two sweeps, weight 0.3; no more field iterations):
   //   ict-dev        held 0.283 / 0.233 / 0.721; 0.236; 0.391   following 0.281 / 0.233 / 0.694; 0.235; 0.383
   //   held-out-like  held 0.347 / 0.291 / 0.765; 0.307; 0.449   following 0.346 / 0.291 / 0.770; 0.307; 0.440
   // (held with three sweeps: 0.282 / 0.233 / 0.695; 0.235; 0.380 and 0.346 / 0.291 / 0.769; 0.307;

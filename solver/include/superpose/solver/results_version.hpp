@@ -94,8 +94,8 @@ namespace superpose::solver {
 //   is pulled towards the share of its base's that its normal part takes back (RigFitOptions::
 //   corrective_attenuation_weight 0.3, corrective_attenuation).
 // 2026-12-24.5: the attenuation prior's target follows the corrective as it is fitted
-//   (RigFitOptions::corrective_attenuation_follows_fit), and three corrective sweeps by default
-//   (corrective_sweeps; was two).
+//   (RigFitOptions::corrective_attenuation_follows_fit), its weight is 0.5 (was 0.3), and three
+//   corrective sweeps by default (corrective_sweeps; was two).
 inline constexpr const char* kFitResultsVersion = "2026-12-24.5";
 
 }  // namespace superpose::solver
