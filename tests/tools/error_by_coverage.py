@@ -2,7 +2,7 @@
 """Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
 
 usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
-                            [--placement] [--swap]
+                            [--placement] [--swap] [--combinations [MM]] [--oracle-rig OUT]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -40,6 +40,14 @@ scan's holes (seen by another scan) some combination containing the action sees 
 members' true motion is under MM (default 0.3): there that combination shows the action alone. It
 prints the rig's error there and over the rest of the hole: the upper bound of filling a single
 action's holes from its combinations.
+
+With --oracle-rig OUT it writes a whole rig (neutral.obj, shapes/, correctives/) that knows the
+truth wherever a scan sees the skin and fills the rest by the bi-Laplacian: the neutral is the
+floor above; each action's delta is the truth where its own capture sees the skin; each declared
+corrective is, where its own capture (the one activating exactly its members) sees the skin, what
+that capture's truth leaves over after the oracle's muscles and lower-order correctives, divided by
+the product of the weights. `score.py DATASET OUT` then grades it like any rig: what a fitter whose
+only knowledge of unseen skin is smoothness could reach with perfect data everywhere else.
 
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
@@ -123,6 +131,52 @@ def cotangent_laplacian(V, F):
     return sp.diags(np.asarray(Wm.sum(1)).ravel()) - Wm
 
 
+def write_oracle_rig(out, ses, D, F, neutral, gN, seen):
+    """The --oracle-rig: truth where a scan sees the skin, the bi-Laplacian fill elsewhere."""
+    Lg = cotangent_laplacian(gN, F)
+    K = (Lg.T @ Lg).tocsr()
+
+    def fill(X, known):
+        X = X.copy()
+        u = ~known
+        X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, known] @ X[known]))
+        return X
+
+    def save(path, V):
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        tmp = path + ".tmp"
+        with open(tmp, "w") as fh:
+            fh.write("".join("v %.5f %.5f %.5f\n" % tuple(v) for v in V))
+            fh.write("".join("f %d %d %d\n" % (i + 1, j + 1, k + 1) for i, j, k in F))
+        os.replace(tmp, path)
+
+    truth = {s["name"]: load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj")) for s in ses["scans"]}
+    save(os.path.join(out, "neutral.obj"), neutral)
+    deltas = {}
+    for s in ses["scans"]:
+        if len(s["activations"]) != 1:
+            continue
+        (nm, w), = s["activations"].items()
+        if nm in deltas or w <= 0:
+            continue
+        deltas[nm] = fill((truth[s["name"]] - gN) / w, seen[s["name"]])
+        save(os.path.join(out, "shapes", nm + ".obj"), neutral + deltas[nm])
+    corr = {}
+    for members in sorted(ses.get("correctives", []), key=len):
+        key = frozenset(members)
+        cap = next((s for s in ses["scans"] if frozenset(s["activations"]) == key), None)
+        if cap is None or any(m not in deltas for m in members):
+            continue
+        w = cap["activations"]
+        model = neutral + sum(w[m] * deltas[m] for m in members)
+        for k, C in corr.items():
+            if k < key:
+                model = model + np.prod([w[m] for m in k]) * C
+        corr[key] = fill((truth[cap["name"]] - model) / np.prod([w[m] for m in members]), seen[cap["name"]])
+        save(os.path.join(out, "correctives", "+".join(members) + ".obj"), neutral + corr[key])
+    print("oracle rig written to %s: %d shapes, %d correctives" % (out, len(deltas), len(corr)))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset"); ap.add_argument("rig"); ap.add_argument("--captures", default="")
@@ -132,6 +186,7 @@ def main():
     ap.add_argument("--placement", action="store_true")
     ap.add_argument("--swap", action="store_true")
     ap.add_argument("--combinations", type=float, nargs="?", const=0.3, default=None, metavar="MM")
+    ap.add_argument("--oracle-rig", default="", metavar="OUT")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -180,6 +235,9 @@ def main():
     d = score.point_to_surface(filled, incident, gN, F)
     print("neutral floor (gt where seen, bi-Laplacian fill where never seen): score surface RMS %.3f mm, %.3f mm over never-seen"
           % (floor["rms"], np.sqrt((d[region & never] ** 2).mean())))
+
+    if a.oracle_rig:
+        write_oracle_rig(a.oracle_rig, ses, D, F, filled, gN, seen)
 
     rN = load_obj_verts(os.path.join(R, "neutral.obj"))
     rS = {s["name"]: load_obj_verts(os.path.join(R, "shapes", s["name"] + ".obj")) - rN for s in ses["shapes"]
