@@ -300,9 +300,20 @@ static int run(int argc, char** argv) {
     const double e = vrms(sh.delta - (g.V - gN.V));
     sum += e;
     const auto& rep = fr.muscles[static_cast<size_t>(fr.rig.shape_index(sh.name))];
-    std::printf("  shape %-8s delta err %.4f  it %d %s rms %.4f\n", sh.name.c_str(), e, rep.iterations, rep.stop.c_str(), rep.data_rms_mm);
+    std::printf("  shape %-8s delta err %.4f  it %d (stiff %d) %s rms %.4f\n", sh.name.c_str(), e, rep.iterations, rep.stiff_iterations,
+                rep.stop.c_str(), rep.data_rms_mm);
   }
   std::printf("mean shape delta err %.4f\n", sum / static_cast<double>(fr.rig.shapes.size()));
+  // How many field iterations ran in the stiff phase (annealed smoothing) against the final one.
+  for (const auto& [label, reps] : {std::pair<const char*, const std::vector<solver::FieldReport>*>{"muscles", &fr.muscles},
+                                    {"correctives", &fr.correctives}, {"superseded fits", &fr.superseded}}) {
+    int all = 0, stiff = 0;
+    for (const auto& r : *reps) {
+      all += r.iterations;
+      stiff += r.stiff_iterations;
+    }
+    std::printf("%s: %d field iterations, %d of them stiff\n", label, all, stiff);
+  }
   {
     double tc = 0, ts = 0, tl = 0, ta = 0, tf = 0;
     int iters = 0, nfact = 0;
