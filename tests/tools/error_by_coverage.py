@@ -50,7 +50,9 @@ the product of the weights. `score.py DATASET OUT` then grades it like any rig: 
 only knowledge of unseen skin is smoothness could reach with perfect data everywhere else.
 
 With --correctives it prints every declared corrective's true delta split into its part along the
-true neutral's normals and along the skin, the rig's delta and its normal part, and the errors.
+true neutral's normals and along the skin, the rig's delta and its normal part, and the errors;
+then, over all correctives, what their true normal parts allow: nothing along the skin, the rig's
+part along the skin, or the attenuation model (-beta times the true base's part along the skin).
 """
 import argparse, importlib.util, json, os, sys
 import numpy as np
@@ -338,6 +340,27 @@ def main():
             gn, rn = normal_part(g), normal_part(r)
             print("%-40s %8.3f %7.3f %7.3f %10.3f %7.3f %7.3f %7.3f" % (name, vr(g), vr(gn), vr(g - gn), vr(r), vr(rn), vr(r - g),
                                                                        vr(rn - gn)))
+        # What the normal parts alone allow: each corrective's error with its true normal part and
+        # nothing along the skin, with the rig's part along the skin, and with the attenuation
+        # model fed the truth (along the skin -beta times the true base's part, the base being the
+        # members' true deltas and the true smaller correctives it contains, beta one number per
+        # corrective fitted to the normal parts where the base's normal part exceeds a fifth of its
+        # largest, as RigFitOptions::corrective_attenuation_weight's prior does with the rig's).
+        gS = {sh["name"]: load_obj_verts(os.path.join(D, "gt", "shapes", sh["name"] + ".obj")) - gN for sh in ses["shapes"]}
+        gC = {frozenset(c): load_obj_verts(os.path.join(D, "gt", "correctives", "+".join(c) + ".obj")) - gN for c in ses["correctives"]}
+        rows = []
+        for c in ses["correctives"]:
+            key = frozenset(c)
+            g, r = gC[key], rC.get(key, np.zeros_like(gN))
+            base = sum(gS[m] for m in c) + sum((C for k, C in gC.items() if k < key), np.zeros_like(gN))
+            gn, bn = (g * vn).sum(1), (base * vn).sum(1)
+            m = region & (np.abs(bn) > 0.2 * np.abs(bn[region]).max())
+            beta = -(gn[m] * bn[m]).sum() / max((bn[m] ** 2).sum(), 1e-12)
+            rows.append((vr(normal_part(g) - g), vr(normal_part(g) + r - normal_part(r) - g),
+                         vr(normal_part(g) - beta * (base - normal_part(base)) - g)))
+        if rows:
+            print("mean over the correctives, with the true normal parts: nothing along the skin %.3f, the rig's part along the "
+                  "skin %.3f, the attenuation model fed the truth %.3f" % tuple(np.array(rows).mean(0)))
 
     want = set(filter(None, a.captures.split(",")))
     if a.floor:
