@@ -138,6 +138,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
     con.warn("shape " + f.shape + ": " + f.reason);
     st.notes.push_back("shape " + f.shape + ": " + f.reason);
   }
+  if (const std::string u = unseen_summary(res.summary); !u.empty()) st.notes.push_back(u);
   st.options = {{"max_distance_mm", vo.max_distance_mm},
                 {"coverage_mm", vo.coverage_mm},
                 {"miss_mm", vo.miss_mm},
@@ -177,6 +178,7 @@ int cmd_validate(int argc, char** argv, const Console& con) {
   }
   std::cout << "mean rig->scan RMS " << mm(res.summary.mean_rms_mm) << " mm (pure sum " << mm(res.summary.mean_rms_pure_mm)
             << " mm), worst " << mm(res.summary.worst_rms_mm) << " mm (" << res.summary.worst_capture << ")\n";
+  if (const std::string u = unseen_summary(res.summary); !u.empty()) std::cout << u << "\n";
   con.progress("wrote " + out.final_path() + "/report.html, report.json, report.csv");
   if (!violations.empty()) {
     std::string names;

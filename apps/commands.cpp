@@ -542,6 +542,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   }
   // 6. Validation and the report, on the fit's own poses.
   std::vector<solver::ThresholdViolation> violations;
+  std::string unseen_line;
   if (!a.flag("no-report")) {
     std::vector<solver::AlignmentResult> poses = alignment;
     for (size_t i = 0; i < poses.size(); ++i) poses[i].scan_to_neutral = caps[i].pose;
@@ -549,6 +550,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     solver::ValidateOptions vo;
     vo.threads = threads;
     const solver::ValidationResult vr = solver::validate(fr.rig, d.scans, d.neutral, d.template_markers, vo, poses);
+    unseen_line = unseen_summary(vr.summary);
     ReportSettings st;
     st.session_path = d.session.file;
     st.rig_path = out.final_path();
@@ -559,6 +561,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
       st.notes.push_back("shape " + r.shape + ": its first fit moved skin " + fmt("%.2f", r.motion_mm) + " mm apart from its action (" + r.where +
                          "); fitted again with " + std::to_string(r.held_vertices) + " vertices there held still (--keep-stray-motion keeps the first fit)");
     for (const auto& f : stray) st.notes.push_back("shape " + f.shape + ": " + f.reason);
+    if (!unseen_line.empty()) st.notes.push_back(unseen_line);
     io::make_directories(out.path() + "/report");
     violations = write_validation_report(out.path() + "/report", d, fr.rig, vr, st);
     con.progress("[validate] report written at " + fmt("%.1f", elapsed()) + " s");
@@ -582,6 +585,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   100 * c.coverage);
     o << line;
   }
+  if (!unseen_line.empty()) o << unseen_line << "\n";
   for (const auto& s : fr.suggestions) o << "suggestion: " << s.text << "\n";
   for (const auto& f : flags) o << "check capture " << f.capture << ": " << f.reason << "\n";
   for (const auto& f : identity) o << "check capture " << f.capture << ": " << f.reason << "\n";

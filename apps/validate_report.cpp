@@ -190,17 +190,38 @@ std::vector<solver::ThresholdViolation> write_validation_report(const std::strin
     }
   });
   const auto& s = res.summary;
+  json unseen_by_region = json::object();
+  for (const auto& [r, share] : s.unseen_share_by_region) unseen_by_region[to_string(r)] = share;
   rep.summary = {{"captures", res.captures.size()},
                  {"mean_rig_to_scan_rms_mm", s.mean_rms_mm},
                  {"mean_rig_to_scan_rms_pure_mm", s.mean_rms_pure_mm},
                  {"worst_rig_to_scan_rms_mm", s.worst_rms_mm},
                  {"worst_capture", s.worst_capture},
                  {"mean_coverage", s.mean_coverage},
+                 {"unseen_share", s.unseen_share},
+                 {"unseen_share_by_region", unseen_by_region},
                  {"mean_holdout_rms_mm", s.mean_holdout_rms_mm ? json(*s.mean_holdout_rms_mm) : json(nullptr)},
                  {"threshold_violations", violations.size()},
                  {"seconds", res.seconds}};
   io::write_report(folder, rep);
   return violations;
+}
+
+std::string unseen_summary(const solver::ValidationSummary& summary) {
+  if (!(summary.unseen_share > 0)) return {};
+  auto regions = summary.unseen_share_by_region;
+  std::stable_sort(regions.begin(), regions.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
+  char b[64];
+  std::snprintf(b, sizeof b, "%.1f", 100 * summary.unseen_share);
+  std::string out = "no capture's scan covers " + std::string(b) + " % of the face";
+  std::string by;
+  for (const auto& [r, share] : regions) {
+    if (share < 0.005) continue;
+    std::snprintf(b, sizeof b, "%.0f", 100 * share);
+    by += (by.empty() ? "" : ", ") + to_string(r) + " " + b + " %";
+  }
+  if (!by.empty()) out += " (" + by + ")";
+  return out + ": there every shape is the fit's fill";
 }
 
 }  // namespace superpose::app

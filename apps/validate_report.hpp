@@ -32,6 +32,11 @@ std::vector<solver::ThresholdViolation> write_validation_report(const std::strin
                                                                 const Rig& rig, const solver::ValidationResult& result,
                                                                 const ReportSettings& settings);
 
+// One line for the console: how much of the face no capture's scan covers, by region (largest
+// first, those over half a per cent), e.g. "no capture's scan covers 8.1 % of the face (mouth 12 %,
+// nose 9 %): there every shape is the fit's fill". Empty when every part of the face is covered.
+std::string unseen_summary(const solver::ValidationSummary& summary);
+
 // The alignment written by `superpose align` (alignment.json) read back, in the order of `scans`.
 // Throws InvalidInputError naming the file and the capture when one is missing or malformed.
 std::vector<solver::AlignmentResult> read_alignment(const std::string& path, const std::vector<Scan>& scans);

@@ -605,6 +605,37 @@ ValidationResult validate(const Rig& rig, const std::vector<Scan>& scans, const 
     s.mean_rms_mm = s.mean_rms_pure_mm = s.worst_rms_mm = kNaN;
   }
   if (!res.captures.empty()) s.mean_coverage /= static_cast<double>(res.captures.size());
+  // The face skin no capture covers, by the rest pose's area.
+  {
+    const int nv = rig.neutral.num_vertices();
+    const Eigen::VectorXd rest_area = vertex_areas(rig.neutral.V, rig.neutral.F);
+    res.unseen.assign(static_cast<size_t>(nv), false);
+    double face = 0.0, unseen = 0.0;
+    std::vector<double> region_area(kNumRegions, 0.0), region_unseen(kNumRegions, 0.0);
+    for (int v = 0; v < nv; ++v) {
+      const int r = res.vertex_region[static_cast<size_t>(v)];
+      if (r < 0) continue;
+      bool covered = false;
+      for (const auto& c : res.captures) {
+        const double d = c.rig_to_scan_distance.empty() ? kNaN : c.rig_to_scan_distance[static_cast<size_t>(v)];
+        if (d <= options.coverage_mm) {  // false for NaN (no data)
+          covered = true;
+          break;
+        }
+      }
+      face += rest_area(v);
+      region_area[static_cast<size_t>(r)] += rest_area(v);
+      if (!covered) {
+        res.unseen[static_cast<size_t>(v)] = true;
+        unseen += rest_area(v);
+        region_unseen[static_cast<size_t>(r)] += rest_area(v);
+      }
+    }
+    s.unseen_share = face > 0 ? unseen / face : 0.0;
+    for (int r = 0; r < kNumRegions; ++r)
+      if (present[static_cast<size_t>(r)] && region_area[static_cast<size_t>(r)] > 0)
+        s.unseen_share_by_region.push_back({static_cast<FaceRegion>(r), region_unseen[static_cast<size_t>(r)] / region_area[static_cast<size_t>(r)]});
+  }
   if (nh > 0) s.mean_holdout_rms_mm = hold / nh;
   res.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   return res;

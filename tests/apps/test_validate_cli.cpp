@@ -61,6 +61,16 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
   EXPECT_EQ(j.at("schema"), "superpose.report/1");
   ASSERT_EQ(j.at("captures").size(), 36u);
   EXPECT_LT(j.at("summary").at("mean_rig_to_scan_rms_mm").get<double>(), 0.3);
+  // The demo's scans miss some of the face in every capture (under the nose, the lids' folds):
+  // the report and the console say how much.
+  const double unseen = j.at("summary").at("unseen_share").get<double>();
+  EXPECT_GT(unseen, 0.0);
+  EXPECT_LT(unseen, 0.3);
+  EXPECT_FALSE(j.at("summary").at("unseen_share_by_region").empty());
+  EXPECT_NE(ok.out.find("no capture's scan covers"), std::string::npos) << ok.out;
+  bool unseen_noted = false;
+  for (const auto& note : j.at("notes")) unseen_noted = unseen_noted || note.get<std::string>().rfind("no capture's scan covers", 0) == 0;
+  EXPECT_TRUE(unseen_noted) << j.at("notes").dump();
   EXPECT_EQ(j["captures"][0].at("images").size(), 2u);
   EXPECT_TRUE(std::filesystem::exists(dir + "/gt/report/report.csv"));
   const std::string html = io::read_file(dir + "/gt/report/report.html");

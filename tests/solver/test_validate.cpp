@@ -13,6 +13,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <random>
 
@@ -274,6 +275,57 @@ TEST(Validate, HolesAreExcludedFromBothDirections) {
   full.neutral = test::make_grid(n, n, 1.0);
   const auto res_full = solver::validate(full, {scan}, Scan(), markers, o, {exact_alignment("AU09", RigidTransform())});
   EXPECT_GT(res_full.captures[0].scan_to_rig.count, c.scan_to_rig.count);
+}
+
+TEST(Validate, UnseenShareIsTheFaceNoCaptureCovers) {
+  // A 30 x 30 mm sheet and two captures of a plane 0.5 mm over it (within the coverage distance):
+  // both miss a disc of radius 4 at (10, 10); only the second misses another at (20, 20).
+  const int n = 31;
+  Rig rig;
+  rig.neutral = test::make_grid(n, n, 1.0);
+  const TemplateMarkers markers = {{"nose_tip", 0}, {"chin", static_cast<int>(rig.neutral.V.rows()) - 1}};
+  auto plane = [](const std::string& name, std::vector<Eigen::Vector3d> holes) {
+    Scan scan;
+    scan.name = name;
+    scan.mesh = test::make_grid(45, 45, 0.8);
+    scan.mesh.V.col(0).array() -= 2.6;
+    scan.mesh.V.col(1).array() -= 2.6;
+    scan.mesh.V.col(2).array() += 0.5;
+    for (const auto& h : holes) test::cut_hole(scan.mesh, h + Eigen::Vector3d(0, 0, 0.5), 4.0);
+    return scan;
+  };
+  const Eigen::Vector3d a(10, 10, 0), b(20, 20, 0);
+  solver::ValidateOptions o;
+  o.regions = all_face();
+  o.threads = 1;
+  const std::vector<solver::AlignmentResult> exact2 = {exact_alignment("AU09", RigidTransform()),
+                                                       exact_alignment("AU10_L", RigidTransform())};
+  const auto both = solver::validate(rig, {plane("AU09", {a}), plane("AU10_L", {a, b})}, Scan(), markers, o, exact2);
+  ASSERT_EQ(both.unseen.size(), static_cast<size_t>(rig.neutral.V.rows()));
+  for (Eigen::Index i = 0; i < rig.neutral.V.rows(); ++i) {
+    const Eigen::Vector3d p = rig.neutral.V.row(i).transpose();
+    if ((p - a).norm() < 3.0) EXPECT_TRUE(both.unseen[static_cast<size_t>(i)]) << "vertex " << i << " lies in the hole both scans have";
+    if ((p - a).norm() > 6.0) EXPECT_FALSE(both.unseen[static_cast<size_t>(i)]) << "vertex " << i << " is covered by some scan";
+  }
+  // About the shared hole's area of the 900 mm^2 sheet (the hole's rim has no data either).
+  const double share = both.summary.unseen_share;
+  EXPECT_GT(share, M_PI * 9 / 900.0);
+  EXPECT_LT(share, M_PI * 36 / 900.0);
+  ASSERT_FALSE(both.summary.unseen_share_by_region.empty());
+  double by_region_max = 0.0;
+  for (const auto& [r, x] : both.summary.unseen_share_by_region) {
+    EXPECT_GE(x, 0.0);
+    EXPECT_LE(x, 1.0);
+    by_region_max = std::max(by_region_max, x);
+  }
+  EXPECT_GE(by_region_max, share - 1e-12);  // some region holds at least the face's share
+  // The second capture alone leaves both holes unseen: about twice the share.
+  const auto one = solver::validate(rig, {plane("AU10_L", {a, b})}, Scan(), markers, o, {exact2[1]});
+  EXPECT_NEAR(one.summary.unseen_share, 2 * share, 0.25 * share);
+  // Complete scans leave nothing unseen.
+  const auto none = solver::validate(rig, {plane("AU09", {}), plane("AU10_L", {})}, Scan(), markers, o, exact2);
+  EXPECT_EQ(none.summary.unseen_share, 0.0);
+  EXPECT_EQ(std::count(none.unseen.begin(), none.unseen.end(), true), 0);
 }
 
 TEST(Validate, ScanMissedCountsTheScanSamplesTheRigDoesNotReach) {

@@ -128,6 +128,11 @@ struct ValidationSummary {
   double worst_rms_mm = 0.0;
   std::string worst_capture;
   double mean_coverage = 0.0;
+  // Share of the face's area (the rig's rest pose) that no capture's scan covers (no capture has
+  // its rig->scan distance within coverage_mm there): skin the scanner never saw in any expression,
+  // such as the inner lips or the nostrils. There every shape is the fit's fill, not the actor's.
+  double unseen_share = 0.0;
+  std::vector<std::pair<FaceRegion, double>> unseen_share_by_region;  // the same per region present, of its area
   std::optional<double> mean_holdout_rms_mm;
 };
 
@@ -159,6 +164,7 @@ struct ValidateOptions {
 struct ValidationResult {
   std::vector<CaptureValidation> captures;  // in the order of the scans given
   std::vector<int> vertex_region;           // #V, see face_regions()
+  std::vector<bool> unseen;                 // #V: face vertices no capture covers (ValidationSummary::unseen_share)
   std::vector<AlignmentResult> alignment;   // the alignment used (passed in, or computed)
   FaceFrame frame;
   ValidationSummary summary;
