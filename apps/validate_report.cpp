@@ -19,6 +19,14 @@
 using nlohmann::json;
 
 namespace superpose::app {
+namespace {
+std::string fixed_percent(double share) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f %%", 100 * share);
+  return b;
+}
+}  // namespace
+
 
 namespace {
 
@@ -143,6 +151,23 @@ std::vector<solver::ThresholdViolation> write_validation_report(const std::strin
   io::RenderOptions ro;
   ro.width = st.view_width;
   ro.height = st.view_height;
+
+  // The rest pose with the skin no capture covers in red, the rest of the face light, the head grey.
+  if (res.unseen.size() == static_cast<size_t>(rig.neutral.num_vertices()) &&
+      std::find(res.unseen.begin(), res.unseen.end(), true) != res.unseen.end()) {
+    RowMatrix3d C(rig.neutral.V.rows(), 3);
+    for (Eigen::Index v = 0; v < C.rows(); ++v) {
+      const size_t i = static_cast<size_t>(v);
+      if (res.unseen[i]) C.row(v) << 0.86, 0.18, 0.15;
+      else if (res.vertex_region[i] >= 0) C.row(v) << 0.80, 0.80, 0.78;
+      else C.row(v) << 0.55, 0.55, 0.55;
+    }
+    const RowMatrix3d N = vertex_normals(rig.neutral.V, rig.neutral.F);
+    const io::Image u = io::hconcat({io::render_mesh(rig.neutral.V, rig.neutral.F, N, C, front, ro),
+                                     io::render_mesh(rig.neutral.V, rig.neutral.F, N, C, side, ro)});
+    rep.unseen = io::ReportImage{"red: skin no capture covers (" + fixed_percent(res.summary.unseen_share) + " of the face): front, side",
+                                 io::encode_png(u), u.width, u.height};
+  }
 
   const ActivationPlan plan = rig.plan();
   rep.captures.resize(res.captures.size());

@@ -240,6 +240,12 @@ std::string report_to_html(const Report& r) {
     << " scan's frame. rig&rarr;scan: each face vertex of the rig to the aligned scan (no data over scan holes and"
     << " borders); scan&rarr;rig: scan points over the rig's face. Pure sum: correctives switched off.</p>\n";
   h << "<h2>Summary</h2>\n<pre>" << html_escape(r.summary.dump(1)) << "</pre>\n";
+  if (r.unseen) {
+    h << "<p>Skin that no capture's scan covers: there every shape is the fit's fill, and no residual below speaks"
+         " for it.</p>";
+    img(*r.unseen);
+    h << "\n";
+  }
   if (r.colour_bar) {
     h << "<p>Colour scale of the renders (rig&rarr;scan distance; grey: no data):</p>";
     img(*r.colour_bar);

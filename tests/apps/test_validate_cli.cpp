@@ -76,6 +76,7 @@ TEST(ValidateCli, GroundTruthPassesAndAWrongShapeExits6NamingItsCaptures) {
   const std::string html = io::read_file(dir + "/gt/report/report.html");
   EXPECT_GT(html.size(), 100000u);
   EXPECT_NE(html.find("data:image/png;base64,"), std::string::npos);
+  EXPECT_NE(html.find("red: skin no capture covers"), std::string::npos) << "the unseen skin's render";
 
   const CmdResult bad = run("validate " + session + " " + dir + "/wrong -o " + dir + "/wrong-report --max-rms 0.4" + reuse);
   EXPECT_EQ(bad.code, 6) << bad.out;

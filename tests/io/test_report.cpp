@@ -49,6 +49,7 @@ io::Report sample_report() {
   io::ColourScale scale;
   const io::Image bar = io::colour_bar(scale, 120);
   r.colour_bar = io::ReportImage{"bar", io::encode_png(bar), bar.width, bar.height};
+  r.unseen = render_image(6.0, 140, 100, Eigen::Vector3d(0.86, 0.18, 0.15));
   const char* names[] = {"AU01_L", "AU01_L+AU01_R", "AU12_L, \"odd\" name"};
   const double rms[] = {0.2, 0.9, 0.5};
   for (int i = 0; i < 3; ++i) {
@@ -180,7 +181,7 @@ TEST(Report, JsonAndCsvReadBack) {
   EXPECT_NE(html.find(">2.0 % missed<"), std::string::npos);
   EXPECT_NE(html.find(">20.0 % missed<"), std::string::npos);
   const std::regex img("<img src=\"data:image/png;base64,");
-  EXPECT_EQ(std::distance(std::sregex_iterator(html.begin(), html.end(), img), std::sregex_iterator()), 7);
+  EXPECT_EQ(std::distance(std::sregex_iterator(html.begin(), html.end(), img), std::sregex_iterator()), 8);  // unseen skin, colour bar, 2 per capture
 }
 
 // report.html opened in headless Chromium: every image decodes at its size and is not blank, and a
@@ -227,8 +228,8 @@ window.addEventListener('load', function () {
     for (int k = 0; k < 5; ++k) v[static_cast<size_t>(k)] = std::stoi((*it)[k + 1]);
     got.push_back(v);
   }
-  // The colour bar, then two images per capture.
-  std::vector<std::pair<int, int>> expected = {{r.colour_bar->width, r.colour_bar->height}};
+  // The unseen skin's render, the colour bar, then two images per capture.
+  std::vector<std::pair<int, int>> expected = {{r.unseen->width, r.unseen->height}, {r.colour_bar->width, r.colour_bar->height}};
   for (int i : io::worst_first(r))
     for (const auto& im : r.captures[static_cast<size_t>(i)].images) expected.emplace_back(im.width, im.height);
   ASSERT_EQ(got.size(), expected.size());

@@ -80,6 +80,7 @@ struct Report {
   double miss_mm = 1.0;         // ReportCapture::scan_missed counts scan samples farther than this
   std::string colour_map = "viridis";
   std::optional<ReportImage> colour_bar;
+  std::optional<ReportImage> unseen;    // the rest pose with the skin no capture covers marked
   std::vector<ReportCapture> captures;  // session order; the HTML sorts worst first
   std::vector<std::string> interference_suggestions;  // from the corrective solve, shown as given
   std::vector<std::string> notes;                     // anything else worth saying (e.g. holdout unavailable)
