@@ -141,9 +141,10 @@ static int run(int argc, char** argv) {
               sorted.front(), sorted[sorted.size() / 2], res.summary.mean_rms_mm, sorted.back(), noise,
               sorted.front() / noise, res.summary.mean_rms_mm / noise);
   std::sort(s2r.begin(), s2r.end());
-  std::printf("scan->rig RMS over captures: min %.3f  median %.3f  max %.3f mm;  mean coverage %.1f %%;  "
-              "pure-sum mean rig->scan RMS %.3f mm\n",
-              s2r.front(), s2r[s2r.size() / 2], s2r.back(), 100 * res.summary.mean_coverage, res.summary.mean_rms_pure_mm);
+  std::printf("scan->rig RMS over captures: min %.3f  median %.3f  max %.3f mm;  mean coverage %.1f %%;  unseen by every capture "
+              "%.1f %%;  pure-sum mean rig->scan RMS %.3f mm\n",
+              s2r.front(), s2r[s2r.size() / 2], s2r.back(), 100 * res.summary.mean_coverage, 100 * res.summary.unseen_share,
+              res.summary.mean_rms_pure_mm);
   const auto html = std::filesystem::file_size(out + "/report.html");
   std::printf("cpu: validate %.2f s (rig->scan only %.2f s), renders+report %.2f s: validate+report %.2f cpu-s, "
               "%.2f s on 2 uncontended cores\n",
