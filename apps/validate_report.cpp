@@ -19,16 +19,14 @@
 using nlohmann::json;
 
 namespace superpose::app {
+
 namespace {
+
 std::string fixed_percent(double share) {
   char b[32];
   std::snprintf(b, sizeof b, "%.1f %%", 100 * share);
   return b;
 }
-}  // namespace
-
-
-namespace {
 
 io::ReportStats to_report(const solver::DistanceStats& s) {
   io::ReportStats r;

@@ -130,7 +130,7 @@ struct ValidationSummary {
   double mean_coverage = 0.0;
   // Share of the face's area (the rig's rest pose) that no capture's scan covers (no capture has
   // its rig->scan distance within coverage_mm there): skin the scanner never saw in any expression,
-  // such as the inner lips or the nostrils. There every shape is the fit's fill, not the actor's.
+  // such as under the nose or in the lids' folds. There every shape is the fit's fill, not the actor's.
   double unseen_share = 0.0;
   std::vector<std::pair<FaceRegion, double>> unseen_share_by_region;  // the same per region present, of its area
   std::optional<double> mean_holdout_rms_mm;
