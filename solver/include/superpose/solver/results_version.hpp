@@ -96,6 +96,9 @@ namespace superpose::solver {
 // 2026-12-24.5: the attenuation prior's target follows the corrective as it is fitted
 //   (RigFitOptions::corrective_attenuation_follows_fit), its weight is 0.5 (was 0.3), and three
 //   corrective sweeps by default (corrective_sweeps; was two).
-inline constexpr const char* kFitResultsVersion = "2026-12-24.5";
+// 2026-12-24.6: the report in a rig folder gains the share of the face no capture covers
+//   (report.json summary unseen_share, unseen_share_by_region; a note; its render in report.html).
+//   Fitted vertices are as they were.
+inline constexpr const char* kFitResultsVersion = "2026-12-24.6";
 
 }  // namespace superpose::solver
