@@ -305,15 +305,17 @@ static int run(int argc, char** argv) {
   }
   std::printf("mean shape delta err %.4f\n", sum / static_cast<double>(fr.rig.shapes.size()));
   // How many field iterations ran in the stiff phase (annealed smoothing) against the final one.
-  for (const auto& [label, reps] : {std::pair<const char*, const std::vector<solver::FieldReport>*>{"muscles", &fr.muscles},
-                                    {"correctives", &fr.correctives}, {"superseded fits", &fr.superseded}}) {
+  const auto count_stiff = [](const char* label, const std::vector<solver::FieldReport>& reps) {
     int all = 0, stiff = 0;
-    for (const auto& r : *reps) {
+    for (const auto& r : reps) {
       all += r.iterations;
       stiff += r.stiff_iterations;
     }
     std::printf("%s: %d field iterations, %d of them stiff\n", label, all, stiff);
-  }
+  };
+  count_stiff("muscles", fr.muscles);
+  count_stiff("correctives", fr.correctives);
+  count_stiff("superseded fits", fr.superseded);
   {
     double tc = 0, ts = 0, tl = 0, ta = 0, tf = 0;
     int iters = 0, nfact = 0;

@@ -62,7 +62,7 @@ from scipy.spatial import cKDTree
 
 SHARED_TOOLS = os.environ.get("SUPERPOSE_SCORE_TOOLS", "/work/shared/tools")
 sys.path.insert(0, SHARED_TOOLS)
-from meshio import load_obj, load_obj_verts  # noqa: E402
+from meshio import load_obj, load_obj_verts, save_obj  # noqa: E402
 
 spec = importlib.util.spec_from_file_location("score", os.path.join(SHARED_TOOLS, "score.py"))
 score = importlib.util.module_from_spec(spec)
@@ -144,16 +144,8 @@ def write_oracle_rig(out, ses, D, F, neutral, gN, seen):
         X[u] = sla.spsolve(K[u][:, u].tocsc(), -(K[u][:, known] @ X[known]))
         return X
 
-    def save(path, V):
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        tmp = path + ".tmp"
-        with open(tmp, "w") as fh:
-            fh.write("".join("v %.5f %.5f %.5f\n" % tuple(v) for v in V))
-            fh.write("".join("f %d %d %d\n" % (i + 1, j + 1, k + 1) for i, j, k in F))
-        os.replace(tmp, path)
-
     truth = {s["name"]: load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj")) for s in ses["scans"]}
-    save(os.path.join(out, "neutral.obj"), neutral)
+    save_obj(os.path.join(out, "neutral.obj"), neutral, F)
     deltas = {}
     for s in ses["scans"]:
         if len(s["activations"]) != 1:
@@ -162,7 +154,7 @@ def write_oracle_rig(out, ses, D, F, neutral, gN, seen):
         if nm in deltas or w <= 0:
             continue
         deltas[nm] = fill((truth[s["name"]] - gN) / w, seen[s["name"]])
-        save(os.path.join(out, "shapes", nm + ".obj"), neutral + deltas[nm])
+        save_obj(os.path.join(out, "shapes", nm + ".obj"), neutral + deltas[nm], F)
     corr = {}
     for members in sorted(ses.get("correctives", []), key=len):
         key = frozenset(members)
@@ -175,7 +167,7 @@ def write_oracle_rig(out, ses, D, F, neutral, gN, seen):
             if k < key:
                 model = model + np.prod([w[m] for m in k]) * C
         corr[key] = fill((truth[cap["name"]] - model) / np.prod([w[m] for m in members]), seen[cap["name"]])
-        save(os.path.join(out, "correctives", "+".join(members) + ".obj"), neutral + corr[key])
+        save_obj(os.path.join(out, "correctives", "+".join(members) + ".obj"), neutral + corr[key], F)
     print("oracle rig written to %s: %d shapes, %d correctives" % (out, len(deltas), len(corr)))
 
 
@@ -331,11 +323,12 @@ def main():
 
         def normal_part(X):
             return (X * vn).sum(1)[:, None] * vn
+        gC = {frozenset(c): load_obj_verts(os.path.join(D, "gt", "correctives", "+".join(c) + ".obj")) - gN for c in ses["correctives"]}
         print("%-40s %24s %18s %7s %7s" % ("corrective (RMS over the face, mm)", "truth: all normal along", "rig: all normal",
                                            "error", "normal"))
         for c in ses["correctives"]:
             name = "+".join(c)
-            g = load_obj_verts(os.path.join(D, "gt", "correctives", name + ".obj")) - gN
+            g = gC[frozenset(c)]
             r = rC.get(frozenset(c), np.zeros_like(gN))
             gn, rn = normal_part(g), normal_part(r)
             print("%-40s %8.3f %7.3f %7.3f %10.3f %7.3f %7.3f %7.3f" % (name, vr(g), vr(gn), vr(g - gn), vr(r), vr(rn), vr(r - g),
@@ -347,7 +340,6 @@ def main():
         # corrective fitted to the normal parts where the base's normal part exceeds a fifth of its
         # largest, as RigFitOptions::corrective_attenuation_weight's prior does with the rig's).
         gS = {sh["name"]: load_obj_verts(os.path.join(D, "gt", "shapes", sh["name"] + ".obj")) - gN for sh in ses["shapes"]}
-        gC = {frozenset(c): load_obj_verts(os.path.join(D, "gt", "correctives", "+".join(c) + ".obj")) - gN for c in ses["correctives"]}
         rows = []
         for c in ses["correctives"]:
             key = frozenset(c)
