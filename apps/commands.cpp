@@ -105,6 +105,29 @@ void refuse_scans_off_the_neutral(const io::SessionData& d, const std::vector<so
   throw InvalidInputError(msg);
 }
 
+// `superpose fit --shapes-from DIR`: the rig in DIR whose neutral and muscle shapes the fit keeps
+// (fitted earlier from this session, or sculpted in a DCC tool and written back in the template's
+// topology). It must carry every muscle action of the session, on the session's template, in the
+// session's units; its own correctives and rule play no part (the session's are fitted).
+Rig kept_shapes(const std::string& dir, const io::SessionData& d) {
+  Rig rig = io::read_rig(dir);
+  const Mesh& t = d.template_mesh;
+  if (rig.neutral.num_vertices() != t.num_vertices())
+    throw InvalidInputError(dir + "/neutral.obj: " + std::to_string(rig.neutral.num_vertices()) + " vertices, the session's template " +
+                            d.session.template_mesh_path + " has " + std::to_string(t.num_vertices()) + " (--shapes-from needs a rig of this template)");
+  if (rig.neutral.F.rows() != t.F.rows() || rig.neutral.F != t.F)
+    throw InvalidInputError(dir + "/neutral.obj: its faces are not the template's (" + d.session.template_mesh_path +
+                            "): --shapes-from needs a rig in the template's topology");
+  if (fs::exists(fs::path(dir) / "rig.json") && rig.units != to_string(d.session.units))
+    throw InvalidInputError(dir + "/rig.json: units '" + rig.units + "', the session's are '" + to_string(d.session.units) + "'");
+  std::string missing;
+  for (const auto& s : d.session.shapes)
+    if (rig.shape_index(s.name) < 0) missing += (missing.empty() ? "" : ", ") + dir + "/shapes/" + s.name + ".obj";
+  if (!missing.empty())
+    throw InvalidInputError("--shapes-from " + dir + ": missing " + missing + " (every muscle action of the session must be given)");
+  return rig;
+}
+
 json alignment_json(const solver::AlignmentResult& r) {
   json m = json::array();
   const Eigen::Matrix4d M = r.scan_to_neutral.matrix();
@@ -356,7 +379,7 @@ CorrectiveSweeps corrective_sweeps_from(const Args& a) {
 int cmd_fit(int argc, char** argv, const Console& con) {
   const Args a = parse_args(argc, argv,
                             {"out", "threads", "export", "max-rms", "max-p95", "max-missed", "template", "template-markers", "name", "units", "rule", "symmetry",
-                             "corrective-sweeps", "scan-spacing"},
+                             "corrective-sweeps", "scan-spacing", "shapes-from"},
                             {"write-aligned", "no-pose-refinement", "no-report", "drop-bad", "joint-refinement", "keep-stray-motion"});
   if (a.positional.size() != 1) throw UsageError("fit takes one SESSION (session.json, or a folder of scans)");
   std::vector<std::string> exports;
@@ -379,6 +402,14 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   const CorrectiveSweeps sweeps = corrective_sweeps_from(a);
   const double scan_spacing = scan_spacing_from(a);
   const solver::Thresholds thresholds = thresholds_from(a);
+  const std::string shapes_from = a.get("shapes-from", "");
+  if (a.has("shapes-from")) {
+    if (shapes_from.empty()) throw UsageError("--shapes-from: expected a rig folder (neutral.obj, shapes/)");
+    // These change how the muscles are fitted, and --shapes-from fits none.
+    if (symmetry > 0) throw UsageError("--shapes-from keeps the muscle shapes as given: --symmetry would refit them");
+    if (sweeps.joint) throw UsageError("--shapes-from keeps the muscle shapes as given: --joint-refinement would refit them");
+    if (a.flag("keep-stray-motion")) throw UsageError("--shapes-from keeps the muscle shapes as given: --keep-stray-motion is about their fit");
+  }
   const auto t0 = std::chrono::steady_clock::now();
   auto elapsed = [&] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(); };
   std::vector<std::string> notes;
@@ -402,12 +433,20 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   refuse_scans_off_the_neutral(d, alignment);
   con.progress("[align] done at " + fmt("%.1f", elapsed()) + " s");
 
-  // 2. Neutral.
-  solver::NeutralFitOptions nopt;
-  nopt.threads = threads;
-  const solver::NeutralFitResult nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, nopt);
-  con.progress("[neutral] " + std::to_string(nf.iterations) + " iterations, " + fmt("%.3f", nf.rms_mm) + " mm RMS to the scan, " +
-               fmt("%.0f", 100 * nf.coverage) + " % coverage, at " + fmt("%.1f", elapsed()) + " s");
+  // 2. Neutral: fitted, or with --shapes-from the given rig's, its muscle shapes kept too.
+  solver::NeutralFitResult nf;
+  Rig kept;
+  if (!shapes_from.empty()) {
+    kept = kept_shapes(shapes_from, d);
+    con.progress("[shapes] the neutral and " + std::to_string(d.session.shapes.size()) + " muscle shapes kept from " + shapes_from +
+                 "; only the correctives are fitted");
+  } else {
+    solver::NeutralFitOptions nopt;
+    nopt.threads = threads;
+    nf = solver::fit_neutral(d.template_mesh, d.template_markers, d.neutral, nopt);
+    con.progress("[neutral] " + std::to_string(nf.iterations) + " iterations, " + fmt("%.3f", nf.rms_mm) + " mm RMS to the scan, " +
+                 fmt("%.0f", 100 * nf.coverage) + " % coverage, at " + fmt("%.1f", elapsed()) + " s");
+  }
 
   // 3-4. Muscles and correctives.
   // The captures take the scans (held once); the validation gets them back.
@@ -420,8 +459,12 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   ropt.symmetry_weight = symmetry;
   ropt.corrective_sweeps = sweeps.sweeps;
   ropt.joint_refinement = sweeps.joint;
-  solver::RigFitResult fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt,
-                                            [&](const std::string& s) { con.progress(s); });
+  auto fit = [&]() {
+    const solver::FitProgress progress = [&](const std::string& s) { con.progress(s); };
+    return shapes_from.empty() ? solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt, progress)
+                               : solver::fit_correctives(kept, d.neutral, d.session, caps, ropt, progress);
+  };
+  solver::RigFitResult fr = fit();
   con.progress("[fit] muscles and correctives done at " + fmt("%.1f", elapsed()) + " s");
   // Captures whose fitted motion disagrees with their name, and captures that do not match the neutral where
   // none of their actions moves skin (another person); --drop-bad refits without them.
@@ -460,7 +503,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
         dropped.push_back(c.name);
       }
     con.progress("[fit] refitting without " + std::to_string(dropped.size()) + " dropped capture(s)");
-    fr = solver::fit_rig(nf.neutral, d.neutral, d.session, caps, ropt, [&](const std::string& s) { con.progress(s); });
+    fr = fit();
     con.progress("[fit] refitted at " + fmt("%.1f", elapsed()) + " s");
   }
 
@@ -476,7 +519,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   json sugg = json::array();
   for (const auto& s : fr.suggestions) sugg.push_back({{"members", s.members}, {"capture", s.capture}, {"rms_mm", s.rms_mm},
                                                         {"threshold_mm", s.threshold_mm}, {"declared", s.declared}, {"text", s.text}});
-  extra["residuals"] = {{"noise_sigma_mm", fr.noise_sigma_mm}, {"scan_noise_sigma_mm", fr.scan_noise_sigma_mm}, {"neutral_rms_mm", nf.rms_mm}, {"captures", caps_json}};
+  extra["residuals"] = {{"noise_sigma_mm", fr.noise_sigma_mm}, {"scan_noise_sigma_mm", fr.scan_noise_sigma_mm},
+                        {"neutral_rms_mm", shapes_from.empty() ? json(nf.rms_mm) : json(nullptr)}, {"captures", caps_json}};
   extra["interference"] = sugg;
   json flags_json = json::array();
   for (const auto& f : flags) flags_json.push_back({{"capture", f.capture}, {"shape", f.shape}, {"reason", f.reason}});
@@ -506,8 +550,11 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   }
   extra["identity_flags"] = identity_json;
   extra["dropped_captures"] = dropped;
-  extra["fit"] = {{"neutral", {{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
-                               {"landmark_rms_mm", nf.landmark_rms_mm}, {"scan_border_rings", nf.scan_border_rings}}},
+  const json neutral_json = shapes_from.empty() ? json{{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
+                                                       {"landmark_rms_mm", nf.landmark_rms_mm}, {"scan_border_rings", nf.scan_border_rings}}
+                                                 : json{{"kept_from", shapes_from}};
+  extra["fit"] = {{"neutral", neutral_json},
+                  {"shapes_from", shapes_from.empty() ? json(nullptr) : json(shapes_from)},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
                   {"corrective_sweeps", ropt.corrective_sweeps}, {"joint_refinement", ropt.joint_refinement},
                   {"pose_refinement", ropt.refine_combination_poses},

@@ -26,7 +26,9 @@ commands:
   align SESSION -o OUT         bring every scan into the neutral scan's frame:
                                OUT/aligned/<capture>.ply and OUT/alignment.json
   fit SESSION -o OUT           the whole fit: align, neutral, muscles, correctives, validation,
-                               export (OUT/neutral.obj, shapes/, correctives/, rig.json, report)
+                               export (OUT/neutral.obj, shapes/, correctives/, rig.json, report);
+                               --shapes-from RIG_DIR keeps that rig's neutral and muscle shapes
+                               (fitted, or sculpted by hand) and fits only the correctives
   validate SESSION RIG_DIR     residuals of a rig against the captures: report.html/json/csv in
                                RIG_DIR/report or -o DIR; --max-rms MM, --max-p95 MM, --max-missed
                                PERCENT (of the scan farther than --miss-mm, 1 mm) exit 6 naming

@@ -867,8 +867,11 @@ std::vector<CaptureData> make_captures(const std::vector<Scan>& scans, const std
   return make_captures(std::vector<Scan>(scans), alignment);
 }
 
-RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
-                     const RigFitOptions& o, const FitProgress& progress) {
+namespace {
+// fit_rig, and with `kept` fit_correctives: its neutral and muscle shapes stand, the correctives are fitted.
+RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
+                          const RigFitOptions& o, const FitProgress& progress, const Rig* kept) {
+  const bool fit_muscles = kept == nullptr;
   RigFitResult result;
   Rig& rig = result.rig;
   const MarkerSet& neutral_markers = neutral_scan.markers;
@@ -881,8 +884,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     if (borders[k].rough_rings == 0) borders[k].weight.resize(0);  // all ones: nothing to keep
     surfaces[k] = Context::aligned_surface(captures[k], borders[k]);
   });
-  Mesh neutral = neutral_fit;
-  if (o.refine_neutral && nc > 0) {
+  Mesh neutral = kept ? kept->neutral : neutral_fit;
+  if (fit_muscles && o.refine_neutral && nc > 0) {
     MeshSurface neutral_surface(neutral_scan.mesh.V, neutral_scan.mesh.F);
     check_scan_border(neutral_scan.mesh, o.correspondences).mark(neutral_surface);
     std::vector<double> noise;
@@ -900,6 +903,8 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   rig.units = to_string(session.units);
   const int nv = neutral.num_vertices();
   for (const auto& s : session.shapes) rig.shapes.push_back({s.name, s.label, RowMatrix3d::Zero(nv, 3)});
+  if (kept)
+    for (auto& s : rig.shapes) s.delta = kept->shapes[static_cast<size_t>(kept->shape_index(s.name))].delta;
   for (const auto& m : session.correctives) {
     Corrective c;
     c.members = m;
@@ -1074,7 +1079,10 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   };
   std::stable_sort(schedule.begin(), schedule.end(), [&](int a, int b) { return motion(a) > motion(b); });
   std::atomic<int> done{0};
-  parallel_shared(static_cast<int>(schedule.size()), o.threads, [&](int j, const ThreadShare& share) {
+  if (!fit_muscles) {
+    for (int k = 0; k < ns; ++k) result.muscles[static_cast<size_t>(k)] = {rig.shapes[static_cast<size_t>(k)].name, {}, 0, "kept", 0, 0, {}};
+    ctx.say("[muscles] " + std::to_string(ns) + " kept as given; only the correctives are fitted");
+  } else parallel_shared(static_cast<int>(schedule.size()), o.threads, [&](int j, const ThreadShare& share) {
     const int k = schedule[static_cast<size_t>(j)];
     const FieldProblem p = muscle_problem(k, single[static_cast<size_t>(k)], true, true);
     solve_muscle(k, p, true, share);
@@ -1087,7 +1095,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   // may show a patch the first fit's check did not count as apart. The check's noise is the one
   // the validation's check uses: the scans' points about the fit (here the single actions').
   double stray_noise_mm = result.alignment_noise_mm;
-  if (o.refit_stray_motion && o.scan_to_model) {
+  if (fit_muscles && o.refit_stray_motion && o.scan_to_model) {
     CorrespondenceOptions co = o.correspondences;
     co.max_distance_mm = o.final_max_distance_mm;
     std::vector<size_t> caps;
@@ -1100,7 +1108,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
     sigma.erase(std::remove(sigma.begin(), sigma.end(), -1.0), sigma.end());
     if (!sigma.empty()) stray_noise_mm = median_of(sigma);
   }
-  for (int round = 0; round < (o.refit_stray_motion ? o.stray_refit_rounds : 0); ++round) {
+  for (int round = 0; round < (fit_muscles && o.refit_stray_motion ? o.stray_refit_rounds : 0); ++round) {
     const std::vector<int> refit =
         hold_stray_motion(ctx, rig, neutral_markers, independent, single, stray_noise_mm, still, result.stray_motion_refits);
     if (refit.empty()) break;
@@ -1112,7 +1120,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
 
   // 1b. Optional left/right symmetry prior for sided pairs (RigFitOptions::symmetry_weight):
   // each side refitted towards its partner's mirror image (both from the independent fits).
-  if (o.symmetry_weight > 0) {
+  if (fit_muscles && o.symmetry_weight > 0) {
     std::vector<std::pair<int, int>> sided;  // (shape, partner)
     for (int k : independent) {
       const std::string partner = right_partner(rig.shapes[static_cast<size_t>(k)].name);
@@ -1172,7 +1180,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   }
 
   // 2. Muscles seen only in combinations: coupled through those captures; block Gauss-Seidel.
-  for (int sweep = 0; sweep < 3 && !coupled.empty(); ++sweep)
+  for (int sweep = 0; sweep < 3 && fit_muscles && !coupled.empty(); ++sweep)
     for (int k : coupled) {
       const FieldProblem p = muscle_problem(k, containing[static_cast<size_t>(k)], false, sweep == 0);
       solve_muscle(k, p, false, all_threads);
@@ -1214,7 +1222,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       ctx.build_surface(c);
     });
   };
-  if (o.refine_single_poses) {
+  if (fit_muscles && o.refine_single_poses) {
     refine_poses(false, true);
     ctx.say("[pose] single-action captures re-posed against their fitted shapes; muscles re-solved");
     parallel_shared(static_cast<int>(independent.size()), o.threads, [&](int j, const ThreadShare& share) {
@@ -1342,7 +1350,7 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
       ctx.say("[correctives] sweep " + std::to_string(sweep + 1) + ", order " + std::to_string(size) + ": " +
               std::to_string(group.size()) + " fitted");
     }
-    if (o.joint_refinement && sweep + 1 < sweeps) {
+    if (fit_muscles && o.joint_refinement && sweep + 1 < sweeps) {
       // Muscles re-solved over every capture that contains them, correctives fixed.
       for (int k = 0; k < ns; ++k) {
         if (containing[static_cast<size_t>(k)].empty()) continue;
@@ -1528,6 +1536,28 @@ RigFitResult fit_rig(const Mesh& neutral_fit, const Scan& neutral_scan, const Se
   std::stable_sort(result.superseded.begin(), result.superseded.end(),
                    [](const FieldReport& a, const FieldReport& b) { return a.name < b.name; });
   return result;
+}
+}  // namespace
+
+RigFitResult fit_rig(const Mesh& neutral, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
+                     const RigFitOptions& options, const FitProgress& progress) {
+  return fit_rig_impl(neutral, neutral_scan, session, captures, options, progress, nullptr);
+}
+
+RigFitResult fit_correctives(const Rig& shapes, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
+                             const RigFitOptions& options, const FitProgress& progress) {
+  const Eigen::Index nv = shapes.neutral.V.rows();
+  if (nv == 0) throw InvalidInputError("fit_correctives: the rig whose shapes are kept has an empty neutral");
+  for (const auto& s : session.shapes) {
+    const int k = shapes.shape_index(s.name);
+    if (k < 0)
+      throw InvalidInputError("fit_correctives: the rig whose shapes are kept has no shape " + s.name +
+                              " (every muscle action of the session must be given)");
+    if (shapes.shapes[static_cast<size_t>(k)].delta.rows() != nv || shapes.shapes[static_cast<size_t>(k)].delta.cols() != 3)
+      throw InvalidInputError("fit_correctives: shape " + s.name + " has " + std::to_string(shapes.shapes[static_cast<size_t>(k)].delta.rows()) +
+                              " vertices, its neutral " + std::to_string(nv));
+  }
+  return fit_rig_impl(shapes.neutral, neutral_scan, session, captures, options, progress, &shapes);
 }
 
 }  // namespace superpose::solver

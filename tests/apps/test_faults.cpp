@@ -670,3 +670,101 @@ TEST_F(Faults, KeepStrayMotionLeavesTheFirstFitsAndIsRecorded) {
   }
   fs::remove_all(d);
 }
+
+// Not a fault: --shapes-from RIG_DIR keeps that rig's neutral and muscle shapes and fits only the
+// correctives. Against the suite's clean rig it gives that rig back: the kept files to the byte,
+// the correctives as the whole fit left them: an OBJ file holds positions, so a kept delta comes
+// back as shape minus neutral, off by rounding in the last bits, and the fit's discrete choices
+// (supports, rejections) carry that to about 1e-3 mm here. A shape sculpted by hand (AU01_L at four fifths of its motion, in a rig folder without
+// rig.json, refitted in place) stays as sculpted and the correctives it is a member of change. A
+// kept rig that lacks a muscle of the session, one of another template, and the options that
+// would refit the muscles are refused, naming what is wrong, and the rig in place survives.
+TEST_F(Faults, ShapesFromKeepsTheMusclesAndFitsOnlyTheCorrectives) {
+  const std::string d = test::temp_dir("faults-shapes-from");
+  const Proc r = run("fit " + clean() + "/session.json --out " + d + "/rig --shapes-from " + clean_rig() + kFitArgs, d);
+  ASSERT_EQ(r.code, 0) << r.err;
+  EXPECT_TRUE(has(r.err, "kept from " + clean_rig())) << r.err;
+  EXPECT_FALSE(has(r.err, "[neutral]")) << r.err;
+  const json plain = io::read_json(clean_rig() + "/rig.json");
+  const json kept = io::read_json(d + "/rig/rig.json");
+  EXPECT_EQ(kept["fit"].value("shapes_from", ""), clean_rig());
+  EXPECT_EQ(kept["fit"]["neutral"].value("kept_from", ""), clean_rig());
+  EXPECT_TRUE(kept["residuals"]["neutral_rms_mm"].is_null());
+  EXPECT_TRUE(plain["fit"]["shapes_from"].is_null());
+  EXPECT_EQ(slurp(clean_rig() + "/neutral.obj"), slurp(d + "/rig/neutral.obj"));
+  std::vector<std::string> shapes;
+  for (const auto& shape : plain["shapes"]) shapes.push_back(shape["name"].get<std::string>());
+  ASSERT_FALSE(shapes.empty());
+  for (const auto& name : shapes) EXPECT_EQ(slurp(clean_rig() + "/shapes/" + name + ".obj"), slurp(d + "/rig/shapes/" + name + ".obj")) << name;
+  ASSERT_FALSE(plain["correctives"].empty());
+  double worst = 0;
+  for (const auto& c : plain["correctives"]) {
+    const std::string file = "correctives/" + c["name"].get<std::string>() + ".obj";
+    worst = std::max(worst, target_difference_mm(clean_rig(), d + "/rig", file));
+  }
+  std::printf("--shapes-from the clean rig: correctives within %.2e mm of the whole fit's\n", worst);
+  EXPECT_LT(worst, 0.01);
+
+  // A sculpt, in a folder of OBJ files alone, refitted in place.
+  const std::string sculpt = d + "/sculpt";
+  fs::create_directories(sculpt + "/shapes");
+  fs::copy_file(clean_rig() + "/neutral.obj", sculpt + "/neutral.obj");
+  const Mesh neutral = io::read_obj(clean_rig() + "/neutral.obj");
+  for (const auto& name : shapes) {
+    Mesh m = io::read_obj(clean_rig() + "/shapes/" + name + ".obj");
+    if (name == "AU01_L") m.V = neutral.V + 0.8 * (m.V - neutral.V);
+    io::write_obj(sculpt + "/shapes/" + name + ".obj", m);
+  }
+  fs::copy_file(sculpt + "/shapes/AU01_L.obj", d + "/AU01_L.sculpted.obj");
+  const Proc e = run("fit " + clean() + "/session.json --out " + sculpt + " --shapes-from " + sculpt + kFitArgs, d);
+  ASSERT_EQ(e.code, 0) << e.err;
+  {
+    const Mesh refitted = io::read_obj(sculpt + "/shapes/AU01_L.obj"), sculpted = io::read_obj(d + "/AU01_L.sculpted.obj");
+    ASSERT_EQ(refitted.V.rows(), sculpted.V.rows());
+    EXPECT_LT((refitted.V - sculpted.V).cwiseAbs().maxCoeff(), 1e-9);  // kept as sculpted, to the printed digits
+  }
+  int with_au01 = 0;
+  for (const auto& c : plain["correctives"]) {
+    const std::string name = c["name"].get<std::string>();
+    const std::vector<std::string> members = c["members"].get<std::vector<std::string>>();
+    if (std::find(members.begin(), members.end(), "AU01_L") == members.end()) continue;
+    ++with_au01;
+    EXPECT_GT(target_difference_mm(clean_rig(), sculpt, "correctives/" + name + ".obj"), 1e-3) << name;
+  }
+  EXPECT_GT(with_au01, 0) << "no corrective of the session has AU01_L: the sculpt shows nothing";
+
+  // Refusals. The sculpted rig is the output folder each time and must survive them.
+  const std::string other_shape = shapes.back();  // not AU01_L
+  ASSERT_NE(other_shape, "AU01_L");
+  fs::rename(sculpt + "/shapes/" + other_shape + ".obj", d + "/" + other_shape + ".obj");
+  fs::remove(sculpt + "/rig.json");
+  fs::remove_all(sculpt + "/correctives");  // (read_rig itself names a corrective whose member has no shape)
+  const auto without = tree(sculpt);
+  const Proc missing = run("fit " + clean() + "/session.json --out " + sculpt + " --shapes-from " + sculpt + kFitArgs, d);
+  EXPECT_EQ(missing.code, 3) << missing.err;
+  EXPECT_TRUE(has(missing.err, sculpt + "/shapes/" + other_shape + ".obj")) << missing.err;
+  EXPECT_EQ(tree(sculpt), without);
+  fs::rename(d + "/" + other_shape + ".obj", sculpt + "/shapes/" + other_shape + ".obj");
+  // Another template: every file with one vertex more than the session's template.
+  const std::string other = d + "/other";
+  fs::create_directories(other + "/shapes");
+  auto grown = [](Mesh m) {
+    m.V.conservativeResize(m.V.rows() + 1, 3);
+    m.V.row(m.V.rows() - 1) = m.V.row(0);
+    return m;
+  };
+  io::write_obj(other + "/neutral.obj", grown(neutral));
+  for (const auto& name : shapes) io::write_obj(other + "/shapes/" + name + ".obj", grown(io::read_obj(sculpt + "/shapes/" + name + ".obj")));
+  const Proc wrong = run("fit " + clean() + "/session.json --out " + sculpt + " --shapes-from " + other + kFitArgs, d);
+  EXPECT_EQ(wrong.code, 3) << wrong.err;
+  EXPECT_TRUE(has(wrong.err, other + "/neutral.obj")) << wrong.err;
+  EXPECT_TRUE(has(wrong.err, "vertices")) << wrong.err;
+  for (const std::string opt : {" --symmetry 1", " --joint-refinement", " --keep-stray-motion"}) {
+    const Proc u = run("fit " + clean() + "/session.json --out " + sculpt + " --shapes-from " + sculpt + opt + kFitArgs, d);
+    EXPECT_EQ(u.code, 2) << opt << ": " << u.err;
+    EXPECT_TRUE(has(u.err, "--shapes-from")) << u.err;
+  }
+  const auto restored = tree(sculpt);
+  EXPECT_EQ(restored.size(), without.size() + 1);
+  fs::remove_all(d);
+}

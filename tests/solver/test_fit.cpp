@@ -471,6 +471,76 @@ TEST(FitRig, TheSecondCorrectiveSweepRefitsFromEveryCaptureWithoutTheStiffPhase)
   EXPECT_LT(mean2, 1.05 * mean1);
 }
 
+// fit_correctives (superpose fit --shapes-from): with the neutral and the muscles of a whole fit
+// kept, the correctives come out as the whole fit's (the same state enters the corrective stage),
+// the muscles and the neutral stay to the bit, and no muscle is fitted. A muscle sculpted by hand
+// (a fifth of AU01_L's motion taken out) is kept as sculpted, and the pair's corrective takes up
+// what the sculpt took out of the combination where the two overlap, so the combination is fitted
+// about as well as before where its corrective may live while the pure sum of the edited muscles
+// misses it by more. A kept rig without one of the session's muscles is refused.
+TEST(FitRig, CorrectivesAgainstKeptShapesMatchTheWholeFitAndTakeUpASculptedMuscle) {
+  const World w = make_world();
+  const Expression ab = [](const Eigen::Vector3d& p) -> Eigen::Vector3d { return delta_a(p) + delta_b(p) + corrective_ab(p); };
+  const std::vector<solver::CaptureData> caps =
+      full_weight_captures(w, {{{"AU01_L"}, delta_a, 50}, {{"AU02_L"}, delta_b, 51}, {{"AU01_L", "AU02_L"}, ab, 52}});
+  Session s;
+  s.shapes = {{"AU01_L", "a"}, {"AU02_L", "b"}};
+  s.correctives = {{"AU01_L", "AU02_L"}};
+  solver::RigFitOptions o;
+  o.refine_combination_poses = false;
+  std::vector<solver::CaptureData> c1 = caps, c2 = caps, c3 = caps;
+  const solver::RigFitResult whole = solver::fit_rig(w.true_neutral, w.neutral, s, c1, o);
+  const solver::RigFitResult again = solver::fit_correctives(whole.rig, w.neutral, s, c2, o);
+  ASSERT_EQ(again.rig.shapes.size(), 2u);
+  ASSERT_EQ(again.rig.correctives.size(), 1u);
+  EXPECT_EQ((again.rig.neutral.V - whole.rig.neutral.V).cwiseAbs().maxCoeff(), 0.0);
+  for (size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ((again.rig.shapes[k].delta - whole.rig.shapes[k].delta).cwiseAbs().maxCoeff(), 0.0) << k;
+    EXPECT_EQ(again.muscles[k].stop, "kept");
+    EXPECT_EQ(again.muscles[k].iterations, 0);
+  }
+  const RowMatrix3d& C = whole.rig.correctives[0].delta;
+  const double corrective_peak = C.rowwise().norm().maxCoeff();
+  const double same = (again.rig.correctives[0].delta - C).rowwise().norm().maxCoeff();
+  std::printf("kept shapes: corrective within %.2e mm of the whole fit's (peak %.3f mm)\n", same, corrective_peak);
+  EXPECT_GT(corrective_peak, 0.5);
+  EXPECT_LT(same, 1e-9);
+
+  // A sculpt: AU01_L at four fifths of its fitted motion.
+  Rig sculpted = whole.rig;
+  sculpted.shapes[0].delta *= 0.8;
+  const solver::RigFitResult edited = solver::fit_correctives(sculpted, w.neutral, s, c3, o);
+  EXPECT_EQ((edited.rig.shapes[0].delta - sculpted.shapes[0].delta).cwiseAbs().maxCoeff(), 0.0);
+  // The combination against its true surface where both members move (the corrective's overlap).
+  Mesh truth = w.true_neutral;
+  test::displace(truth, [&](const Eigen::Vector3d& p) { return ab(p - identity_field(p)); });
+  const MeshSurface ts(truth.V, truth.F);
+  const Eigen::VectorXd both = Eigen::VectorXd::Ones(2);
+  const std::vector<bool> rim = dilate(boundary_vertices(w.true_neutral.num_vertices(), w.true_neutral.F), w.true_neutral.F, 4);
+  auto rms_where_both_move = [&](const Rig& rig, bool corrected) {
+    const RowMatrix3d X = evaluate(rig, rig.plan(), both, {corrected});
+    double e2 = 0;
+    int n = 0;
+    for (int v = 0; v < X.rows(); ++v) {
+      if (rim[static_cast<size_t>(v)] || rig.shapes[0].delta.row(v).norm() < 0.5 || rig.shapes[1].delta.row(v).norm() < 0.5) continue;
+      e2 += ts.closest(X.row(v).transpose()).squared_distance;
+      ++n;
+    }
+    return std::sqrt(e2 / std::max(n, 1));
+  };
+  const double whole_err = rms_where_both_move(whole.rig, true), edited_err = rms_where_both_move(edited.rig, true);
+  const double edited_pure = rms_where_both_move(edited.rig, false);
+  std::printf("where both move: whole fit %.4f mm, sculpted + refitted corrective %.4f (its pure sum %.4f)\n", whole_err, edited_err, edited_pure);
+  EXPECT_LT(edited_err, 4.0 * kNoise);
+  EXPECT_LT(edited_err, 0.5 * edited_pure);
+  EXPECT_GT((edited.rig.correctives[0].delta - C).rowwise().norm().maxCoeff(), 0.1);
+
+  Rig partial = whole.rig;
+  partial.shapes[1].name = "AU04_L";
+  std::vector<solver::CaptureData> c4 = caps;
+  EXPECT_THROW(solver::fit_correctives(partial, w.neutral, s, c4, o), InvalidInputError);
+}
+
 // The attenuation prior's target follows the corrective as the second sweep fits it
 // (RigFitOptions::corrective_attenuation_follows_fit): re-estimated from the field at every
 // iteration instead of held at the first sweep's estimate. The pair's own capture has a hole

@@ -601,4 +601,14 @@ using FitProgress = std::function<void(const std::string&)>;
 RigFitResult fit_rig(const Mesh& neutral, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
                      const RigFitOptions& options = {}, const FitProgress& progress = {});
 
+// Fits the correctives alone: the neutral and the muscle shapes of `shapes` stand as given (a rig
+// fitted earlier, or with shapes sculpted by hand in the session's template topology; every shape
+// of the session by name), and the correctives are solved against them as fit_rig solves them
+// after its muscles, with the combinations' pose refinement, the residuals and the interference
+// analysis. The neutral refinement, the muscle fits, their stray-motion refits, the symmetry
+// prior and the joint refinement do not run; RigFitResult::muscles report "kept". Throws
+// InvalidInputError when a session shape is missing from `shapes` or has another vertex count.
+RigFitResult fit_correctives(const Rig& shapes, const Scan& neutral_scan, const Session& session, std::vector<CaptureData>& captures,
+                             const RigFitOptions& options = {}, const FitProgress& progress = {});
+
 }  // namespace superpose::solver
