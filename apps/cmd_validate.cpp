@@ -109,6 +109,23 @@ int cmd_validate(int argc, char** argv, const Console& con) {
       Session refit_session = data.session;
       refit_session.rule = rig.rule;
       ro.refine_neutral = false;  // the rig's neutral is kept; only what the capture informs is refitted
+      // A muscle with a single-action capture of its own is fitted from those alone, so a left-out
+      // combination informs only the correctives and the muscles seen in no single: when every
+      // one of its muscles has its own capture, the rig's muscles are kept (as given, also when
+      // sculpted by hand) and only the correctives are refitted.
+      const ScanRef& out = data.session.scans[static_cast<size_t>(index)];
+      bool own = true;
+      for (const auto& [muscle, w] : out.activations) {
+        if (!(w > 0)) continue;
+        bool single = false;
+        for (size_t c = 0; c < data.session.scans.size(); ++c) {
+          const Activations& a = data.session.scans[c].activations;
+          single = single || (static_cast<int>(c) != index && a.size() == 1 && a.begin()->first == muscle && a.begin()->second > 0);
+        }
+        own = own && single;
+      }
+      for (const auto& sh : data.session.shapes) own = own && rig.shape_index(sh.name) >= 0;
+      if (own) return solver::fit_correctives(rig, data.neutral, refit_session, caps, ro).rig;
       return solver::fit_rig(rig.neutral, data.neutral, refit_session, caps, ro).rig;
     };
   }

@@ -189,6 +189,11 @@ TEST(ValidateCli, HoldoutRefitsWithoutEachCombinationCapture) {
     const double h = c.at("holdout").at("rms_mm").get<double>();
     EXPECT_GT(h, c.at("rig_to_scan").at("rms_mm").get<double>()) << c.at("name");
     EXPECT_LT(h, 3.0) << c.at("name");
+    // Each pair's muscles have single-action captures of their own, so the refit keeps the rig's
+    // muscles (here the truth's) and refits only the correctives; each pair's corrective is seen
+    // in that pair's capture alone, so without it the corrective stays at zero and the refit
+    // predicts the capture exactly as the rig's pure sum does.
+    EXPECT_NEAR(h, c.at("rig_to_scan_pure").at("rms_mm").get<double>(), 1e-9) << c.at("name");
   }
   EXPECT_EQ(held, 2);
   EXPECT_TRUE(j.at("summary").at("mean_holdout_rms_mm").is_number());
