@@ -20,6 +20,73 @@ namespace {
 
 const char* kBody = R"PY(
 
+# The way back from a sculpt: a text block of the .blend (and this module's write_rig_folder)
+# that writes the Basis and every muscle's shape key, as they stand, into a rig folder in the
+# rig's own frame and units, for `superpose fit SESSION --shapes-from FOLDER`, which keeps them
+# and fits the correctives again from the scans.
+_SHAPES_OUT = r"""# superpose: writes this rig's neutral (the Basis key) and every muscle action's shape key, as
+# sculpted, into a rig folder: FOLDER/neutral.obj and FOLDER/shapes/<AU>.obj, in the rig's frame
+# and units. Then `superpose fit SESSION -o RIG --shapes-from FOLDER` keeps them and fits the
+# correctives again. Run it from the Text Editor (FOLDER: rig_sculpted/ beside the .blend), or
+#   blender -b RIG.blend --python-text superpose_shapes_out.py -- FOLDER
+import json
+import os
+import sys
+
+import bpy
+
+
+def _rig_object():
+    for o in bpy.data.objects:
+        if o.type == 'MESH' and "superpose_rule" in o.keys() and o.data.shape_keys is not None:
+            return o
+    raise RuntimeError("superpose: this file has no superpose rig object (one with a superpose_rule property)")
+
+
+def _write_obj(path, co, faces, centre):
+    tmp = path + ".partial"
+    with open(tmp, "w") as f:
+        f.write("# superpose rig target, written from Blender by superpose_shapes_out.py\n")
+        for x, y, z in co:
+            f.write("v %r %r %r\n" % (x + centre[0], y + centre[1], z + centre[2]))
+        for p in faces:
+            f.write("f " + " ".join(str(i + 1) for i in p) + "\n")
+    os.replace(tmp, path)
+
+
+def write_rig_folder(folder, obj=None):
+    '''Writes the neutral and the muscle shapes of the superpose rig `obj` (default: the one in
+    this file) into `folder`; returns how many muscle shapes it wrote.'''
+    obj = obj or _rig_object()
+    key = obj.data.shape_keys
+    info = json.loads(key["superpose"])
+    centre = [float(c) for c in obj["superpose_centre"]]
+    faces = [tuple(p.vertices) for p in obj.data.polygons]
+    os.makedirs(os.path.join(folder, "shapes"), exist_ok=True)
+    _write_obj(os.path.join(folder, "neutral.obj"), [tuple(d.co) for d in key.reference_key.data], faces, centre)
+    for kname, s in info["shapes"].items():
+        _write_obj(os.path.join(folder, "shapes", s["name"] + ".obj"), [tuple(d.co) for d in key.key_blocks[kname].data], faces, centre)
+    return len(info["shapes"])
+
+
+if __name__ == "__main__":
+    argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else []
+    if len(argv) > 1:
+        raise SystemExit("usage: blender -b RIG.blend --python-text superpose_shapes_out.py -- FOLDER")
+    if argv:
+        folder = argv[0]
+    elif bpy.data.filepath:
+        folder = bpy.path.abspath("//rig_sculpted")
+    else:
+        raise SystemExit("superpose: save the .blend first, or pass a folder: --python-text superpose_shapes_out.py -- FOLDER")
+    n = write_rig_folder(folder)
+    print("superpose: wrote the neutral and %d muscle shapes to %s" % (n, folder))
+"""
+_shapes_out = {"__name__": "superpose_shapes_out"}
+exec(compile(_SHAPES_OUT, "superpose_shapes_out.py", "exec"), _shapes_out)
+write_rig_folder = _shapes_out["write_rig_folder"]
+
+
 def _key_names():
     return [t["key"] for t in META["shapes"]] + [t["key"] for t in META["correctives"]]
 
@@ -92,6 +159,9 @@ def build(name=None):
     key["superpose"] = json.dumps(info)
     obj["superpose_rule"] = META["rule"]
     obj["superpose_correctives"] = [c["key"] for c in META["correctives"]]
+    obj["superpose_centre"] = [float(c) for c in META["centre"]]
+    text = bpy.data.texts.get("superpose_shapes_out.py") or bpy.data.texts.new("superpose_shapes_out.py")
+    text.from_string(_SHAPES_OUT)
     return obj
 
 

@@ -456,6 +456,61 @@ TEST(ExportBlender, DemoRigInBlenderMatchesEvaluateAndTheGlbImports) {
   EXPECT_LT(eg, 1e-3);
 }
 
+// The way back from a sculpt: the .blend carries the text block superpose_shapes_out.py, which
+// writes the Basis and every muscle's shape key, as they stand, into a rig folder in the rig's
+// frame and units (what `superpose fit --shapes-from` reads). In real Blender: AU01_L is
+// sculpted to four fifths of its motion by a script, then the text block writes the folder; read
+// back by read_rig, the neutral and the untouched shapes are the rig's and AU01_L is the sculpt,
+// within float32 of the centred coordinates. Without a folder argument or a saved file it refuses.
+TEST(ExportBlender, ASculptedShapeKeyGoesBackAsARigFolderForShapesFrom) {
+  if (!io::blender_available()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
+  const ScratchDir scratch("blender-sculpt");
+  const std::string& d = scratch.path;
+  const Rig r = test::demo_gt_rig();
+  io::write_blender_script(d + "/rig.py", r);
+  std::string out;
+  ASSERT_EQ(test::run_command("blender -b --factory-startup --python-exit-code 1 --python " + d + "/rig.py -- --save " + d + "/rig.blend", &out), 0)
+      << out;
+  const std::string sculpt =
+      "import bpy\n"
+      "o = [o for o in bpy.data.objects if 'superpose_rule' in o.keys()][0]\n"
+      "k = o.data.shape_keys\n"
+      "b, s = k.reference_key.data, k.key_blocks['AU01_L'].data\n"
+      "for i in range(len(b)): s[i].co = b[i].co + 0.8 * (s[i].co - b[i].co)\n";
+  io::write_text_atomic(d + "/sculpt.py", sculpt);
+  ASSERT_EQ(test::run_command("blender -b " + d + "/rig.blend --python-exit-code 1 --python " + d +
+                                  "/sculpt.py --python-text superpose_shapes_out.py -- " + d + "/sculpted",
+                              &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("superpose: wrote the neutral and " + std::to_string(r.shapes.size()) + " muscle shapes"), std::string::npos) << out;
+  const Rig back = io::read_rig(d + "/sculpted");
+  ASSERT_EQ(back.neutral.V.rows(), r.neutral.V.rows());
+  EXPECT_EQ(back.neutral.F, r.neutral.F);
+  EXPECT_TRUE(back.correctives.empty());
+  ASSERT_EQ(back.shapes.size(), r.shapes.size());
+  const double neutral_err = (back.neutral.V - r.neutral.V).cwiseAbs().maxCoeff();
+  double sculpt_err = 0, other_err = 0;
+  for (const auto& s : r.shapes) {
+    const int k = back.shape_index(s.name);
+    ASSERT_GE(k, 0) << s.name;
+    const RowMatrix3d& got = back.shapes[static_cast<size_t>(k)].delta;
+    if (s.name == "AU01_L") sculpt_err = (got - 0.8 * s.delta).cwiseAbs().maxCoeff();
+    else other_err = std::max(other_err, (got - s.delta).cwiseAbs().maxCoeff());
+  }
+  std::printf("shapes back from Blender: neutral within %.2g mm, the sculpt %.2g, the others %.2g\n", neutral_err, sculpt_err, other_err);
+  EXPECT_LT(neutral_err, 1e-4);
+  EXPECT_LT(sculpt_err, 1e-4);
+  EXPECT_LT(other_err, 1e-4);
+  EXPECT_GT(r.shapes[static_cast<size_t>(r.shape_index("AU01_L"))].delta.cwiseAbs().maxCoeff(), 1.0);  // the sculpt is visible
+  // An unsaved file and no folder: nothing to write next to, so it says how to run it.
+  EXPECT_NE(test::run_command("blender -b --factory-startup --python-exit-code 1 --python " + d +
+                                  "/rig.py --python-text superpose_shapes_out.py",
+                              &out),
+            0);
+  EXPECT_NE(out.find("save the .blend first"), std::string::npos) << out;
+}
+
 TEST(ExportBlender, SyntheticRigsWithUvsMinRuleAndNoCorrectives) {
   if (!io::blender_available()) GTEST_SKIP() << "blender is not installed (apt-get install blender)";
   const ScratchDir scratch("blender2");
