@@ -420,6 +420,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   if (const TopologyReport tt = check_topology(d.template_mesh); !tt.manifold())
     con.warn(d.session.template_mesh_path + ": the template is not a manifold surface (" + tt.summary() +
              "); the fit goes on, but its smoothness terms are ill-defined there");
+  const Rig kept = shapes_from.empty() ? Rig() : kept_shapes(shapes_from, d);  // refused before any fitting
   io::StagedDirectory out(a.get("out"));
 
   // 1. Alignment.
@@ -435,9 +436,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
 
   // 2. Neutral: fitted, or with --shapes-from the given rig's, its muscle shapes kept too.
   solver::NeutralFitResult nf;
-  Rig kept;
   if (!shapes_from.empty()) {
-    kept = kept_shapes(shapes_from, d);
     con.progress("[shapes] the neutral and " + std::to_string(d.session.shapes.size()) + " muscle shapes kept from " + shapes_from +
                  "; only the correctives are fitted");
   } else {
