@@ -421,6 +421,9 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     con.warn(d.session.template_mesh_path + ": the template is not a manifold surface (" + tt.summary() +
              "); the fit goes on, but its smoothness terms are ill-defined there");
   const Rig kept = shapes_from.empty() ? Rig() : kept_shapes(shapes_from, d);  // refused before any fitting
+  for (const auto& s : kept.shapes)
+    if (std::none_of(d.session.shapes.begin(), d.session.shapes.end(), [&](const ShapeDecl& r) { return r.name == s.name; }))
+      con.warn(shapes_from + "/shapes/" + s.name + ".obj: the session has no muscle action " + s.name + "; ignored");
   io::StagedDirectory out(a.get("out"));
 
   // 1. Alignment.

@@ -716,8 +716,12 @@ TEST_F(Faults, ShapesFromKeepsTheMusclesAndFitsOnlyTheCorrectives) {
     io::write_obj(sculpt + "/shapes/" + name + ".obj", m);
   }
   fs::copy_file(sculpt + "/shapes/AU01_L.obj", d + "/AU01_L.sculpted.obj");
+  ASSERT_TRUE(std::find(shapes.begin(), shapes.end(), "AU12_L") == shapes.end());
+  fs::copy_file(sculpt + "/shapes/AU01_L.obj", sculpt + "/shapes/AU12_L.obj");  // a shape the session does not have
   const Proc e = run("fit " + clean() + "/session.json --out " + sculpt + " --shapes-from " + sculpt + kFitArgs, d);
   ASSERT_EQ(e.code, 0) << e.err;
+  EXPECT_TRUE(has(e.err, "warning: " + sculpt + "/shapes/AU12_L.obj: the session has no muscle action AU12_L; ignored")) << e.err;
+  EXPECT_FALSE(fs::exists(sculpt + "/shapes/AU12_L.obj"));  // the refitted rig holds the session's shapes
   {
     const Mesh refitted = io::read_obj(sculpt + "/shapes/AU01_L.obj"), sculpted = io::read_obj(d + "/AU01_L.sculpted.obj");
     ASSERT_EQ(refitted.V.rows(), sculpted.V.rows());
