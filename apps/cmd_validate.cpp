@@ -113,14 +113,14 @@ int cmd_validate(int argc, char** argv, const Console& con) {
       // combination informs only the correctives and the muscles seen in no single: when every
       // one of its muscles has its own capture, the rig's muscles are kept (as given, also when
       // sculpted by hand) and only the correctives are refitted.
-      const ScanRef& out = data.session.scans[static_cast<size_t>(index)];
-      bool own = true;
-      for (const auto& [muscle, w] : out.activations) {
+      const auto out = std::find_if(data.session.scans.begin(), data.session.scans.end(), [&](const ScanRef& r) { return r.name == name; });
+      bool own = out != data.session.scans.end();
+      for (const auto& [muscle, w] : own ? out->activations : Activations{}) {
         if (!(w > 0)) continue;
         bool single = false;
-        for (size_t c = 0; c < data.session.scans.size(); ++c) {
-          const Activations& a = data.session.scans[c].activations;
-          single = single || (static_cast<int>(c) != index && a.size() == 1 && a.begin()->first == muscle && a.begin()->second > 0);
+        for (const ScanRef& r : data.session.scans) {
+          const Activations& acts = r.activations;
+          single = single || (r.name != name && acts.size() == 1 && acts.begin()->first == muscle && acts.begin()->second > 0);
         }
         own = own && single;
       }
