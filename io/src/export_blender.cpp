@@ -82,9 +82,13 @@ if __name__ == "__main__":
     n = write_rig_folder(folder)
     print("superpose: wrote the neutral and %d muscle shapes to %s" % (n, folder))
 """
-_shapes_out = {"__name__": "superpose_shapes_out"}
-exec(compile(_SHAPES_OUT, "superpose_shapes_out.py", "exec"), _shapes_out)
-write_rig_folder = _shapes_out["write_rig_folder"]
+
+
+def write_rig_folder(folder, obj=None):
+    """The text block's write_rig_folder (inside Blender: it imports bpy)."""
+    ns = {"__name__": "superpose_shapes_out"}
+    exec(compile(_SHAPES_OUT, "superpose_shapes_out.py", "exec"), ns)
+    return ns["write_rig_folder"](folder, obj)
 
 
 def _key_names():
