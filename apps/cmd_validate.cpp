@@ -119,8 +119,15 @@ int cmd_validate(int argc, char** argv, const Console& con) {
         if (!(w > 0)) continue;
         bool single = false;
         for (const ScanRef& r : data.session.scans) {
-          const Activations& acts = r.activations;
-          single = single || (r.name != name && acts.size() == 1 && acts.begin()->first == muscle && acts.begin()->second > 0);
+          // A single-action capture as the fit counts one: exactly one positive weight.
+          int active = 0;
+          bool has = false;
+          for (const auto& [m, x] : r.activations)
+            if (x > 0) {
+              ++active;
+              has = has || m == muscle;
+            }
+          single = single || (r.name != name && active == 1 && has);
         }
         own = own && single;
       }

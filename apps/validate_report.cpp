@@ -234,10 +234,9 @@ std::string unseen_summary(const solver::ValidationSummary& summary) {
   if (!(summary.unseen_share > 0)) return {};
   auto regions = summary.unseen_share_by_region;
   std::stable_sort(regions.begin(), regions.end(), [](const auto& a, const auto& b) { return a.second > b.second; });
-  char b[64];
-  std::snprintf(b, sizeof b, "%.1f", 100 * summary.unseen_share);
-  std::string out = "no capture's scan covers " + std::string(b) + " % of the face";
+  std::string out = "no capture's scan covers " + fixed_percent(summary.unseen_share) + " of the face";
   std::string by;
+  char b[32];
   for (const auto& [r, share] : regions) {
     if (share < 0.005) continue;
     std::snprintf(b, sizeof b, "%.0f", 100 * share);
