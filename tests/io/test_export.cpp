@@ -14,6 +14,7 @@
 
 #include <gtest/gtest.h>
 
+#include <array>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -406,6 +407,137 @@ TEST(ExportMaya, RigWithoutCorrectives) {
   ASSERT_EQ(m.positions.size(), 1u);
   EXPECT_LT(max_error(r, cases, [&](size_t i) { return m.positions[i]; }), 1e-6);
   EXPECT_EQ(m.summary["connections"], 0);
+}
+
+// The way back from a sculpt: the script's write_rig_folder, driven through the stand-in by
+// maya_standin/sculpt_rig.py (arguments after the script). Returns its summary (null on failure).
+namespace {
+json run_maya_sculpt(const std::string& args) {
+  const std::string py = fs::exists("/usr/bin/python3") ? "/usr/bin/python3" : "python3";
+  std::string out;
+  const int st = test::run_command(py + " " + kTests + "/io/maya_standin/sculpt_rig.py " + args, &out, false);
+  EXPECT_EQ(st, 0) << out;
+  if (st != 0) return json();
+  try {
+    return json::parse(out);
+  } catch (const json::exception&) {
+    ADD_FAILURE() << "sculpt_rig.py output is not JSON:\n" << out;
+    return json();
+  }
+}
+
+// Largest coordinate difference between `back`'s neutral and shapes and `r`'s, with shape `sculpted`
+// expected at `scale` times its delta: {neutral, the sculpted shape, every other shape}.
+std::array<double, 3> shapes_error(const Rig& r, const Rig& back, const std::string& sculpted, double scale) {
+  std::array<double, 3> e{(back.neutral.V - r.neutral.V).cwiseAbs().maxCoeff(), 0.0, 0.0};
+  for (const auto& s : r.shapes) {
+    const int k = back.shape_index(s.name);
+    EXPECT_GE(k, 0) << s.name;
+    if (k < 0) return {1e300, 1e300, 1e300};
+    const RowMatrix3d& got = back.shapes[static_cast<size_t>(k)].delta;
+    if (s.name == sculpted) e[1] = (got - scale * s.delta).cwiseAbs().maxCoeff();
+    else e[2] = std::max(e[2], (got - s.delta).cwiseAbs().maxCoeff());
+  }
+  return e;
+}
+
+// The script carries float64 and its OBJs the shortest digits that read back to the same double
+// (Python's repr): what is left is the rounding of adding the centre back and of the stand-in's
+// target minus base, a few ulps of coordinates up to ~2000 mm (an ulp there is 2.3e-13 mm). Six
+// significant digits would lose ~1e-3 mm, float32 anywhere ~1e-4 mm.
+constexpr double kFloat64Mm = 1e-10;
+}  // namespace
+
+// On the ict-demo rig (hierarchical: multiplyDivide and combinationShape drivers), moved by a third
+// of a millimetre so every coordinate has all its digits: the user has a
+// combination on (correctives firing), the envelope at a half and the linear unit at cm; AU01_L's
+// target is sculpted to four fifths of its deltas (as sculpting the target in the Shape Editor
+// does), the script is run again (it must not build a second rig) and write_rig_folder writes the
+// folder. Read back by read_rig: the sculpt is neutral + 0.8 delta, the neutral and every other shape
+// the rig's, to float64 rounding; every weight, the envelope and the unit are the user's again; no
+// temporary file is left.
+TEST(ExportMaya, ASculptedTargetGoesBackAsARigFolderForShapesFrom) {
+  const ScratchDir scratch("maya-sculpt");
+  const std::string& d = scratch.path;
+  // ict-demo's positions have four decimals, which a writer keeping 9 digits would keep as well:
+  // moved by a third of a millimetre, every coordinate has all of float64's digits.
+  Rig r = with_rule(test::demo_gt_rig(), Rule::hierarchical);
+  r.neutral.V.array() += 1.0 / 3.0;
+  io::write_maya_script(d + "/rig.py", r);
+  json user = Activations{{"AU01_L", 0.5}, {"AU01_R", 0.7}, {"AU12_L", 0.3}};
+  user["envelope"] = 0.5;
+  io::write_text_atomic(d + "/weights.json", user.dump());
+  const auto t0 = std::chrono::steady_clock::now();
+  const json s = run_maya_sculpt("sculpt " + d + "/rig.py " + d + "/sculpted AU01_L 0.8 " + d + "/weights.json");
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  ASSERT_TRUE(s.is_object());
+  EXPECT_EQ(s["written"].get<size_t>(), r.shapes.size());
+  EXPECT_EQ(s["rerun_nodes"], s["nodes"]);  // run again, the script built nothing and said why
+  EXPECT_NE(s["rerun_said"].get<std::string>().find("superpose_rig is already in this scene"), std::string::npos) << s["rerun_said"];
+  EXPECT_EQ(s["after"], s["before"]);
+  EXPECT_EQ(s["before"]["AU01_L"], 0.5);
+  EXPECT_EQ(s["before"]["envelope"], 0.5);
+  EXPECT_NEAR(s["before"]["AU01_L+AU01_R"].get<double>(), 0.35, 1e-12);  // driven, and on
+  EXPECT_EQ(s["unit"], "cm");
+  // What write_rig_folder used (the stand-in has each with Maya's flags, unknown flags are errors).
+  EXPECT_EQ(s["commands"].get<std::vector<std::string>>(),
+            (std::vector<std::string>{"currentUnit", "getAttr", "listConnections", "ls", "objExists", "setAttr", "xform"}));
+
+  const Rig back = io::read_rig(d + "/sculpted");
+  ASSERT_EQ(back.neutral.V.rows(), r.neutral.V.rows());
+  EXPECT_EQ(back.neutral.F, r.neutral.F);
+  EXPECT_TRUE(back.correctives.empty());
+  ASSERT_EQ(back.shapes.size(), r.shapes.size());
+  const auto e = shapes_error(r, back, "AU01_L", 0.8);
+  std::printf("shapes back from Maya (stand-in, %.1f s): neutral within %.2g mm, the sculpt %.2g, the others %.2g\n", secs, e[0],
+              e[1], e[2]);
+  EXPECT_LT(e[0], kFloat64Mm);
+  EXPECT_LT(e[1], kFloat64Mm);
+  EXPECT_LT(e[2], kFloat64Mm);
+  // The sculpt is there to be seen: the unsculpted shape would be off by a fifth of AU01_L's motion.
+  EXPECT_GT(shapes_error(r, back, "AU01_L", 1.0)[1], 0.2);
+  for (const auto& f : fs::recursive_directory_iterator(d + "/sculpted"))
+    EXPECT_TRUE(f.is_directory() || f.path().extension() == ".obj") << f.path();  // no temporary left
+}
+
+// Where it must refuse, on a synthetic rig with UVs: no rig in the scene (the error names what it
+// looked for); a corrective whose driver was rewired so it moves at one muscle's setting (the
+// shape read would not be the muscle's: refused, nothing written, the weights set back); a
+// muscle weight driven by the user's own node (it cannot be set). Before the faults, a clean
+// write-back reads back with the template's UVs.
+TEST(ExportMaya, WriteBackRefusesWhatItCannotReadFaithfully) {
+  const ScratchDir scratch("maya-sculpt-bad");
+  const std::string& d = scratch.path;
+  const Rig r = test::synthetic_rig({"A", "B", "C"}, {{"A", "B"}}, true, Rule::product, 20);
+  io::write_maya_script(d + "/rig.py", r);
+  const json s = run_maya_sculpt("faults " + d + "/rig.py " + d);
+  ASSERT_TRUE(s.is_object());
+  const std::string none = s["no_rig"].is_string() ? s["no_rig"].get<std::string>() : "(no error)";
+  EXPECT_NE(none.find("no superpose rig in this scene"), std::string::npos) << none;
+  EXPECT_NE(none.find("network node"), std::string::npos) << none;
+  EXPECT_NE(none.find("superposeRig"), std::string::npos) << none;
+  const std::string named = s["no_rig_named"].is_string() ? s["no_rig_named"].get<std::string>() : "(no error)";
+  EXPECT_NE(named.find("'superpose_rig_info'"), std::string::npos) << named;
+  EXPECT_FALSE(s["none_created"].get<bool>());
+
+  EXPECT_EQ(s["clean"], 3);
+  const Rig back = io::read_rig(d + "/clean");
+  const auto e = shapes_error(r, back, "", 1.0);
+  EXPECT_LT(std::max(e[0], e[2]), kFloat64Mm);
+  ASSERT_TRUE(back.neutral.has_uvs());
+  EXPECT_EQ(back.neutral.F, r.neutral.F);
+  double uv = 0;
+  for (Eigen::Index f = 0; f < r.neutral.F.rows(); ++f)
+    for (int k = 0; k < 3; ++k)
+      uv = std::max(uv, (back.neutral.UV.row(back.neutral.FUV(f, k)) - r.neutral.UV.row(r.neutral.FUV(f, k))).cwiseAbs().maxCoeff());
+  EXPECT_EQ(uv, 0.0);
+
+  const std::string rewired = s["rewired"].is_string() ? s["rewired"].get<std::string>() : "(no error)";
+  EXPECT_NE(rewired.find("superpose_blendShape.A__B (A+B) is 1.0 with A at 1"), std::string::npos) << rewired;
+  EXPECT_TRUE(s["rewired_kept"].get<bool>());
+  EXPECT_FALSE(s["rewired_created"].get<bool>());
+  const std::string driven = s["driven_muscle"].is_string() ? s["driven_muscle"].get<std::string>() : "(no error)";
+  EXPECT_NE(driven.find("superpose_blendShape.C (C) is driven by user_mult"), std::string::npos) << driven;
 }
 
 // ---------------------------------------------------------------------------------- Blender

@@ -12,6 +12,14 @@
 //                 a smaller corrective's weight), outputX -> the corrective weight
 // The centre goes on the mesh transform's translate. A "network" node
 // "<mesh>_info" holds the description (JSON string attribute superposeRig: original names, Maya names, labels, drivers).
+//
+// Back from a sculpt: the script also defines write_rig_folder(folder, mesh=None) (run again in a
+// scene that holds the rig it defines the function without building a second rig). It finds the
+// rig through the network node, sets every muscle weight to 0 and then each to 1 in turn (checking
+// that every driven corrective weight is 0 there), reads the deformed mesh's object-space points
+// (xform), adds the centre back and writes FOLDER/neutral.obj and FOLDER/shapes/<AU>.obj (FACS
+// names, the rig's units, the template's faces and UVs, each file renamed into place), then sets
+// every weight back: a rig folder for `superpose fit --shapes-from FOLDER`.
 #pragma once
 #include "superpose/mesh/rig.hpp"
 

@@ -4,15 +4,24 @@ It implements only the commands and flags the exported script uses, with the sig
 Maya command reference (an unknown flag is a TypeError, as Maya rejects it), builds the node graph
 in memory (nodes, attributes, connections), and can evaluate it: a blendShape's weights follow
 their connections through combinationShape (combinationMethod 0 multiply, 1 lowest weighting) and
-multiplyDivide (operation 1 multiply) nodes, and the deformed mesh is base + sum w_i (target_i - base)
-plus the transform's translate. Names are checked against Maya's node/attribute name rules.
+multiplyDivide (operation 1 multiply) nodes, and the deformed mesh is base + envelope * sum w_i
+(target_i - base) in object space, plus the transform's translate in world space. Points are held
+in the linear unit that was current when the mesh was imported; xform answers in the current one
+(as Maya returns linear values in the UI unit; other attributes are not converted). Names are
+checked against Maya's node/attribute name rules.
+
+Beyond maya.cmds, for the tests only: deformed_points (world positions) and sculpt_target (edits a
+blendShape target's stored deltas, as sculpting the target in Maya's Shape Editor does).
 """
 import re
 
 import numpy as np
 
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-_LINEAR_UNITS = ("mm", "millimeter", "cm", "centimeter", "m", "meter", "km", "in", "ft", "yd", "mi")
+# Linear units and their length in centimetres (Maya's internal unit).
+_LINEAR_UNITS = {"mm": 0.1, "millimeter": 0.1, "cm": 1.0, "centimeter": 1.0, "m": 100.0, "meter": 100.0, "km": 1e5,
+                 "kilometer": 1e5, "in": 2.54, "inch": 2.54, "ft": 30.48, "foot": 30.48, "yd": 91.44, "yard": 91.44,
+                 "mi": 160934.4, "mile": 160934.4}
 _PLUGINS = ("objExport",)
 
 
@@ -20,6 +29,7 @@ class Node(object):
     def __init__(self, name, type_):
         self.name, self.type, self.attrs = name, type_, {}
         self.points = None      # mesh transforms: the shape's points (object space)
+        self.unit = None        # mesh transforms: the linear unit of `points`
         self.targets = []       # blendShape: (alias, points)
         self.base = None        # blendShape: base transform name
 
@@ -62,6 +72,8 @@ def reset():
 def currentUnit(linear=None, query=False):
     _rec("currentUnit", (), {"linear": linear, "query": query})
     if query:
+        if linear is not True:
+            raise RuntimeError("currentUnit: query needs the flag to query (linear=True)")
         return scene.unit
     if linear not in _LINEAR_UNITS:
         raise RuntimeError("currentUnit: invalid linear unit %r" % (linear,))
@@ -94,6 +106,7 @@ def file(path, i=False, type=None, options=None, returnNewNodes=False):
         raise RuntimeError("file: type OBJ needs the objExport plug-in loaded")
     xf = Node(scene.unique("polySurface1"), "transform")
     xf.points = _parse_obj(path)
+    xf.unit = scene.unit
     xf.attrs["translate"] = (0.0, 0.0, 0.0)
     shape = Node(scene.unique(xf.name + "Shape"), "mesh")
     scene.nodes[xf.name] = xf
@@ -211,6 +224,45 @@ def setAttr(plug, *values, **kwargs):
         n.attrs[attr] = values[0]
 
 
+def objExists(name):
+    """True for an existing node, or an existing attribute of one ("node.attr")."""
+    _rec("objExists", (name,), {})
+    node, _, attr = name.partition(".")
+    if node not in scene.nodes:
+        return False
+    return not attr or _known_attr(scene.nodes[node], attr)
+
+
+def listConnections(plug, source=True, destination=True):
+    """The nodes connected to a plug (as sources and/or destinations); None when there are none, as in Maya."""
+    _rec("listConnections", (plug,), {"source": source, "destination": destination})
+    n, attr = _split(plug)
+    if not _known_attr(n, attr):
+        raise RuntimeError("listConnections: no attribute %s" % plug)
+    found = []
+    if source and plug in scene.connections:
+        found.append(scene.connections[plug].split(".", 1)[0])
+    if destination:
+        found += [dst.split(".", 1)[0] for dst, src in scene.connections.items() if src == plug]
+    return found or None
+
+
+_ALL_VERTICES = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)\.vtx\[\*\]$")
+
+
+def xform(*objects, query=False, objectSpace=False, translation=False):
+    """Query mode only: the object-space positions of every vertex of a mesh ("mesh.vtx[*]"), after its
+    deformers, as a flat list x0 y0 z0 x1 ... in the current linear unit."""
+    _rec("xform", objects, {"query": query, "objectSpace": objectSpace, "translation": translation})
+    if not (query and objectSpace and translation) or len(objects) != 1:
+        raise RuntimeError("xform: the stand-in models query=True, objectSpace=True, translation=True on one object")
+    m = _ALL_VERTICES.match(objects[0])
+    if not m or m.group(1) not in scene.nodes or scene.nodes[m.group(1)].points is None:
+        raise RuntimeError("xform: %r is not every vertex of a mesh (MESH.vtx[*])" % objects[0])
+    pts = _object_points(m.group(1)) * (_LINEAR_UNITS[scene.nodes[m.group(1)].unit] / _LINEAR_UNITS[scene.unit])
+    return [float(v) for v in pts.ravel()]
+
+
 def connectAttr(src, dst, force=False):
     _rec("connectAttr", (src, dst), {"force": force})
     for p in (src, dst):
@@ -255,14 +307,36 @@ def value(plug):
     return n.attrs[attr]
 
 
+def _object_points(mesh):
+    """Object-space points (#points by 3 array) of a mesh transform after its blendShape, if any."""
+    node = scene.nodes[mesh]
+    pts = np.asarray(node.points, dtype=float).copy()
+    for bs in scene.nodes.values():
+        if bs.type != "blendShape" or bs.base != mesh:
+            continue
+        env = value(bs.name + ".envelope")
+        for alias, delta in bs.targets:
+            w = env * value(bs.name + "." + alias)
+            if w != 0.0:
+                pts += w * delta
+    return pts
+
+
 def deformed_points(blendshape):
     """World positions (#points by 3 array) of the blendShape's base mesh at the current weights."""
+    base = scene.nodes[blendshape].base
+    return _object_points(base) + np.asarray(scene.nodes[base].attrs["translate"], dtype=float)
+
+
+def sculpt_target(blendshape, alias, edit):
+    """Sculpts a target as Maya's Shape Editor does in its edit mode, by changing the deltas the
+    blendShape stores for it: `edit` maps the #points by 3 array of deltas to the new one."""
     bs = scene.nodes[blendshape]
-    base = scene.nodes[bs.base]
-    env = value(blendshape + ".envelope")
-    pts = np.asarray(base.points, dtype=float).copy()
-    for alias, delta in bs.targets:
-        w = env * value(blendshape + "." + alias)
-        if w != 0.0:
-            pts += w * delta
-    return pts + np.asarray(base.attrs["translate"], dtype=float)
+    for k, (a, delta) in enumerate(bs.targets):
+        if a == alias:
+            new = np.asarray(edit(delta.copy()), dtype=float)
+            if new.shape != delta.shape:
+                raise RuntimeError("sculpt_target: %s has %d points" % (alias, len(delta)))
+            bs.targets[k] = (a, new)
+            return
+    raise RuntimeError("sculpt_target: %s has no target %s" % (blendshape, alias))
