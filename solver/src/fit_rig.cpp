@@ -425,6 +425,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     rep.data_rms_mm = wsum > 0 ? std::sqrt(wr2 / wsum) : 0.0;
     rep.regulariser = ctx.solver.regulariser(Dn, smooth, magnitude, p.rotation_aware ? &rotations : nullptr);
     rep.cost_history.push_back(data_energy(ctx.solver, data, Dn) + rep.regulariser);
+    rep.change_history.push_back(change);
     // Anderson acceleration of the stiff phase's fixed-point iteration D <- G(D) (one ICP step):
     // sliding skin converges linearly and slowly; a combination of the last few steps that
     // minimises the fixed-point residual extrapolates along it. Reset at every new level.
@@ -450,6 +451,8 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           dG.col(k) = aa_g[static_cast<size_t>(k + 1)] - aa_g[static_cast<size_t>(k)];
         }
         Eigen::MatrixXd N = dF.transpose() * dF;
+        // A stronger Tikhonov share (1e-4, 1e-3 of the trace) does not make the fits less sensitive to
+        // rounding (benchmarks.md, Fit, session 35): on two copies they moved more.
         N.diagonal().array() += 1e-10 * std::max(N.trace(), 1e-30);
         const Eigen::VectorXd gamma = N.ldlt().solve(dF.transpose() * aa_f.back());
         if (gamma.allFinite() && gamma.cwiseAbs().maxCoeff() < o.anderson_max_coefficient) {

@@ -3,7 +3,7 @@
 // usage: bench_fit DATASET_DIR [--out RIG_DIR] [--stage neutral|refine|muscles|all] [--set key=value ...]
 //   refine: the neutral fit and its refinement from the captures, no field iterations
 //   gt/ may be ict-dev's or ict-demo's lighter one (vertex lists, no face region or capture surfaces)
-//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, resweep_stiff(0/1), far_markers(0/1), pose(0/1), single_pose(0/1), joint(0/1)
+//   keys: diag (per-vertex error files in /tmp), neutral_final_mm, muscle_mm, corrective_mm, initial_mm, sweeps, resweep_stiff(0/1), far_markers(0/1), pose(0/1), single_pose(0/1), joint(0/1), sensitivity=EPS and sensitivity_runs=N (refit the correctives against the muscles perturbed by EPS relative; prints how far they move), sensitivity_whole=EPS (the rig stage again from the neutral perturbed so)
 #include "bench_util.hpp"
 
 #include <array>
@@ -21,6 +21,7 @@
 #include <filesystem>
 #include <stdexcept>
 #include <map>
+#include <random>
 #include <set>
 
 using namespace superpose;
@@ -277,11 +278,91 @@ static int run(int argc, char** argv) {
     caps.swap(one);
   }
   if (stage == "muscles") s2.correctives.clear();
+  // Sensitivity (robustness): the captures as the alignment left them, for a second corrective fit
+  // against the fitted muscles with every delta coordinate scaled by (1 + eps u), u uniform in
+  // [-1, 1] from a fixed seed (eps 1e-13: what an OBJ round trip does to them).
+  const double sensitivity = get("sensitivity", -1.0);
+  // ... and of the whole rig stage: fit_rig again from the neutral fit with every coordinate
+  // scaled by (1 + eps u), the muscles' and the correctives' moves printed.
+  const double sensitivity_whole = get("sensitivity_whole", -1.0);
+  std::vector<solver::CaptureData> caps_aligned;
+  if (sensitivity >= 0 || sensitivity_whole >= 0) caps_aligned = caps;
   t.reset();
   const auto fr = solver::fit_rig(nf.neutral, d.neutral, s2, caps, ro, [&t](const std::string& m) {
     std::fprintf(stderr, "%7.2f s %s\n", t.seconds(), m.c_str());
   });
   const double t_rig = t.seconds();
+  if (sensitivity_whole >= 0) {
+    Mesh n2 = nf.neutral;
+    std::mt19937 rng(54321u);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (Eigen::Index i = 0; i < n2.V.size(); ++i) n2.V.data()[i] *= 1.0 + sensitivity_whole * u(rng);
+    std::vector<solver::CaptureData> caps_run = caps_aligned;
+    bench::Timer tw;
+    const auto f2 = solver::fit_rig(n2, d.neutral, s2, caps_run, ro);
+    // Along the shape's own normals (what a surface error sees) and the whole move (sliding too).
+    auto moves = [&](const char* what, const RowMatrix3d& a, const RowMatrix3d& b, double& worst, double& s2sum) {
+      const RowMatrix3d diff = a - b;
+      const RowMatrix3d N = vertex_normals(fr.rig.neutral.V + b, fr.rig.neutral.F);
+      double n2 = 0, nmax = 0;
+      for (Eigen::Index v = 0; v < diff.rows(); ++v) {
+        const double dn = std::abs(diff.row(v).dot(N.row(v)));
+        n2 += dn * dn;
+        nmax = std::max(nmax, dn);
+      }
+      const double mx = diff.rowwise().norm().maxCoeff(), rms = std::sqrt(diff.squaredNorm() / static_cast<double>(diff.rows()));
+      worst = std::max(worst, mx);
+      s2sum += rms * rms;
+      std::printf("  sensitivity_whole %-40s max %.3e rms %.3e mm; along the normals max %.3e rms %.3e mm\n", what, mx, rms, nmax,
+                  std::sqrt(n2 / static_cast<double>(diff.rows())));
+    };
+    double wm = 0, sm = 0, wc = 0, sc = 0;
+    for (size_t k = 0; k < fr.rig.shapes.size(); ++k) moves(fr.rig.shapes[k].name.c_str(), f2.rig.shapes[k].delta, fr.rig.shapes[k].delta, wm, sm);
+    for (size_t k = 0; k < fr.rig.correctives.size(); ++k)
+      moves(fr.rig.correctives[k].name().c_str(), f2.rig.correctives[k].delta, fr.rig.correctives[k].delta, wc, sc);
+    if (!out.empty()) {  // for score.py: the spread rounding alone gives
+      io::make_directories(out + "-perturbed");
+      io::write_rig_files(out + "-perturbed", f2.rig);
+    }
+    std::printf("sensitivity_whole eps %.1e: muscles move up to %.3e mm (rms over them %.3e), correctives up to %.3e (rms %.3e); %.2f s\n",
+                sensitivity_whole, wm, std::sqrt(sm / std::max<size_t>(1, fr.rig.shapes.size())), wc,
+                std::sqrt(sc / std::max<size_t>(1, fr.rig.correctives.size())), tw.seconds());
+  }
+  if (sensitivity >= 0) {
+    const int runs = std::max(1, static_cast<int>(get("sensitivity_runs", 1)));
+    std::vector<double> worsts, rmss;
+    for (int run = 0; run < runs; ++run) {
+      Rig kept = fr.rig;
+      std::mt19937 rng(12345u + static_cast<unsigned>(run));
+      std::uniform_real_distribution<double> u(-1.0, 1.0);
+      for (auto& sh : kept.shapes)
+        for (Eigen::Index i = 0; i < sh.delta.size(); ++i) sh.delta.data()[i] *= 1.0 + sensitivity * u(rng);
+      std::vector<solver::CaptureData> caps_run = caps_aligned;
+      bench::Timer tc;
+      const auto fc = solver::fit_correctives(kept, d.neutral, s2, caps_run, ro);
+      double worst = 0, s2sum = 0;
+      for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
+        const RowMatrix3d diff = fc.rig.correctives[k].delta - fr.rig.correctives[k].delta;
+        const double mx = diff.rowwise().norm().maxCoeff(), rms = std::sqrt(diff.squaredNorm() / static_cast<double>(diff.rows()));
+        worst = std::max(worst, mx);
+        s2sum += rms * rms;
+        const Mesh g = read_gt(ds + "/gt/correctives/" + fr.rig.correctives[k].name() + ".obj");
+        std::printf("  sensitivity run %d %-40s max %.3e rms %.3e mm  it %d/%d %s/%s  err vs gt %.4f -> %.4f\n", run,
+                    fr.rig.correctives[k].name().c_str(), mx, rms, fr.correctives[k].iterations, fc.correctives[k].iterations,
+                    fr.correctives[k].stop.c_str(), fc.correctives[k].stop.c_str(), vrms(fr.rig.correctives[k].delta - (g.V - gN.V)),
+                    vrms(fc.rig.correctives[k].delta - (g.V - gN.V)));
+      }
+      worsts.push_back(worst);
+      rmss.push_back(std::sqrt(s2sum / static_cast<double>(std::max<size_t>(1, fr.rig.correctives.size()))));
+      std::printf("sensitivity eps %.1e run %d: correctives move up to %.3e mm, rms over them %.3e mm (fit_correctives %.2f s)\n",
+                  sensitivity, run, worsts.back(), rmss.back(), tc.seconds());
+    }
+    std::sort(worsts.begin(), worsts.end());
+    double rm = 0;
+    for (double x : rmss) rm += x / static_cast<double>(runs);
+    std::printf("sensitivity eps %.1e over %d runs: worst move median %.3e, largest %.3e mm; rms %.3e mm\n", sensitivity, runs,
+                worsts[worsts.size() / 2], worsts.back(), rm);
+  }
   if (!out.empty()) io::write_obj(out + "/neutral_refined.obj", fr.rig.neutral);
   if (diag) {
     const MeshSurface gs(gN.V, gN.F);
@@ -337,8 +418,11 @@ static int run(int argc, char** argv) {
   for (size_t k = 0; k < fr.rig.correctives.size(); ++k) {
     const auto& c = fr.rig.correctives[k];
     const Mesh g = read_gt(ds + "/gt/correctives/" + c.name() + ".obj");
-    std::printf("  corrective %-40s err %.4f gt %.4f  it %d %s\n", c.name().c_str(), vrms(c.delta - (g.V - gN.V)), vrms(g.V - gN.V),
+    std::printf("  corrective %-40s err %.4f gt %.4f  it %d %s, last moves", c.name().c_str(), vrms(c.delta - (g.V - gN.V)), vrms(g.V - gN.V),
                 fr.correctives[k].iterations, fr.correctives[k].stop.c_str());
+    const auto& ch = fr.correctives[k].change_history;
+    for (size_t i = ch.size() > 4 ? ch.size() - 4 : 0; i < ch.size(); ++i) std::printf(" %.4f", ch[i]);
+    std::printf(" mm\n");
   }
   for (size_t ci = 0; have_surfaces && ci < caps.size(); ++ci) {
     const auto& cd = caps[ci];

@@ -1287,6 +1287,13 @@ TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
   ASSERT_GT(rep.iterations, rep.stiff_iterations + 2);
   for (int k = rep.stiff_iterations + 1; k < static_cast<int>(rep.cost_history.size()); ++k)
     EXPECT_LE(rep.cost_history[static_cast<size_t>(k)], rep.cost_history[static_cast<size_t>(k - 1)] * (1 + 1e-9)) << "iteration " << k;
+  // The report's moves, one per iteration, agree with its stop reason.
+  for (const auto& f : r.muscles) {
+    ASSERT_EQ(f.change_history.size(), static_cast<size_t>(f.iterations)) << f.name;
+    ASSERT_EQ(f.cost_history.size(), static_cast<size_t>(f.iterations)) << f.name;
+    if (f.stop == "converged") EXPECT_LT(f.change_history.back(), o.convergence_mm) << f.name;
+    else EXPECT_EQ(f.stop, "max_iterations") << f.name;
+  }
 }
 
 namespace {
