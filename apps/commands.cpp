@@ -555,7 +555,17 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   const json neutral_json = shapes_from.empty() ? json{{"iterations", nf.iterations}, {"rms_mm", nf.rms_mm}, {"coverage", nf.coverage},
                                                        {"landmark_rms_mm", nf.landmark_rms_mm}, {"scan_border_rings", nf.scan_border_rings}}
                                                  : json{{"kept_from", shapes_from}};
+  // How each field's fit ended (solver::FieldReport): what a "max_iterations" stop left moving.
+  auto fields_json = [](const std::vector<solver::FieldReport>& reps) {
+    json arr = json::array();
+    for (const auto& r : reps)
+      arr.push_back({{"name", r.name}, {"captures", r.captures}, {"iterations", r.iterations}, {"stiff_iterations", r.stiff_iterations},
+                     {"stop", r.stop}, {"data_rms_mm", r.data_rms_mm}, {"regulariser", r.regulariser},
+                     {"last_move_mm", r.change_history.empty() ? json(nullptr) : json(r.change_history.back())}});
+    return arr;
+  };
   extra["fit"] = {{"neutral", neutral_json},
+                  {"fields", {{"muscles", fields_json(fr.muscles)}, {"correctives", fields_json(fr.correctives)}}},
                   {"shapes_from", shapes_from.empty() ? json(nullptr) : json(shapes_from)},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
                   {"corrective_sweeps", ropt.corrective_sweeps}, {"joint_refinement", ropt.joint_refinement},

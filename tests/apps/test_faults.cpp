@@ -591,6 +591,24 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
   // The muscles fitted again with a stray patch held still are recorded, each with what was held
   // and the flow targets it lost (RigFitOptions::refit_stray_motion; the list may be empty).
   ASSERT_TRUE(clean_json["fit"].contains("stray_motion_refits") && clean_json["fit"]["stray_motion_refits"].is_array()) << clean_json["fit"].dump();
+  // How each field's fit ended, one entry per muscle action and per corrective in rig order.
+  const json& fields = clean_json["fit"]["fields"];
+  ASSERT_EQ(fields["muscles"].size(), clean_json["shapes"].size()) << fields.dump();
+  ASSERT_EQ(fields["correctives"].size(), clean_json["correctives"].size()) << fields.dump();
+  for (const char* kind : {"muscles", "correctives"})
+    for (size_t i = 0; i < fields[kind].size(); ++i) {
+      const json& f = fields[kind][i];
+      EXPECT_EQ(f["name"], clean_json[std::string(kind) == "muscles" ? "shapes" : "correctives"][i]["name"]) << f.dump();
+      EXPECT_GE(f["iterations"].get<int>(), 1) << f.dump();
+      EXPECT_LE(f["stiff_iterations"].get<int>(), f["iterations"].get<int>()) << f.dump();
+      EXPECT_FALSE(f["captures"].empty()) << f.dump();
+      EXPECT_GT(f["data_rms_mm"].get<double>(), 0.0) << f.dump();
+      EXPECT_LT(f["data_rms_mm"].get<double>(), 1.0) << f.dump();
+      const double last = f["last_move_mm"].get<double>();
+      if (f["stop"] == "converged") EXPECT_LT(last, 2e-3) << f.dump();  // RigFitOptions::convergence_mm
+      else EXPECT_EQ(f["stop"], "max_iterations") << f.dump();
+      EXPECT_GE(last, 0.0) << f.dump();
+    }
   for (const auto& refit : clean_json["fit"]["stray_motion_refits"]) {
     EXPECT_GT(refit["held_vertices"].get<int>(), 0) << refit.dump();
     EXPECT_TRUE(refit["dropped_flow_targets"].is_number_integer()) << refit.dump();
