@@ -304,17 +304,17 @@ static int run(int argc, char** argv) {
     auto moves = [&](const char* what, const RowMatrix3d& a, const RowMatrix3d& b, double& worst, double& s2sum) {
       const RowMatrix3d diff = a - b;
       const RowMatrix3d N = vertex_normals(fr.rig.neutral.V + b, fr.rig.neutral.F);
-      double n2 = 0, nmax = 0;
+      double along2 = 0, nmax = 0;
       for (Eigen::Index v = 0; v < diff.rows(); ++v) {
         const double dn = std::abs(diff.row(v).dot(N.row(v)));
-        n2 += dn * dn;
+        along2 += dn * dn;
         nmax = std::max(nmax, dn);
       }
       const double mx = diff.rowwise().norm().maxCoeff(), rms = std::sqrt(diff.squaredNorm() / static_cast<double>(diff.rows()));
       worst = std::max(worst, mx);
       s2sum += rms * rms;
       std::printf("  sensitivity_whole %-40s max %.3e rms %.3e mm; along the normals max %.3e rms %.3e mm\n", what, mx, rms, nmax,
-                  std::sqrt(n2 / static_cast<double>(diff.rows())));
+                  std::sqrt(along2 / static_cast<double>(diff.rows())));
     };
     double wm = 0, sm = 0, wc = 0, sc = 0;
     for (size_t k = 0; k < fr.rig.shapes.size(); ++k) moves(fr.rig.shapes[k].name.c_str(), f2.rig.shapes[k].delta, fr.rig.shapes[k].delta, wm, sm);
