@@ -561,7 +561,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
     for (const auto& r : reps)
       arr.push_back({{"name", r.name}, {"captures", r.captures}, {"iterations", r.iterations}, {"stiff_iterations", r.stiff_iterations},
                      {"stop", r.stop}, {"data_rms_mm", r.data_rms_mm}, {"regulariser", r.regulariser},
-                     {"last_move_mm", r.change_history.empty() ? json(nullptr) : json(r.change_history.back())}});
+                     {"last_move_mm", r.change_history.empty() ? json(nullptr) : json(r.change_history.back())},
+                     {"last_move_p95_mm", r.change95_history.empty() ? json(nullptr) : json(r.change95_history.back())}});
     return arr;
   };
   extra["fit"] = {{"neutral", neutral_json},

@@ -384,14 +384,16 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     // A level has settled when 95 % of the moving vertices moved less than level_convergence_mm
     // (the largest change alone follows the noise of a few border vertices).
     bool change_small_for_level = false;
-    if (it < stiff) {
+    double change95 = 0.0;
+    {
       std::vector<double> moved;
       for (int v = 0; v < nv; ++v)
         if (Dn.row(v).squaredNorm() > 0 || D.row(v).squaredNorm() > 0) moved.push_back((Dn.row(v) - D.row(v)).norm());
       if (!moved.empty()) {
         auto q = moved.begin() + static_cast<std::ptrdiff_t>(0.95 * static_cast<double>(moved.size() - 1));
         std::nth_element(moved.begin(), q, moved.end());
-        change_small_for_level = *q < o.level_convergence_mm;
+        change95 = *q;
+        change_small_for_level = it < stiff && change95 < o.level_convergence_mm;
       }
     }
     // Within a stiff level the support is held (so the level's factorisation can be reused); it
@@ -426,6 +428,7 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     rep.regulariser = ctx.solver.regulariser(Dn, smooth, magnitude, p.rotation_aware ? &rotations : nullptr);
     rep.cost_history.push_back(data_energy(ctx.solver, data, Dn) + rep.regulariser);
     rep.change_history.push_back(change);
+    rep.change95_history.push_back(change95);
     // Anderson acceleration of the stiff phase's fixed-point iteration D <- G(D) (one ICP step):
     // sliding skin converges linearly and slowly; a combination of the last few steps that
     // minimises the fixed-point residual extrapolates along it. Reset at every new level.

@@ -608,6 +608,7 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
       if (f["stop"] == "converged") EXPECT_LT(last, 2e-3) << f.dump();  // RigFitOptions::convergence_mm
       else EXPECT_EQ(f["stop"], "max_iterations") << f.dump();
       EXPECT_GE(last, 0.0) << f.dump();
+      EXPECT_LE(f["last_move_p95_mm"].get<double>(), last) << f.dump();
     }
   for (const auto& refit : clean_json["fit"]["stray_motion_refits"]) {
     EXPECT_GT(refit["held_vertices"].get<int>(), 0) << refit.dump();

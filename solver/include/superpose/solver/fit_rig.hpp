@@ -527,7 +527,8 @@ struct FieldReport {
   double data_rms_mm = 0.0;           // weighted point-to-plane RMS at the end (over its captures)
   double regulariser = 0.0;
   std::vector<double> cost_history;   // data + regulariser after each outer iteration
-  std::vector<double> change_history; // the largest vertex move of each outer iteration (mm)
+  std::vector<double> change_history{};  // the largest vertex move of each outer iteration (mm)
+  std::vector<double> change95_history{};  // ... and the 95th percentile over the field's moving vertices
   int stiff_iterations = 0;           // how many of them were of the stiff phase (annealed smoothing)
   // Where the time went (seconds on the thread that fitted it): closest points model -> scan,
   // scan -> model (incl. updating the model's tree), the whole linear solve, and of that solve
