@@ -184,10 +184,27 @@ def write_rig_folder(folder, mesh=None):
     return len(posed)
 
 
+def _built_here():
+    """The mesh of this script's rig when the open scene already holds it (None otherwise): a
+    metadata node with the same shapes, correctives, rule, units and centre, whatever names Maya
+    gave the nodes (another rig of the same mesh name is not this one)."""
+    for node in cmds.ls(type="network") or []:
+        if not cmds.objExists(node + ".superposeRig"):
+            continue
+        try:
+            info = json.loads(cmds.getAttr(node + ".superposeRig"))
+        except ValueError:
+            continue
+        if all(info.get(k) == META[k] for k in ("schema", "units", "centre", "rule", "shapes", "correctives")):
+            return info.get("mesh")
+    return None
+
+
 if __name__ == "__main__":
-    if cmds.objExists(META["mesh"] + "_info.superposeRig"):
+    here = _built_here()
+    if here is not None:
         # Run again in the scene that holds the rig: do not build it twice.
-        print("superpose: %s is already in this scene; write_rig_folder(FOLDER) writes its shapes back" % META["mesh"])
+        print("superpose: %s is already in this scene; write_rig_folder(FOLDER) writes its shapes back" % here)
     else:
         build()
 )PY";

@@ -500,6 +500,32 @@ TEST(ExportMaya, ASculptedTargetGoesBackAsARigFolderForShapesFrom) {
     EXPECT_TRUE(f.is_directory() || f.path().extension() == ".obj") << f.path();  // no temporary left
 }
 
+// Two actors' rigs of the same mesh name in one scene: the second script builds its rig beside the
+// first (Maya makes the names unique) instead of taking the first for its own; run again, neither
+// script builds anything; write_rig_folder needs mesh= then, and with it reads the second rig.
+TEST(ExportMaya, ASecondActorsRigOfTheSameNameIsBuiltBesideTheFirst) {
+  const ScratchDir scratch("maya-two");
+  const std::string& d = scratch.path;
+  const Rig first = with_rule(test::demo_gt_rig(), Rule::hierarchical);
+  const Rig second = test::synthetic_rig({"A", "B", "C"}, {{"A", "B"}}, true, Rule::product, 20);
+  io::write_maya_script(d + "/first.py", first);
+  io::write_maya_script(d + "/second.py", second);
+  const json s = run_maya_sculpt("two " + d + "/first.py " + d + "/second.py " + d);
+  ASSERT_TRUE(s.is_object());
+  EXPECT_GT(s["nodes_two"].get<int>(), s["nodes_one"].get<int>());  // the second rig was built
+  EXPECT_EQ(s["rerun_nodes"], s["nodes_two"]);                       // and neither again
+  EXPECT_EQ(s["meshes"], json::array({"superpose_rig", "superpose_rig1"}));
+  const std::string said = s["rerun_said"].get<std::string>();
+  EXPECT_NE(said.find("superpose_rig is already in this scene"), std::string::npos) << said;
+  EXPECT_NE(said.find("superpose_rig1 is already in this scene"), std::string::npos) << said;
+  const std::string ambiguous = s["ambiguous"].is_string() ? s["ambiguous"].get<std::string>() : "(no error)";
+  EXPECT_NE(ambiguous.find("2 superpose rigs in this scene"), std::string::npos) << ambiguous;
+  EXPECT_EQ(s["written"], 3);
+  const Rig back = io::read_rig(d + "/second");
+  const auto e = shapes_error(second, back, "", 1.0);
+  EXPECT_LT(std::max(e[0], e[2]), kFloat64Mm);
+}
+
 // Where it must refuse, on a synthetic rig with UVs: no rig in the scene (the error names what it
 // looked for); a corrective whose driver was rewired so it moves at one muscle's setting (the
 // shape read would not be the muscle's: refused, nothing written, the weights set back); a

@@ -4,6 +4,9 @@ usage: python3 sculpt_rig.py sculpt RIG.py FOLDER SHAPE SCALE WEIGHTS.json
            builds the rig, sets the user's weights (WEIGHTS.json: {name: weight}, "envelope" too) and
            the linear unit to cm, sculpts SHAPE's target to SCALE times its deltas, runs the script
            again (which must not build a second rig) and calls its write_rig_folder(FOLDER).
+       python3 sculpt_rig.py two FIRST.py SECOND.py FOLDER
+           two rigs of the same mesh name in one scene; each script run again builds nothing;
+           the second's shapes written to FOLDER/second with write_rig_folder(mesh=)
        python3 sculpt_rig.py faults RIG.py FOLDER
            write_rig_folder where it must refuse (no rig; a corrective whose driver moves it at a
            single muscle's setting; a driven muscle weight), and once where it must not
@@ -73,6 +76,32 @@ def sculpt(script, folder, shape, scale, weights_path):
     }
 
 
+def two(first, second, folder):
+    """Two rigs of the same mesh name in one scene (two actors): the second is built beside the first
+    (Maya makes its names unique), run again builds neither, and write_rig_folder(mesh=) reads the
+    second one's shapes."""
+    runpy.run_path(first, run_name="__main__")
+    nodes_one = len(cmds.scene.nodes)
+    runpy.run_path(second, run_name="__main__")
+    nodes_two = len(cmds.scene.nodes)
+    infos = [json.loads(n.attrs["superposeRig"]) for n in cmds.scene.nodes.values()
+             if n.type == "network" and "superposeRig" in n.attrs]
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):
+        runpy.run_path(first, run_name="__main__")
+        ns = runpy.run_path(second, run_name="__main__")
+    second_mesh = infos[-1]["mesh"]
+    return {
+        "nodes_one": nodes_one,
+        "nodes_two": nodes_two,
+        "rerun_nodes": len(cmds.scene.nodes),
+        "meshes": [i["mesh"] for i in infos],
+        "rerun_said": said.getvalue(),
+        "ambiguous": refusal(lambda: ns["write_rig_folder"](folder + "/ambiguous")),
+        "written": ns["write_rig_folder"](folder + "/second", mesh=second_mesh),
+    }
+
+
 def faults(script, folder):
     ns = runpy.run_path(script, run_name="superpose_rig")  # the module alone: no build
     out = {
@@ -103,6 +132,8 @@ def main():
     mode = sys.argv[1] if len(sys.argv) > 1 else ""
     if mode == "sculpt" and len(sys.argv) == 7:
         summary = sculpt(sys.argv[2], sys.argv[3], sys.argv[4], float(sys.argv[5]), sys.argv[6])
+    elif mode == "two" and len(sys.argv) == 5:
+        summary = two(sys.argv[2], sys.argv[3], sys.argv[4])
     elif mode == "faults" and len(sys.argv) == 4:
         summary = faults(sys.argv[2], sys.argv[3])
     else:
