@@ -115,22 +115,10 @@ int cmd_validate(int argc, char** argv, const Console& con) {
       // sculpted by hand) and only the correctives are refitted.
       const auto out = std::find_if(data.session.scans.begin(), data.session.scans.end(), [&](const ScanRef& r) { return r.name == name; });
       bool own = out != data.session.scans.end();
-      for (const auto& [muscle, w] : own ? out->activations : Activations{}) {
-        if (!(w > 0)) continue;
-        bool single = false;
-        for (const ScanRef& r : data.session.scans) {
-          // A single-action capture as the fit counts one: exactly one positive weight.
-          int active = 0;
-          bool has = false;
-          for (const auto& [m, x] : r.activations)
-            if (x > 0) {
-              ++active;
-              has = has || m == muscle;
-            }
-          single = single || (r.name != name && active == 1 && has);
-        }
-        own = own && single;
-      }
+      for (const auto& [muscle, w] : own ? out->activations : Activations{})
+        if (w > 0)
+          own = own && std::any_of(data.session.scans.begin(), data.session.scans.end(),
+                                   [&](const ScanRef& r) { return r.name != name && single_action(r.activations) == muscle; });
       for (const auto& sh : data.session.shapes) own = own && rig.shape_index(sh.name) >= 0;
       if (own) return solver::fit_correctives(rig, data.neutral, refit_session, caps, ro).rig;
       return solver::fit_rig(rig.neutral, data.neutral, refit_session, caps, ro).rig;

@@ -152,6 +152,16 @@ Eigen::VectorXd Rig::weights(const Activations& a) const {
   return w;
 }
 
+std::string single_action(const Activations& activations) {
+  std::string one;
+  for (const auto& [name, w] : activations) {
+    if (!(w > 0)) continue;
+    if (!one.empty()) return {};
+    one = name;
+  }
+  return one;
+}
+
 RowMatrix3d evaluate(const Rig& rig, const ActivationPlan& plan, const Eigen::VectorXd& w, const EvaluateOptions& options) {
   RowMatrix3d X = rig.neutral.V;
   for (size_t k = 0; k < rig.shapes.size(); ++k) {

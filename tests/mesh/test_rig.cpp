@@ -36,6 +36,14 @@ Rig small_rig(Rule rule) {
 }
 }  // namespace
 
+TEST(Rig, SingleActionIsTheOnePositiveWeight) {
+  EXPECT_EQ(single_action({{"AU01_L", 1.0}}), "AU01_L");
+  EXPECT_EQ(single_action({{"AU01_L", 0.0}, {"AU12_R", 0.6}}), "AU12_R");  // a zero weight does not count
+  EXPECT_EQ(single_action({{"AU01_L", 1.0}, {"AU12_R", 0.6}}), "");
+  EXPECT_EQ(single_action({{"AU01_L", -1.0}}), "");
+  EXPECT_EQ(single_action({}), "");
+}
+
 TEST(Rig, ProductRuleEvaluation) {
   const Rig r = small_rig(Rule::product);
   const RowMatrix3d X = evaluate(r, {{"AU01_L", 0.5}, {"AU01_R", 0.8}, {"AU02_L", 0.25}});

@@ -83,6 +83,10 @@ struct Rig {
   Eigen::VectorXd weights(const Activations& a) const;
 };
 
+// The muscle action an activation set holds alone: the name of its one positive weight; empty when
+// it has none or several. A capture with one is a single-action capture, as the fit counts one.
+std::string single_action(const Activations& activations);
+
 struct EvaluateOptions {
   bool correctives = true;  // false: the pure superposition
 };
