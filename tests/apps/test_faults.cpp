@@ -605,8 +605,11 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
       EXPECT_GT(f["data_rms_mm"].get<double>(), 0.0) << f.dump();
       EXPECT_LT(f["data_rms_mm"].get<double>(), 1.0) << f.dump();
       const double last = f["last_move_mm"].get<double>();
-      if (f["stop"] == "converged") EXPECT_LT(last, 2e-3) << f.dump();  // RigFitOptions::convergence_mm
-      else EXPECT_EQ(f["stop"], "max_iterations") << f.dump();
+      if (f["stop"] == "converged") {
+        EXPECT_LT(last, 2e-3) << f.dump();  // RigFitOptions::convergence_mm
+      } else {
+        EXPECT_EQ(f["stop"], "max_iterations") << f.dump();
+      }
       EXPECT_GE(last, 0.0) << f.dump();
       EXPECT_LE(f["last_move_p95_mm"].get<double>(), last) << f.dump();
     }
@@ -669,8 +672,11 @@ TEST_F(Faults, KeepStrayMotionLeavesTheFirstFitsAndIsRecorded) {
   for (const auto& shape : plain["shapes"]) {
     const std::string name = shape["name"].get<std::string>();
     const double diff = target_difference_mm(clean_rig(), d + "/rig", "shapes/" + name + ".obj");
-    if (refitted.count(name)) EXPECT_GT(diff, 1e-3) << name;
-    else EXPECT_EQ(diff, 0.0) << name;
+    if (refitted.count(name)) {
+      EXPECT_GT(diff, 1e-3) << name;
+    } else {
+      EXPECT_EQ(diff, 0.0) << name;
+    }
   }
   std::printf("the default fit held stray skin still in %zu muscles; stray-motion warnings %zu with it, %zu without\n", refits.size(),
               plain["stray_motion_flags"].size(), kept["stray_motion_flags"].size());

@@ -1293,8 +1293,11 @@ TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
     ASSERT_EQ(f.cost_history.size(), static_cast<size_t>(f.iterations)) << f.name;
     ASSERT_EQ(f.change95_history.size(), static_cast<size_t>(f.iterations)) << f.name;
     for (size_t k = 0; k < f.change_history.size(); ++k) EXPECT_LE(f.change95_history[k], f.change_history[k]) << f.name << " iteration " << k;
-    if (f.stop == "converged") EXPECT_LT(f.change_history.back(), o.convergence_mm) << f.name;
-    else EXPECT_EQ(f.stop, "max_iterations") << f.name;
+    if (f.stop == "converged") {
+      EXPECT_LT(f.change_history.back(), o.convergence_mm) << f.name;
+    } else {
+      EXPECT_EQ(f.stop, "max_iterations") << f.name;
+    }
   }
 }
 

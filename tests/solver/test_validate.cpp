@@ -304,8 +304,12 @@ TEST(Validate, UnseenShareIsTheFaceNoCaptureCovers) {
   ASSERT_EQ(both.unseen.size(), static_cast<size_t>(rig.neutral.V.rows()));
   for (Eigen::Index i = 0; i < rig.neutral.V.rows(); ++i) {
     const Eigen::Vector3d p = rig.neutral.V.row(i).transpose();
-    if ((p - a).norm() < 3.0) EXPECT_TRUE(both.unseen[static_cast<size_t>(i)]) << "vertex " << i << " lies in the hole both scans have";
-    if ((p - a).norm() > 6.0) EXPECT_FALSE(both.unseen[static_cast<size_t>(i)]) << "vertex " << i << " is covered by some scan";
+    if ((p - a).norm() < 3.0) {
+      EXPECT_TRUE(both.unseen[static_cast<size_t>(i)]) << "vertex " << i << " lies in the hole both scans have";
+    }
+    if ((p - a).norm() > 6.0) {
+      EXPECT_FALSE(both.unseen[static_cast<size_t>(i)]) << "vertex " << i << " is covered by some scan";
+    }
   }
   // About the shared hole's area of the 900 mm^2 sheet (the hole's rim has no data either).
   const double share = both.summary.unseen_share;
