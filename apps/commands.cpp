@@ -574,6 +574,8 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"symmetry_weight", ropt.symmetry_weight},
                   {"corrective_overlap_members", ropt.overlap_members},
                   {"corrective_attenuation_weight", ropt.corrective_attenuation_weight},
+                  {"corrective_bulge_term", ropt.corrective_bulge_term},
+                  {"corrective_model_in_holes", ropt.corrective_model_in_holes},
                   {"stray_motion_refit", ropt.refit_stray_motion},
                   {"stray_motion_refits", refits_json},
                   {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}},

@@ -200,6 +200,8 @@ struct FieldProblem {
   // Skin held still: no data, and the outside_magnitude prior (RigFitOptions::refit_stray_motion;
   // empty: none).
   std::vector<bool> still;
+  // Filled with the skin the captures had data on in the last iteration (when not null).
+  std::vector<bool>* observed_out = nullptr;
 };
 
 std::vector<int> mask_to_ids(const std::vector<bool>& m) {
@@ -346,12 +348,22 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       wr2 += corr[j].weighted_rms * corr[j].weighted_rms * corr[j].num_valid;
       wsum += corr[j].num_valid;
     }
+    // The skin with data this iteration (RigFitOptions::corrective_model_in_holes).
+    std::vector<bool> observed;
+    if (p.observed_out || (p.attenuation && o.corrective_model_in_holes)) {
+      observed.assign(static_cast<size_t>(nv), false);
+      for (const Correspondences& c : corr)
+        for (int v = 0; v < nv; ++v)
+          if (c.weight(v) > 0) observed[static_cast<size_t>(v)] = true;
+      if (p.observed_out) *p.observed_out = observed;
+    }
     if (p.prior) {
       FieldData prior;
       prior.base = &zero_base;
       prior.correspondences = p.prior;
       if (p.attenuation) {
-        AttenuationEstimate e = attenuation_estimate(*p.attenuation, D, *p.attenuation_normals, o);
+        if (!o.corrective_model_in_holes) observed.clear();
+        AttenuationEstimate e = attenuation_estimate(*p.attenuation, D, *p.attenuation_normals, o, observed);
         if (e.r2 > 0) live_prior.target = std::move(e.target);  // else the last target stands
         prior.correspondences = &live_prior;
       }
@@ -806,34 +818,62 @@ AttenuationBase attenuation_base(const Rig& rig, int corrective, const RowMatrix
 }
 
 AttenuationEstimate attenuation_estimate(const AttenuationBase& b, const RowMatrix3d& delta, const RowMatrix3d& normals,
-                                         const RigFitOptions& o) {
+                                         const RigFitOptions& o, const std::vector<bool>& observed) {
   const Eigen::Index nv = delta.rows();
   if (normals.rows() != nv || b.base.rows() != nv || b.base_normal.size() != nv || b.overlap.size() != nv)
     throw InvalidInputError("attenuation_estimate: a delta of " + std::to_string(nv) + " rows against " + std::to_string(normals.rows()) +
                             " normals and a base of " + std::to_string(b.base.rows()) + " vertices");
+  if (!observed.empty() && static_cast<Eigen::Index>(observed.size()) != nv)
+    throw InvalidInputError("attenuation_estimate: an observed mask of " + std::to_string(observed.size()) + " vertices for " +
+                            std::to_string(nv));
   const Eigen::VectorXd& bn = b.base_normal;
   const Eigen::VectorXd& ov = b.overlap;
   const Eigen::VectorXd dn = (delta.array() * normals.array()).rowwise().sum();
-  double bb = 0, bd = 0, dd = 0;
+  // The bunching term's shape: the base's motion where the members overlap, along the normal.
+  Eigen::VectorXd bulge = Eigen::VectorXd::Zero(nv);
+  if (o.corrective_bulge_term)
+    for (Eigen::Index v = 0; v < nv; ++v) bulge(v) = ov(v) * b.base.row(v).norm();
+  const bool holes = o.corrective_model_in_holes && !observed.empty();
+  const auto fitted_at = [&](Eigen::Index v) { return ov(v) >= 1.0 && (!holes || observed[static_cast<size_t>(v)]); };
+  // Least squares dn ~ -beta bn + gamma bulge over the overlap (2x2 normal equations).
+  double bb = 0, bd = 0, dd = 0, gg = 0, bg = 0, gd = 0;
   for (Eigen::Index v = 0; v < nv; ++v)
-    if (ov(v) >= 1.0) {
+    if (fitted_at(v)) {
       bb += bn(v) * bn(v);
       bd += bn(v) * dn(v);
       dd += dn(v) * dn(v);
+      gg += bulge(v) * bulge(v);
+      bg += bn(v) * bulge(v);
+      gd += bulge(v) * dn(v);
     }
   AttenuationEstimate e;
   e.target = RowMatrix3d::Zero(nv, 3);
   e.weight = Eigen::VectorXd::Zero(nv);
   if (!(bb > 0) || !(dd > 0)) return e;
-  e.beta = std::clamp(-bd / bb, -1.0, 1.0);
+  // Where the two shapes are nearly one (|correlation| over 0.9: members moving along the normals)
+  // the normal parts cannot tell a bunching from a share taken back, and the pair's least squares
+  // would trade them against each other, beta's motion along the skin with them; the share alone
+  // is kept then.
+  const double det = bb * gg - bg * bg;
+  if (o.corrective_bulge_term && gg > 0 && bg * bg < 0.81 * bb * gg) {
+    // [bb -bg; -bg gg] [beta; gamma] = [-bd; gd]
+    e.beta = std::clamp((-bd * gg + bg * gd) / det, -1.0, 1.0);
+    e.gamma = std::clamp((gd + bg * e.beta) / gg, -1.0, 1.0);
+  } else {
+    e.beta = std::clamp(-bd / bb, -1.0, 1.0);
+  }
   double rr = 0;
   for (Eigen::Index v = 0; v < nv; ++v)
-    if (ov(v) >= 1.0) rr += (dn(v) + e.beta * bn(v)) * (dn(v) + e.beta * bn(v));
+    if (fitted_at(v)) {
+      const double r = dn(v) + e.beta * bn(v) - e.gamma * bulge(v);
+      rr += r * r;
+    }
   e.r2 = std::clamp(1.0 - rr / dd, 0.0, 1.0);
   for (Eigen::Index v = 0; v < nv; ++v) {
     if (!(ov(v) > 0.05)) continue;
     const Eigen::RowVector3d n = normals.row(v);
-    e.target.row(v) = dn(v) * n - e.beta * (b.base.row(v) - bn(v) * n);
+    const double normal = holes && !observed[static_cast<size_t>(v)] ? -e.beta * bn(v) + e.gamma * bulge(v) : dn(v);
+    e.target.row(v) = normal * n - e.beta * (b.base.row(v) - bn(v) * n);
     e.weight(v) = o.corrective_attenuation_weight * e.r2 * ov(v);
   }
   return e;
@@ -1270,6 +1310,7 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
   const int sweeps = std::max(1, o.corrective_sweeps);
   std::vector<Correspondences> attenuation(static_cast<size_t>(ncorr));  // RigFitOptions::corrective_attenuation_weight
   std::vector<AttenuationBase> attenuation_bases(static_cast<size_t>(ncorr));
+  std::vector<std::vector<bool>> corrective_observed(static_cast<size_t>(ncorr));  // last fit's skin with data
   const RowMatrix3d neutral_normals = vertex_normals(neutral.V, neutral.F);
   for (int sweep = 0; sweep < sweeps && ncorr > 0; ++sweep) {
     if (sweep > 0 && o.refine_combination_poses) {
@@ -1286,7 +1327,8 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
           const int k = group[static_cast<size_t>(gj)];
           attenuation_bases[static_cast<size_t>(k)] = attenuation_base(rig, k, neutral_normals, o);
           AttenuationEstimate e =
-              attenuation_estimate(attenuation_bases[static_cast<size_t>(k)], rig.correctives[static_cast<size_t>(k)].delta, neutral_normals, o);
+              attenuation_estimate(attenuation_bases[static_cast<size_t>(k)], rig.correctives[static_cast<size_t>(k)].delta, neutral_normals, o,
+                                   o.corrective_model_in_holes ? corrective_observed[static_cast<size_t>(k)] : std::vector<bool>{});
           Correspondences& prior = attenuation[static_cast<size_t>(k)];
           prior.target = std::move(e.target);
           prior.weight = std::move(e.weight);
@@ -1347,6 +1389,7 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
           p.initial_smoothness = std::max(o.initial_smoothness_mm, o.corrective_smoothness_mm);
           p.initial_max_distance = o.initial_max_distance_mm;
         }
+        if (o.corrective_model_in_holes) p.observed_out = &corrective_observed[static_cast<size_t>(k)];
         reports[static_cast<size_t>(gj)] = fit_field(ctx, p, updated[static_cast<size_t>(gj)], share);
       });
       for (size_t gj = 0; gj < group.size(); ++gj) {

@@ -637,6 +637,9 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   EXPECT_EQ(plain.value("corrective_sweeps", 0), 3);
   EXPECT_FALSE(plain.value("joint_refinement", true));
   EXPECT_EQ(plain.value("corrective_overlap_members", 0), 2);  // where a corrective may live
+  // The attenuation prior's model: bunching out of the skin, and a prediction over the holes.
+  EXPECT_TRUE(plain.value("corrective_bulge_term", false)) << plain.dump();
+  EXPECT_TRUE(plain.value("corrective_model_in_holes", false)) << plain.dump();
   // The neutral refinement's smoothing length, chosen from the scans' noise as the alignment
   // measured it (RigFitOptions::neutral_smoothness_per_noise).
   ASSERT_TRUE(plain.contains("neutral_refinement") && plain["neutral_refinement"].is_object()) << plain.dump();

@@ -210,6 +210,8 @@ static int run(int argc, char** argv) {
   ro.stiff_point_to_point = get("stiff_p2p", ro.stiff_point_to_point);
   ro.stiff_robust_scale_mm = get("stiff_robust", ro.stiff_robust_scale_mm);
   ro.level_convergence_mm = get("level_conv", ro.level_convergence_mm);
+  ro.corrective_bulge_term = get("bulge", ro.corrective_bulge_term ? 1 : 0) != 0;
+  ro.corrective_model_in_holes = get("holes_model", ro.corrective_model_in_holes ? 1 : 0) != 0;
   ro.anderson_depth = static_cast<int>(get("aa", ro.anderson_depth));
   ro.factor_reuse_tolerance = get("reuse_tol", ro.factor_reuse_tolerance);
   ro.stiff_robust_fraction = get("robust_frac", ro.stiff_robust_fraction);

@@ -213,6 +213,7 @@ TEST(FitRig, AttenuationEstimateFindsTheShareOfItsBaseACorrectiveTakesBack) {
   corrective({0, 1, 2}, -0.1 * (pair_base + rig.shapes[2].delta + rig.correctives[0].delta));
   solver::RigFitOptions o;
   o.corrective_attenuation_weight = 0.4;
+  o.corrective_bulge_term = false;  // the share alone (the bunching term: the next test)
   const solver::AttenuationEstimate pair = solver::corrective_attenuation(rig, 0, normals, o);
   EXPECT_NEAR(pair.beta, 0.25, 1e-12);
   EXPECT_NEAR(pair.r2, 1.0, 1e-12);
@@ -259,6 +260,81 @@ TEST(FitRig, AttenuationEstimateFindsTheShareOfItsBaseACorrectiveTakesBack) {
   EXPECT_LT(bulge.weight.maxCoeff(), 0.04);
   EXPECT_THROW(solver::corrective_attenuation(rig, 2, normals, o), InvalidInputError);
   EXPECT_THROW(solver::corrective_attenuation(rig, 0, normals.topRows(10), o), InvalidInputError);
+}
+
+// RigFitOptions::corrective_bulge_term and corrective_model_in_holes on a rig built by hand: a
+// corrective that takes back a share of its members' motion and pushes the skin out where they
+// overlap gives both shares and r^2 = 1, and its target is itself. With the model in the holes,
+// the shares come from the skin with data alone and the target's normal part in a hole is the
+// model's, whatever the field holds there; without it the same hole corrupts the fit.
+TEST(FitRig, BulgeTermAndModelInHolesRecoverAnOutwardBunchingHiddenInAHole) {
+  Rig rig;
+  rig.neutral = test::make_grid(41, 41, 1.0);  // flat: every normal +-z
+  const RowMatrix3d normals = vertex_normals(rig.neutral.V, rig.neutral.F);
+  const int nv = rig.neutral.num_vertices();
+  const std::vector<Eigen::Vector3d> centres = {{15, 20, 0}, {25, 20, 0}};
+  const std::vector<Eigen::Vector3d> dirs = {{2.0, 0.3, 0.6}, {0.4, 1.8, -0.5}};  // mostly along the skin
+  for (int k = 0; k < 2; ++k) {
+    Shape sh;
+    sh.name = "AU1" + std::to_string(k) + "_L";
+    sh.delta = RowMatrix3d::Zero(nv, 3);
+    for (int v = 0; v < nv; ++v)
+      sh.delta.row(v) = test::bump(rig.neutral.V.row(v).transpose(), centres[static_cast<size_t>(k)], 16.0, dirs[static_cast<size_t>(k)]).transpose();
+    rig.shapes.push_back(sh);
+  }
+  Corrective c;
+  c.members = {rig.shapes[0].name, rig.shapes[1].name};
+  c.member_indices = {0, 1};
+  c.delta = RowMatrix3d::Zero(nv, 3);
+  rig.correctives.push_back(c);
+  solver::RigFitOptions o;
+  o.corrective_attenuation_weight = 0.5;
+  o.corrective_bulge_term = true;
+  o.corrective_model_in_holes = false;
+  const solver::AttenuationBase base = solver::attenuation_base(rig, 0, normals, o);
+  RowMatrix3d truth = -0.2 * base.base;
+  for (int v = 0; v < nv; ++v) truth.row(v) += 0.3 * base.overlap(v) * base.base.row(v).norm() * normals.row(v);
+  const auto target_error = [&](const solver::AttenuationEstimate& e, const std::vector<bool>& where) {
+    double worst = 0;
+    for (int v = 0; v < nv; ++v)
+      if (e.weight(v) > 0 && (where.empty() || where[static_cast<size_t>(v)])) worst = std::max(worst, (e.target.row(v) - truth.row(v)).norm());
+    return worst;
+  };
+  const solver::AttenuationEstimate both = solver::attenuation_estimate(base, truth, normals, o);
+  EXPECT_NEAR(both.beta, 0.2, 1e-9);
+  EXPECT_NEAR(both.gamma, 0.3, 1e-9);
+  EXPECT_NEAR(both.r2, 1.0, 1e-9);
+  EXPECT_LT(target_error(both, {}), 1e-9);
+  // The share alone cannot explain the bunching.
+  solver::RigFitOptions share_only = o;
+  share_only.corrective_bulge_term = false;
+  const solver::AttenuationEstimate one = solver::attenuation_estimate(base, truth, normals, share_only);
+  EXPECT_EQ(one.gamma, 0.0);
+  EXPECT_LT(one.r2, 0.9) << one.beta;
+  // A hole over the overlap's middle, where the field (no data) holds nothing.
+  std::vector<bool> observed(static_cast<size_t>(nv), true), hole(static_cast<size_t>(nv), false);
+  RowMatrix3d field = truth;
+  int in_hole = 0;
+  for (int v = 0; v < nv; ++v)
+    if ((rig.neutral.V.row(v).transpose() - Eigen::Vector3d(20, 20, 0)).norm() < 4.0 && base.overlap(v) >= 1.0) {
+      observed[static_cast<size_t>(v)] = false;
+      hole[static_cast<size_t>(v)] = true;
+      field.row(v).setZero();
+      ++in_hole;
+    }
+  ASSERT_GT(in_hole, 20);
+  solver::RigFitOptions holes = o;
+  holes.corrective_model_in_holes = true;
+  const solver::AttenuationEstimate modelled = solver::attenuation_estimate(base, field, normals, holes, observed);
+  EXPECT_NEAR(modelled.beta, 0.2, 1e-9);
+  EXPECT_NEAR(modelled.gamma, 0.3, 1e-9);
+  EXPECT_NEAR(modelled.r2, 1.0, 1e-9);
+  EXPECT_LT(target_error(modelled, hole), 1e-9);  // the model's prediction, not the empty field
+  EXPECT_LT(target_error(modelled, {}), 1e-9);
+  const solver::AttenuationEstimate unmodelled = solver::attenuation_estimate(base, field, normals, o, observed);
+  EXPECT_LT(unmodelled.r2, 0.99);
+  EXPECT_GT(target_error(unmodelled, hole), 0.1);
+  EXPECT_THROW(solver::attenuation_estimate(base, field, normals, holes, std::vector<bool>(10, true)), InvalidInputError);
 }
 
 // Two pairs and a triple with known correctives, captured at partial weights so that the rules
@@ -569,6 +645,12 @@ TEST(FitRig, TheAttenuationPriorFollowsTheCorrectiveAsItIsFitted) {
   o.refine_combination_poses = false;
   o.corrective_sweeps = 2;
   o.corrective_attenuation_weight = 1.0;
+  // Without the model in the holes (RigFitOptions::corrective_model_in_holes): with it the held
+  // prior's target over this hole is the model's prediction from the first sweep's skin with data
+  // (the hole's rim), which here lands 0.616 mm off the truth against the following prior's 0.633
+  // (whose second sweep sees the hole through the triple's capture): that option's own gain, not
+  // this one's.
+  o.corrective_model_in_holes = false;
   EXPECT_TRUE(solver::RigFitOptions{}.corrective_attenuation_follows_fit);
   auto fit = [&](bool follow) {
     solver::RigFitOptions of = o;

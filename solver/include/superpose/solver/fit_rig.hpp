@@ -441,6 +441,32 @@ struct RigFitOptions {
   // (held with three sweeps: 0.282 / 0.233 / 0.695; 0.235; 0.380 and 0.346 / 0.291 / 0.769; 0.307;
   // 0.433; with per-order bases but held targets the rigs were session 31's within 0.001.)
   bool corrective_attenuation_follows_fit = true;
+  // Two more parts of the prior's model (session 36), on by default. Bunching
+  // (corrective_bulge_term): besides moving less far than the sum (-beta base), overlapping
+  // actions push the skin out of the surface, by gamma times the base's motion where the members
+  // overlap (overlap x |base|, along the normal); beta and gamma are fitted together to the normal
+  // parts, gamma clamped to [-1, 1] as beta is. Holes (corrective_model_in_holes): beta and gamma
+  // are fitted over the skin the corrective's captures have data on in the iteration, and where
+  // they have none the target's normal part is the model's (-beta base_n + gamma overlap |base|)
+  // instead of the field's own (the regulariser's continuation of the hole's rim, which is what
+  // went wrong on the bulge copy: its five-way lip corrective bulged 1.4 mm out in its capture's
+  // holes and ours went 0.2 mm in). Measured (score.py captures mean / median / worst; novel;
+  // corrective deltas; off -> both on; either alone gains less: ict-dev worst 0.640 with the
+  // bunching alone, 0.654 with the holes alone, the bulge copy 1.737 and 2.233):
+  //   ict-dev        0.281 / 0.233 / 0.659; 0.235; 0.367 -> 0.272 / 0.233 / 0.563; 0.233; 0.352
+  //   held-out-like  0.347 / 0.291 / 0.771; 0.307; 0.416 -> 0.341 / 0.291 / 0.715; 0.306; 0.405
+  //   harder copy    0.394 / 0.329 / 1.013; 0.350; 0.453 -> 0.389 / 0.329 / 0.963; 0.350; 0.438
+  //   0.26 mm noise  0.322 / 0.249 / 0.736; 0.271; 0.411 -> 0.312 / 0.249 / 0.672; 0.269; 0.397
+  //   ragged borders 0.374 / 0.319 / 0.799; 0.333; 0.419 -> 0.365 / 0.319 / 0.728; 0.331; 0.413
+  //   rs1            0.280 / 0.242 / 0.720; 0.260; 0.400 -> 0.280 / 0.242 / 0.729; 0.260; 0.392
+  //   bulge copy     0.411 / 0.216 / 2.238; 0.257; 0.594 -> 0.317 / 0.215 / 1.298; 0.255; 0.334
+  //   twist copy     0.329 / 0.234 / 1.376; 0.263; 0.621 -> 0.334 / 0.234 / 1.461; 0.263; 0.614
+  // The twist copy loses: its correctives' motion along the skin is turned 90 degrees from any
+  // model's, and a model that explains more of the normal part pulls harder along the skin
+  // (the bunching alone: 0.324 / 0.234 / 1.303). The weight stays 0.5 (1.0 with both: ict-dev
+  // 0.273 / 0.233 / 0.572; 0.234; 0.353, twist 0.337 / 0.234 / 1.507).
+  bool corrective_bulge_term = true;
+  bool corrective_model_in_holes = true;
   bool corrective_resweep_stiff = false;  // the sweeps after the first run the stiff phase again
   // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
   // capture that contains them (correctives fixed), alternating with the correctives. Off: on
@@ -502,6 +528,7 @@ int scan_to_model_stride(const RigFitOptions& options, int scan_vertices, int mo
 // overlap; zero elsewhere (and everywhere when the base or the delta has no normal part there).
 struct AttenuationEstimate {
   double beta = 0.0;
+  double gamma = 0.0;  // RigFitOptions::corrective_bulge_term's coefficient (0 without it)
   double r2 = 0.0;
   RowMatrix3d target;      // #V x 3
   Eigen::VectorXd weight;  // #V, per unit area
@@ -515,8 +542,10 @@ struct AttenuationBase {
   Eigen::VectorXd overlap;      // #V: the members' overlap (overlap_scale_mm, overlap_members)
 };
 AttenuationBase attenuation_base(const Rig& rig, int corrective, const RowMatrix3d& normals, const RigFitOptions& options);
+// `observed` (#V, or empty: every vertex): the skin the corrective's captures have data on; with
+// RigFitOptions::corrective_model_in_holes the model is fitted there and predicts the rest.
 AttenuationEstimate attenuation_estimate(const AttenuationBase& base, const RowMatrix3d& delta, const RowMatrix3d& normals,
-                                         const RigFitOptions& options);
+                                         const RigFitOptions& options, const std::vector<bool>& observed = {});
 
 // How one field's fit ended.
 struct FieldReport {

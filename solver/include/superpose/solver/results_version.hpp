@@ -99,6 +99,10 @@ namespace superpose::solver {
 // 2026-12-24.6: the report in a rig folder gains the share of the face no capture covers
 //   (report.json summary unseen_share, unseen_share_by_region; a note; its render in report.html).
 //   Fitted vertices are as they were.
-inline constexpr const char* kFitResultsVersion = "2026-12-24.6";
+// 2026-12-25.1: the correctives' attenuation prior also models skin bunching out of the surface
+//   where the members overlap (RigFitOptions::corrective_bulge_term) and predicts a corrective's
+//   motion across the skin where its captures have no data (corrective_model_in_holes); rig.json
+//   `fit` records both.
+inline constexpr const char* kFitResultsVersion = "2026-12-25.1";
 
 }  // namespace superpose::solver
