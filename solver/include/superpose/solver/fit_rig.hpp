@@ -523,9 +523,14 @@ int scan_to_model_stride(const RigFitOptions& options, int scan_vertices, int mo
 // its current delta: beta and r^2 of the fit delta_n ~ -beta base_n of its normal part (along
 // `normals`, the neutral's, #V) against its base's (the members' deltas and the smaller correctives
 // it contains, at unit weights) over the members' overlap (overlap_scale_mm, overlap_members);
-// beta clamped to [-1, 1]. Where the overlap exceeds 0.05 the target is the delta's normal part
-// plus -beta times the base's tangential part, with weight corrective_attenuation_weight * r^2 *
-// overlap; zero elsewhere (and everywhere when the base or the delta has no normal part there).
+// beta clamped to [-1, 1]. With corrective_bulge_term the fit is delta_n ~ -beta base_n + gamma
+// overlap |base| (gamma clamped to [-1, 1]; the share alone where the two shapes correlate by more
+// than 0.9). Where the overlap exceeds 0.05 the target is the delta's normal part plus -beta times
+// the base's tangential part, with weight corrective_attenuation_weight * r^2 * overlap; zero
+// elsewhere (and everywhere when the base or the delta has no normal part there). With
+// corrective_model_in_holes and an `observed` mask the fit runs over the observed overlap only, and
+// at the vertices not observed the target's normal part is the model's, -beta base_n + gamma
+// overlap |base|, instead of the delta's.
 struct AttenuationEstimate {
   double beta = 0.0;
   double gamma = 0.0;  // RigFitOptions::corrective_bulge_term's coefficient (0 without it)
