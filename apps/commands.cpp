@@ -558,11 +558,14 @@ int cmd_fit(int argc, char** argv, const Console& con) {
   // How each field's fit ended (solver::FieldReport): what a "max_iterations" stop left moving.
   auto fields_json = [](const std::vector<solver::FieldReport>& reps) {
     json arr = json::array();
-    for (const auto& r : reps)
-      arr.push_back({{"name", r.name}, {"captures", r.captures}, {"iterations", r.iterations}, {"stiff_iterations", r.stiff_iterations},
-                     {"stop", r.stop}, {"data_rms_mm", r.data_rms_mm}, {"regulariser", r.regulariser},
-                     {"last_move_mm", r.change_history.empty() ? json(nullptr) : json(r.change_history.back())},
-                     {"last_move_p95_mm", r.change95_history.empty() ? json(nullptr) : json(r.change95_history.back())}});
+    for (const auto& r : reps) {
+      json e = {{"name", r.name}, {"captures", r.captures}, {"iterations", r.iterations}, {"stiff_iterations", r.stiff_iterations},
+                {"stop", r.stop}, {"data_rms_mm", r.data_rms_mm}, {"regulariser", r.regulariser},
+                {"last_move_mm", r.change_history.empty() ? json(nullptr) : json(r.change_history.back())},
+                {"last_move_p95_mm", r.change95_history.empty() ? json(nullptr) : json(r.change95_history.back())}};
+      if (r.prior_r2 >= 0) e["attenuation"] = {{"beta", r.prior_beta}, {"gamma", r.prior_gamma}, {"r2", r.prior_r2}};
+      arr.push_back(std::move(e));
+    }
     return arr;
   };
   extra["fit"] = {{"neutral", neutral_json},

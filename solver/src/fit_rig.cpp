@@ -364,6 +364,9 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       if (p.attenuation) {
         if (!o.corrective_model_in_holes) observed.clear();
         AttenuationEstimate e = attenuation_estimate(*p.attenuation, D, *p.attenuation_normals, o, observed);
+        rep.prior_beta = e.beta;
+        rep.prior_gamma = e.gamma;
+        rep.prior_r2 = e.r2;
         if (e.r2 > 0) live_prior.target = std::move(e.target);  // else the last target stands
         prior.correspondences = &live_prior;
       }

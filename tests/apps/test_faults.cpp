@@ -612,6 +612,22 @@ TEST_F(Faults, CapturesOfTheOtherSideAreFlaggedAndDroppedWithDropBad) {
       }
       EXPECT_GE(last, 0.0) << f.dump();
       EXPECT_LE(f["last_move_p95_mm"].get<double>(), last) << f.dump();
+      // A corrective's attenuation prior (the sweeps after the first) as it was last estimated.
+      if (std::string(kind) == "correctives") {
+        ASSERT_TRUE(f.contains("attenuation")) << f.dump();
+        const json& a = f["attenuation"];
+        std::printf("%s: attenuation %s\n", f["name"].get<std::string>().c_str(), a.dump().c_str());
+        EXPECT_LE(std::abs(a["beta"].get<double>()), 1.0) << f.dump();
+        EXPECT_LE(std::abs(a["gamma"].get<double>()), 1.0) << f.dump();
+        EXPECT_GE(a["r2"].get<double>(), 0.0) << f.dump();
+        EXPECT_LE(a["r2"].get<double>(), 1.0) << f.dump();
+        // The bundled data's brow pair takes back a share of its members' motion (ict-dev's AU01
+        // pair: beta 0.18, gamma 0.01, r^2 0.82; this session 0.17, 0.004, 0.73).
+        EXPECT_GT(a["beta"].get<double>(), 0.05) << f.dump();
+        EXPECT_GT(a["r2"].get<double>(), 0.5) << f.dump();
+      } else {
+        EXPECT_FALSE(f.contains("attenuation")) << f.dump();
+      }
     }
   for (const auto& refit : clean_json["fit"]["stray_motion_refits"]) {
     EXPECT_GT(refit["held_vertices"].get<int>(), 0) << refit.dump();

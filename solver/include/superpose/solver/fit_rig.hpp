@@ -574,6 +574,13 @@ struct FieldReport {
   double seconds_factorise = 0.0;
   int factorisations = 0;             // solves that factorised; the others reused a factorisation
   long long back_substitutions = 0;   // solves with a factor, of the factorisations and of the reuses' conjugate gradients
+  // A corrective's attenuation prior as last estimated (the sweeps after the first, with
+  // RigFitOptions::corrective_attenuation_follows_fit): the share of its base's motion it takes
+  // back, how far it bunches out (corrective_bulge_term), and the share r^2 of its normal part the
+  // two explain. prior_r2 < 0: the field had no such prior.
+  double prior_beta = 0.0;
+  double prior_gamma = 0.0;
+  double prior_r2 = -1.0;
 };
 
 struct CaptureResidual {

@@ -102,7 +102,7 @@ namespace superpose::solver {
 // 2026-12-25.1: the correctives' attenuation prior also models skin bunching out of the surface
 //   where the members overlap (RigFitOptions::corrective_bulge_term) and predicts a corrective's
 //   motion across the skin where its captures have no data (corrective_model_in_holes); rig.json
-//   `fit` records both.
+//   `fit` records both, and `fit.fields.correctives[].attenuation` each prior's beta, gamma, r^2.
 inline constexpr const char* kFitResultsVersion = "2026-12-25.1";
 
 }  // namespace superpose::solver
