@@ -204,6 +204,15 @@ struct FieldProblem {
   std::vector<bool>* observed_out = nullptr;
 };
 
+// The skin some capture's data reach this iteration: vertices with a positive data weight.
+std::vector<bool> skin_with_data(const std::vector<Correspondences>& corr, int nv) {
+  std::vector<bool> seen(static_cast<size_t>(nv), false);
+  for (const Correspondences& c : corr)
+    for (int v = 0; v < nv; ++v)
+      if (c.weight(v) > 0) seen[static_cast<size_t>(v)] = true;
+  return seen;
+}
+
 std::vector<int> mask_to_ids(const std::vector<bool>& m) {
   std::vector<int> ids;
   for (size_t i = 0; i < m.size(); ++i)
@@ -348,13 +357,11 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       wr2 += corr[j].weighted_rms * corr[j].weighted_rms * corr[j].num_valid;
       wsum += corr[j].num_valid;
     }
-    // The skin with data this iteration (RigFitOptions::corrective_model_in_holes).
+    // The skin with data this iteration (RigFitOptions::corrective_model_in_holes; attenuation_estimate
+    // ignores it when that option is off).
     std::vector<bool> observed;
     if (p.observed_out || (p.attenuation && o.corrective_model_in_holes)) {
-      observed.assign(static_cast<size_t>(nv), false);
-      for (const Correspondences& c : corr)
-        for (int v = 0; v < nv; ++v)
-          if (c.weight(v) > 0) observed[static_cast<size_t>(v)] = true;
+      observed = skin_with_data(corr, nv);
       if (p.observed_out) *p.observed_out = observed;
     }
     if (p.prior) {
@@ -362,7 +369,6 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
       prior.base = &zero_base;
       prior.correspondences = p.prior;
       if (p.attenuation) {
-        if (!o.corrective_model_in_holes) observed.clear();
         AttenuationEstimate e = attenuation_estimate(*p.attenuation, D, *p.attenuation_normals, o, observed);
         rep.prior_beta = e.beta;
         rep.prior_gamma = e.gamma;
@@ -383,10 +389,8 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
     // iteration (RigFitOptions::stiff_fluid_membrane); skin without data keeps the elastic one.
     RowMatrix3d fluid_rhs;
     if (o.stiff_fluid_membrane > 0 && it < stiff) {
-      std::vector<double> share(static_cast<size_t>(nv), 0.0);
-      for (const Correspondences& c : corr)
-        for (int v = 0; v < nv; ++v)
-          if (c.weight(v) > 0) share[static_cast<size_t>(v)] = 1.0;
+      if (observed.empty()) observed = skin_with_data(corr, nv);
+      const std::vector<double> share(observed.begin(), observed.end());
       fluid_rhs = std::min(o.stiff_fluid_membrane, 1.0) * ctx.solver.membrane_times(D, smooth, share);
       if (regulariser_rhs) fluid_rhs += *regulariser_rhs;
       regulariser_rhs = &fluid_rhs;
@@ -1331,7 +1335,7 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
           attenuation_bases[static_cast<size_t>(k)] = attenuation_base(rig, k, neutral_normals, o);
           AttenuationEstimate e =
               attenuation_estimate(attenuation_bases[static_cast<size_t>(k)], rig.correctives[static_cast<size_t>(k)].delta, neutral_normals, o,
-                                   o.corrective_model_in_holes ? corrective_observed[static_cast<size_t>(k)] : std::vector<bool>{});
+                                   corrective_observed[static_cast<size_t>(k)]);
           Correspondences& prior = attenuation[static_cast<size_t>(k)];
           prior.target = std::move(e.target);
           prior.weight = std::move(e.weight);
