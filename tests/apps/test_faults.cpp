@@ -9,6 +9,7 @@
 #include "superpose/io/mesh_io.hpp"
 #include "superpose/io/rig_io.hpp"
 #include "superpose/mesh/rigid.hpp"
+#include "superpose/solver/fit_rig.hpp"
 #include "support/fixtures.hpp"
 #include "support/small_session.hpp"
 
@@ -656,6 +657,8 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   // The attenuation prior's model: bunching out of the skin, and a prediction over the holes.
   EXPECT_TRUE(plain.value("corrective_bulge_term", false)) << plain.dump();
   EXPECT_TRUE(plain.value("corrective_model_in_holes", false)) << plain.dump();
+  // The fields' membrane share as fitted (RigFitOptions::field_membrane).
+  EXPECT_DOUBLE_EQ(plain.value("field_membrane", -1.0), solver::RigFitOptions{}.field_membrane) << plain.dump();
   // The neutral refinement's smoothing length, chosen from the scans' noise as the alignment
   // measured it (RigFitOptions::neutral_smoothness_per_noise).
   ASSERT_TRUE(plain.contains("neutral_refinement") && plain["neutral_refinement"].is_object()) << plain.dump();

@@ -173,8 +173,26 @@ struct RigFitOptions {
   double stiff_fluid_membrane = 0.8;
   // First-order (membrane) share of the muscle and corrective regulariser (see FieldSolver): holes
   // of a capture are filled within their rim's motion instead of continuing its slope. Measured on
-  // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm.
-  double field_membrane = 0.3;
+  // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm (session 2).
+  // 0.2 since session 37 (docs/benchmarks.md, Fit, session 37). The membrane also pulls the
+  // fields' motion along the skin, which point data hardly see, towards none: where AU12_L's true
+  // motion slides more than 5 mm along the seen skin ours reaches 0.71 of it at 0.3, 0.73 at 0.2,
+  // 0.81 at 0 (in its direction: median cosine 1.00). score.py [neutral] singles median / worst;
+  // captures mean / median / worst; novel; corrective deltas, 0.3 -> 0.2:
+  //   ict-dev        0.228 / 0.521; 0.272 / 0.233 / 0.563; 0.233; 0.352 -> 0.217 / 0.518; 0.269 / 0.228 / 0.549; 0.230; 0.347
+  //   held-out-like  0.271 / 0.551; 0.341 / 0.291 / 0.715; 0.306; 0.405 -> 0.269 / 0.556; 0.340 / 0.282 / 0.719; 0.304; 0.401
+  //   harder copy    0.307 / 0.561; 0.389 / 0.329 / 0.963; 0.350; 0.438 -> 0.309 / 0.562; 0.392 / 0.333 / 0.958; 0.351; 0.432
+  //   0.26 mm noise  0.245 / 0.534; 0.312 / 0.249 / 0.672; 0.269; 0.397 -> 0.242 / 0.533; 0.312 / 0.247 / 0.675; 0.267; 0.392
+  //   ragged borders 0.308 / 0.565; 0.365 / 0.319 / 0.728; 0.331; 0.413 -> 0.301 / 0.550; 0.367 / 0.321 / 0.722; 0.332; 0.410
+  //   rs1            0.219 / 0.481; 0.280 / 0.242 / 0.729; 0.260; 0.392 -> 0.208 / 0.477; 0.271 / 0.231 / 0.700; 0.248; 0.382
+  //   bulge          0.197 / 0.467; 0.317 / 0.215 / 1.298; 0.255; 0.334 -> 0.186 / 0.464; 0.305 / 0.209 / 1.235; 0.244; 0.328
+  //   twist          0.214 / 0.474; 0.334 / 0.234 / 1.461; 0.263; 0.614 -> 0.192 / 0.467; 0.324 / 0.213 / 1.418; 0.252; 0.619
+  // No figure of any copy is worse by more than 0.005, the floor rounding alone moves them by
+  // (docs/fitting.md, Known gaps). On ict-dev 0.15 and 0.25 measured 0.216 / 0.534; 0.268 / 0.226
+  // / 0.546; 0.229; 0.344 and 0.225 / 0.520; 0.270 / 0.232 / 0.561; 0.231; 0.349, 0.1 0.217 /
+  // 0.532; 0.270 / 0.227 / 0.551; 0.232; 0.342 and 0 0.223 / 0.542; 0.302 / 0.236 / 0.739 (AU18's
+  // hidden inner lips part without it). The neutral does not use it.
+  double field_membrane = 0.2;
   // The muscles' membrane term relative to the locally rotated neutral (as-rigid-as-possible:
   // FieldSolver::rotated_membrane_rhs): a muscle's field pays for stretching the skin, not for
   // turning it, so skin the scans do not see turns with the skin around it. Off by default: better

@@ -103,6 +103,8 @@ namespace superpose::solver {
 //   where the members overlap (RigFitOptions::corrective_bulge_term) and predicts a corrective's
 //   motion across the skin where its captures have no data (corrective_model_in_holes); rig.json
 //   `fit` records both, and `fit.fields.correctives[].attenuation` each prior's beta, gamma, r^2.
-inline constexpr const char* kFitResultsVersion = "2026-12-25.1";
+// 2026-12-25.2: the muscles' and correctives' membrane share is 0.2 (RigFitOptions::field_membrane;
+//   was 0.3); rig.json `fit` records it.
+inline constexpr const char* kFitResultsVersion = "2026-12-25.2";
 
 }  // namespace superpose::solver
