@@ -174,10 +174,12 @@ struct RigFitOptions {
   // First-order (membrane) share of the muscle and corrective regulariser (see FieldSolver): holes
   // of a capture are filled within their rim's motion instead of continuing its slope. Measured on
   // ict-dev (score.py, all captures): 0 -> 0.570 mean, 0.3 -> 0.547, 1.0 -> 0.565 mm (session 2).
-  // 0.2 since session 37 (docs/benchmarks.md, Fit, session 37). The membrane also pulls the
-  // fields' motion along the skin, which point data hardly see, towards none: where AU12_L's true
-  // motion slides more than 5 mm along the seen skin ours reaches 0.71 of it at 0.3, 0.73 at 0.2,
-  // 0.81 at 0 (in its direction: median cosine 1.00). score.py [neutral] singles median / worst;
+  // 0.2 since session 37 (docs/benchmarks.md, Fit, session 37). The membrane charges every change
+  // of a field's motion across the skin, so it also holds back motion along the skin that point
+  // data hardly see: where AU12_L's true motion slides more than 5 mm along the seen skin ours
+  // reaches 0.71 of it at 0.3, 0.73 at 0.2, 0.81 at 0 (in its direction: median cosine 1.00), and
+  // the fill of the skin no scan sees continues that rim (AU12_L truth -> rig there 0.634 ->
+  // 0.552 mm). score.py [neutral] singles median / worst;
   // captures mean / median / worst; novel; corrective deltas, 0.3 -> 0.2:
   //   ict-dev        0.228 / 0.521; 0.272 / 0.233 / 0.563; 0.233; 0.352 -> 0.217 / 0.518; 0.269 / 0.228 / 0.549; 0.230; 0.347
   //   held-out-like  0.271 / 0.551; 0.341 / 0.291 / 0.715; 0.306; 0.405 -> 0.269 / 0.556; 0.340 / 0.282 / 0.719; 0.304; 0.401
