@@ -2,7 +2,7 @@
 """Where a fitted rig's error lives, against what the scans can show (a diagnostic; reads gt/).
 
 usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
-                            [--placement] [--swap] [--combinations [MM]] [--oracle-rig OUT]
+                            [--placement] [--swap] [--combinations [MM]] [--oracle-rig OUT] [--tangential]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -48,6 +48,15 @@ corrective is, where its own capture (the one activating exactly its members) se
 that capture's truth leaves over after the oracle's muscles and lower-order correctives, divided by
 the product of the weights. `score.py DATASET OUT` then grades it like any rig: what a fitter whose
 only knowledge of unseen skin is smoothness could reach with perfect data everywhere else.
+
+With --tangential it prints, for every single-action capture, how much of the true motion along
+the skin (the part orthogonal to the rig neutral's normals) the rig's delta has over the skin its
+own scan sees: the share (projection on the truth's over its energy) and the median cosine, where
+the truth slides 2-5 mm and more than 5 mm. Beside it, the share an idealised estimator recovers:
+the true delta's normal part observed exactly at every seen vertex (no noise, no closest points),
+everything else left to the bi-Laplacian at 1 mm with membrane share 0.2 (the muscles' defaults) or
+at 3 mm without a membrane. When the rig's share is near the estimator's, the shortfall is what
+point-to-plane data and smoothness allow, not the optimiser's.
 
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors;
@@ -171,10 +180,63 @@ def write_oracle_rig(out, ses, D, F, neutral, gN, seen):
     print("oracle rig written to %s: %d shapes, %d correctives" % (out, len(deltas), len(corr)))
 
 
+def tangential_shares(ses, D, F, rN, rS, gN, seen, region, want):
+    """--tangential: the rig's share of the true motion along the seen skin, and an idealised
+    normal-only estimator's."""
+    n = len(rN)
+    fn = np.cross(rN[F[:, 1]] - rN[F[:, 0]], rN[F[:, 2]] - rN[F[:, 0]])
+    vn = np.zeros_like(rN)
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    vn /= np.linalg.norm(vn, axis=1)[:, None] + 1e-30
+    mass = np.zeros(n)
+    for k in range(3):
+        np.add.at(mass, F[:, k], np.linalg.norm(fn, axis=1) / 6)
+    L = cotangent_laplacian(rN, F)
+    K = (L.T @ sp.diags(1 / np.maximum(mass, 1e-12)) @ L).tocsr()
+    along = lambda X: X - (X * vn).sum(1)[:, None] * vn  # noqa: E731
+    r, c = np.meshgrid(np.arange(3), np.arange(3), indexing="ij")
+    rows_i = (3 * np.arange(n)[:, None, None] + r[None]).ravel()
+    cols_i = (3 * np.arange(n)[:, None, None] + c[None]).ravel()
+
+    def estimate(g, known, length, membrane):
+        # min sum_i m_i known_i (n_i . (x_i - g_i))^2 + length^4 x'Kx + membrane length^2 x'Lx + 1e-4 |x|^2_M
+        blocks = (mass * known)[:, None, None] * vn[:, :, None] * vn[:, None, :]
+        A = sp.coo_matrix((blocks.ravel(), (rows_i, cols_i)), shape=(3 * n, 3 * n)).tocsr()
+        A = A + sp.kron(length ** 4 * K + membrane * length ** 2 * L + 1e-4 * sp.diags(mass), sp.eye(3)).tocsr()
+        return sla.spsolve(A.tocsc(), (blocks @ g[:, :, None])[:, :, 0].ravel()).reshape(n, 3)
+
+    def share(X, gt, k):
+        xt = along(X)
+        cos = (xt[k] * gt[k]).sum(1) / (np.linalg.norm(xt[k], axis=1) * np.linalg.norm(gt[k], axis=1) + 1e-12)
+        return (xt[k] * gt[k]).sum() / max((gt[k] ** 2).sum(), 1e-30), float(np.median(cos))
+
+    print("%-10s %-9s %6s %14s %14s %14s" % ("single", "true mm", "verts", "rig share/cos", "est 1mm,0.2", "est 3mm,0"))
+    for s in ses["scans"]:
+        if len(s["activations"]) != 1 or (want and s["name"] not in want):
+            continue
+        (nm, w), = s["activations"].items()
+        if nm not in rS or w <= 0:
+            continue
+        g = (load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj")) - gN) / w
+        gt = along(g)
+        mag = np.linalg.norm(gt, axis=1)
+        known = seen[s["name"]].astype(float)
+        est = [estimate(g, known, 1.0, 0.2), estimate(g, known, 3.0, 0.0)]
+        for lo, hi in [(2.0, 5.0), (5.0, np.inf)]:
+            k = seen[s["name"]] & region & (mag >= lo) & (mag < hi)
+            if k.sum() < 5:
+                continue
+            rs, rc = share(rS[nm], gt, k)
+            e = [share(X, gt, k)[0] for X in est]
+            print("%-10s %-9s %6d %8.2f /%5.2f %14.2f %14.2f" % (nm, "%g-%g" % (lo, hi), k.sum(), rs, rc, e[0], e[1]), flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("dataset"); ap.add_argument("rig"); ap.add_argument("--captures", default="")
     ap.add_argument("--regions", type=int, default=0)
+    ap.add_argument("--tangential", action="store_true")
     ap.add_argument("--correctives", action="store_true")
     ap.add_argument("--floor", action="store_true")
     ap.add_argument("--placement", action="store_true")
@@ -401,6 +463,8 @@ def main():
             print("%-40s %9.3f %9.3f %9.3f" % (s["name"], *row))
         if rows:
             print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(np.array(rows), 0)))
+    if a.tangential:
+        tangential_shares(ses, D, F, rN, rS, gN, seen, region, want)
     if a.combinations is not None:
         # A single action's holes that a combination sees where only this action moves the skin.
         gS = {sh["name"]: load_obj_verts(os.path.join(D, "gt", "shapes", sh["name"] + ".obj")) - gN for sh in ses["shapes"]}
