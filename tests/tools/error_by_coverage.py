@@ -130,6 +130,15 @@ def closest_points_on_mesh(P, V, F, k=16):
     return Q
 
 
+def vertex_normals(V, F):
+    """Area-weighted unit vertex normals, and the face normals (twice each face's area) they sum."""
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    vn = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    return vn / (np.linalg.norm(vn, axis=1)[:, None] + 1e-30), fn
+
+
 def cotangent_laplacian(V, F):
     n = len(V)
     I, J, W = [], [], []
@@ -184,11 +193,7 @@ def tangential_shares(ses, D, F, rN, rS, gN, seen, region, want):
     """--tangential: the rig's share of the true motion along the seen skin, and an idealised
     normal-only estimator's."""
     n = len(rN)
-    fn = np.cross(rN[F[:, 1]] - rN[F[:, 0]], rN[F[:, 2]] - rN[F[:, 0]])
-    vn = np.zeros_like(rN)
-    for k in range(3):
-        np.add.at(vn, F[:, k], fn)
-    vn /= np.linalg.norm(vn, axis=1)[:, None] + 1e-30
+    vn, fn = vertex_normals(rN, F)
     mass = np.zeros(n)
     for k in range(3):
         np.add.at(mass, F[:, k], np.linalg.norm(fn, axis=1) / 6)
@@ -347,11 +352,7 @@ def main():
         for share, n, k, r, v in rows[:a.regions]:
             print("    %-18s %4d vertices  %4.0f %% of the squared error  surface %.3f mm  vertex %.2f mm" % (n, k, 100 * share, r, v))
 
-    fn = np.cross(gN[F[:, 1]] - gN[F[:, 0]], gN[F[:, 2]] - gN[F[:, 0]])
-    vn = np.zeros_like(gN)  # the true neutral's vertex normals
-    for k in range(3):
-        np.add.at(vn, F[:, k], fn)
-    vn /= np.linalg.norm(vn, axis=1)[:, None] + 1e-30
+    vn, _ = vertex_normals(gN, F)  # the true neutral's vertex normals
 
     if a.placement:
         E = rN - gN
