@@ -573,6 +573,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"shapes_from", shapes_from.empty() ? json(nullptr) : json(shapes_from)},
                   {"muscle_smoothness_mm", ropt.muscle_smoothness_mm}, {"corrective_smoothness_mm", ropt.corrective_smoothness_mm},
                   {"field_membrane", ropt.field_membrane},
+                  {"chord_lift", ropt.correspondences.chord_lift}, {"model_chord_lift", ropt.correspondences.model_chord_lift},
                   {"corrective_sweeps", ropt.corrective_sweeps}, {"joint_refinement", ropt.joint_refinement},
                   {"pose_refinement", ropt.refine_combination_poses},
                   {"symmetry_weight", ropt.symmetry_weight},

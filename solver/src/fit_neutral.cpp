@@ -64,7 +64,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       check_interrupt();
       const RowMatrix3d X = X0 + D;
       const RowMatrix3d NX = vertex_normals(X, template_mesh.F);
-      const Eigen::VectorXd kx = co.chord_lift > 0 ? mean_curvature(X, NX, template_mesh.F, template_border) : Eigen::VectorXd();
+      const Eigen::VectorXd kx = co.chord_lift > 0 || co.model_chord_lift > 0 ? mean_curvature(X, NX, template_mesh.F, template_border) : Eigen::VectorXd();
       corr = find_correspondences(X, NX, surface, {}, co, o.threads, &scan_hints, nullptr, &kx);
       if (corr.num_valid < 10) throw SolverError("neutral fit: the template found no scan surface within " +
                                                  std::to_string(co.max_distance_mm) + " mm (are the landmarks right?)");
@@ -72,7 +72,8 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       if (o.scan_to_model) {
         if (!model) model = std::make_unique<MeshSurface>(X, template_mesh.F);
         else model->update_positions(X);
-        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, {}, co, o.threads, &model_hints, &facing_region);
+        const Eigen::VectorXd km = co.model_chord_lift > 0 ? curvature_into_border(kx, template_mesh.F, template_border) : Eigen::VectorXd();
+        s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, {}, co, o.threads, &model_hints, &facing_region, &km);
       }
       std::vector<FieldData> data(1);
       data[0].base = &X0;

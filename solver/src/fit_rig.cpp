@@ -79,6 +79,7 @@ struct Context {
   std::vector<bool> outer_border;            // the template's longest border loop
   const std::vector<bool> template_border{boundary_vertices(neutral.num_vertices(), neutral.F)};  // every border (mean_curvature)
   const Eigen::VectorXd neutral_curvature{mean_curvature(neutral.V, vertex_normals(neutral.V, neutral.F), neutral.F, template_border)};  // CorrespondenceOptions::chord_lift
+  const Eigen::VectorXd neutral_curvature_in_border{curvature_into_border(neutral_curvature, neutral.F, template_border)};  // ... model_chord_lift
   std::vector<bool> facing_region;           // template vertices near its openings (CorrespondenceOptions::facing_reach_mm)
   struct SkinMask {
     std::vector<bool> observed;  // gets data (empty: every vertex)
@@ -340,7 +341,8 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
           usable.resize(sp.nearest_vertex.size());
           for (size_t q = 0; q < usable.size(); ++q) usable[q] = active[static_cast<size_t>(sp.nearest_vertex[q])];
         }
-        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j], &ctx.facing_region);
+        s2m[j] = find_scan_to_model(*model_surface[j], sp.P, sp.N, sp.area, usable, co, threads, &model_hints[j], &ctx.facing_region,
+                                    &ctx.neutral_curvature_in_border);
         if (!skin.observed.empty()) {  // nor may a scan point pull such skin through the triangle it lands on
           auto& cs = s2m[j].constraints;
           cs.erase(std::remove_if(cs.begin(), cs.end(),
@@ -722,7 +724,7 @@ Mesh refine_neutral(const Mesh& neutral, const MeshSurface& neutral_surface, con
 // (ScanToModel::robust_sigma is the scan's noise about the fit).
 ScanToModel final_scan_to_model(const Context& ctx, size_t c, const RowMatrix3d& X, const CorrespondenceOptions& co) {
   const auto& sp = ctx.points[c];
-  return find_scan_to_model(MeshSurface(X, ctx.neutral.F), sp.P, sp.N, sp.area, {}, co, 1, nullptr, &ctx.facing_region);
+  return find_scan_to_model(MeshSurface(X, ctx.neutral.F), sp.P, sp.N, sp.area, {}, co, 1, nullptr, &ctx.facing_region, &ctx.neutral_curvature_in_border);
 }
 
 std::string fmt_mm(double x) {

@@ -97,6 +97,35 @@ Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const
   return k;
 }
 
+Eigen::VectorXd curvature_into_border(const Eigen::VectorXd& k, const RowMatrix3i& F, const std::vector<bool>& border, int rings) {
+  const int nv = static_cast<int>(k.size());
+  std::vector<bool> known = dilate(border, F, 1);
+  known.flip();
+  const VertexAdjacency adj = vertex_adjacency(nv, F);
+  Eigen::VectorXd out = k;
+  for (int r = 0; r < rings; ++r) {
+    std::vector<bool> now = known;
+    for (int v = 0; v < nv; ++v) {
+      if (known[static_cast<size_t>(v)]) continue;
+      double sum = 0;
+      int n = 0;
+      for (int e = adj.offsets[static_cast<size_t>(v)]; e < adj.offsets[static_cast<size_t>(v) + 1]; ++e) {
+        const int u = adj.neighbours[static_cast<size_t>(e)];
+        if (known[static_cast<size_t>(u)]) {
+          sum += out(u);
+          ++n;
+        }
+      }
+      if (n > 0) {
+        out(v) = sum / n;
+        now[static_cast<size_t>(v)] = true;
+      }
+    }
+    known = std::move(now);
+  }
+  return out;
+}
+
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& o, int threads,
                                      ClosestPointCache* cache, const MeshSurface* model, const Eigen::VectorXd* curvature) {
@@ -184,7 +213,7 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, const RowMatrix3d& NP, const Eigen::VectorXd& areas,
                                const std::vector<bool>& usable, const CorrespondenceOptions& o, int threads,
-                               ClosestPointCache* cache, const std::vector<bool>* facing_vertices) {
+                               ClosestPointCache* cache, const std::vector<bool>* facing_vertices, const Eigen::VectorXd* curvature) {
   ScanToModel out;
   const RowMatrix3i& F = model.faces();
   const int np = static_cast<int>(P.rows());
@@ -211,6 +240,28 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     normals[static_cast<size_t>(i)] = mn;
     ok[static_cast<size_t>(i)] = 1;
   });
+  // The model's chords (CorrespondenceOptions::model_chord_lift): each pair's residual to the skin
+  // through its triangle's corners rather than to the flat triangle.
+  std::vector<double> lift(static_cast<size_t>(np), 0.0);
+  if (o.model_chord_lift > 0 && curvature && curvature->size() == model.vertices().rows()) {
+    const RowMatrix3d& X = model.vertices();
+    parallel_for(np, threads, [&](int i) {
+      const size_t k = static_cast<size_t>(i);
+      if (!ok[k]) return;
+      const SurfaceHit& h = hits[k];
+      double s2 = 0, longest2 = 0, kv = 0;
+      for (int c = 0; c < 3; ++c) {
+        const int v = F(h.face, c);
+        s2 += h.barycentric(c) * (X.row(v).transpose() - h.point).squaredNorm();
+        longest2 = std::max(longest2, (X.row(v) - X.row(F(h.face, (c + 1) % 3))).squaredNorm());
+        kv += h.barycentric(c) * (*curvature)(v);
+      }
+      if (kv * kv * longest2 <= o.chord_lift_max_bend * o.chord_lift_max_bend) {
+        lift[k] = o.model_chord_lift * 0.5 * kv * s2;
+        r[k] += lift[k];
+      }
+    });
+  }
   std::vector<double> absr;
   const double orientation = majority_orientation(dots, ok);
   if (o.facing_search) {
@@ -233,6 +284,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
       const Eigen::Vector3d mn = model.normal_at(h);
       dots[k] = mn.dot(NP.row(i).transpose());
       r[k] = mn.dot(h.point - p);
+      lift[k] = 0.0;
       hits[k] = h;
       normals[k] = mn;
       ok[k] = 1;
@@ -265,7 +317,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
     // A pair of the facing search pulls point to point: its scan point lies past the edge of the
     // skin it found (a lid's rim), where that skin's tangent plane is not the scan's surface.
     const double p2p = refound[static_cast<size_t>(i)] ? 1.0 : o.point_to_point;
-    c.target = (1.0 - p2p) * on_plane + p2p * P.row(i).transpose();
+    c.target = (1.0 - p2p) * on_plane + p2p * (P.row(i).transpose() - lift[static_cast<size_t>(i)] * mn);
     c.weight = w * areas(i);
     out.constraints.push_back(c);
     wsum += w;

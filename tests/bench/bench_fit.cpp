@@ -120,6 +120,7 @@ static int run(int argc, char** argv) {
   no.correspondences.point_to_point = get("p2p", no.correspondences.point_to_point);
   no.correspondences.min_robust_scale_mm = get("min_robust", no.correspondences.min_robust_scale_mm);
   no.correspondences.chord_lift = get("chord_neutral", get("chord", no.correspondences.chord_lift));
+  no.correspondences.model_chord_lift = get("mchord_neutral", get("mchord", no.correspondences.model_chord_lift));
   no.correspondences.reciprocal_ratio = get("recip", no.correspondences.reciprocal_ratio);
   no.correspondences.reciprocal_gap_mm = get("recip_gap", no.correspondences.reciprocal_gap_mm);
   no.correspondences.facing_search = get("nfacing", no.correspondences.facing_search ? 1 : 0) != 0;
@@ -250,6 +251,7 @@ static int run(int argc, char** argv) {
   ro.field_membrane = get("field_membrane", ro.field_membrane);
   ro.refit_stray_motion = get("stray_refit", ro.refit_stray_motion ? 1 : 0) != 0;
   ro.correspondences.chord_lift = get("chord_rig", get("chord", ro.correspondences.chord_lift));
+  ro.correspondences.model_chord_lift = get("mchord_rig", get("mchord", ro.correspondences.model_chord_lift));
   ro.ignore_unobserved = get("unobs", 1) != 0;
   ro.outside_magnitude = get("out_mu", ro.outside_magnitude);
   ro.rotation_aware_membrane = get("rot", ro.rotation_aware_membrane ? 1 : 0) != 0;

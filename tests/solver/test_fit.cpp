@@ -1708,6 +1708,106 @@ TEST(Correspondences, ChordLiftPutsTheClosestPointOfACoarseSphereOnTheSphere) {
   EXPECT_LT((lifted_coarse.target - flat_coarse.target).cwiseAbs().maxCoeff(), 1e-12);
 }
 
+TEST(Correspondences, ModelChordLiftPairsScanPointsWithTheSkinThroughACoarseModelsCorners) {
+  // The other direction: a coarse model sphere (its vertices on the sphere, its flat triangles
+  // inside it) against scan points sampled on the sphere itself. Without the lift every pair's
+  // residual is the model triangle's sagitta below the point; with the model's curvature it is
+  // taken to the skin through the triangle's corners, which is the sphere.
+  const double R = 40.0;
+  const Mesh model = test::make_sphere(R, 2), scan = test::make_sphere(R, 5);
+  const std::vector<bool> no_border(static_cast<size_t>(model.num_vertices()), false);
+  const Eigen::VectorXd k = solver::mean_curvature(model.V, vertex_normals(model.V, model.F), model.F, no_border);
+  const MeshSurface surface(model.V, model.F);
+  const RowMatrix3d SN = vertex_normals(scan.V, scan.F);
+  const Eigen::VectorXd areas = Eigen::VectorXd::Ones(scan.num_vertices());
+  solver::CorrespondenceOptions co;
+  co.max_distance_mm = 10.0;
+  co.robust_scale_factor = 1e6;
+  co.point_to_point = 0.0;
+  // How far each pair's target lies off the sphere (RMS, and the mean into *mean).
+  auto residuals = [&](const solver::ScanToModel& m, double* mean) {
+    double s = 0, s2 = 0;
+    for (const solver::BaryConstraint& c : m.constraints) {
+      // The signed gap between the flat point and the sphere the target asks for: a target on
+      // the plane through the scan point leaves it at the sagitta, a lifted one below it.
+      const double asked = c.target.norm() - R;
+      s += asked;
+      s2 += asked * asked;
+    }
+    const double n = static_cast<double>(m.constraints.size());
+    *mean = s / n;
+    return std::sqrt(s2 / n);
+  };
+  double mean_flat = 0, mean_lifted = 0;
+  const solver::ScanToModel flat = solver::find_scan_to_model(surface, scan.V, SN, areas, {}, co, 1, nullptr, nullptr, &k);
+  const double rms_flat = residuals(flat, &mean_flat);
+  co.model_chord_lift = 1.0;
+  const solver::ScanToModel lifted = solver::find_scan_to_model(surface, scan.V, SN, areas, {}, co, 1, nullptr, nullptr, &k);
+  const double rms_lifted = residuals(lifted, &mean_lifted);
+  ASSERT_EQ(flat.num_valid, scan.num_vertices());
+  ASSERT_EQ(lifted.num_valid, scan.num_vertices());
+  // The flat targets sit on the scan points (on the sphere): a field pulled to them pushes the
+  // model's triangles out onto the sphere, its vertices past it. The lifted ones sit a sagitta
+  // inside, where the model's flat triangles already are.
+  double sag = 0;
+  for (const solver::BaryConstraint& c : flat.constraints) {
+    Eigen::Vector3d hit = Eigen::Vector3d::Zero();
+    for (int j = 0; j < 3; ++j) hit += c.b[j] * model.V.row(c.v[j]).transpose();
+    sag += R - hit.norm();
+  }
+  sag /= static_cast<double>(flat.constraints.size());
+  std::printf("coarse sphere: mean sagitta %.4f mm; targets off the sphere %.4f (mean %+.4f) flat, %.4f (mean %+.4f) lifted\n", sag, rms_flat,
+              mean_flat, rms_lifted, mean_lifted);
+  ASSERT_GT(sag, 0.1);                          // the fixture: the model's chords lie well inside
+  EXPECT_LT(std::abs(mean_flat), 0.05 * sag);   // flat: the targets are the points, on the sphere
+  EXPECT_NEAR(mean_lifted, -sag, 0.15 * sag);   // lifted: a sagitta inside, where the chords are
+  // A model too coarse for its curvature (an icosahedron) is not lifted.
+  const Mesh ico = test::make_sphere(R, 0);
+  const std::vector<bool> ico_border(static_cast<size_t>(ico.num_vertices()), false);
+  const Eigen::VectorXd kico = solver::mean_curvature(ico.V, vertex_normals(ico.V, ico.F), ico.F, ico_border);
+  const MeshSurface coarse(ico.V, ico.F);
+  const solver::ScanToModel ico_lifted = solver::find_scan_to_model(coarse, scan.V, SN, areas, {}, co, 1, nullptr, nullptr, &kico);
+  co.model_chord_lift = 0.0;
+  const solver::ScanToModel ico_flat = solver::find_scan_to_model(coarse, scan.V, SN, areas, {}, co, 1, nullptr, nullptr, &kico);
+  ASSERT_EQ(ico_lifted.constraints.size(), ico_flat.constraints.size());
+  double most = 0;
+  for (size_t i = 0; i < ico_flat.constraints.size(); ++i)
+    most = std::max(most, (ico_lifted.constraints[i].target - ico_flat.constraints[i].target).norm());
+  EXPECT_LT(most, 1e-12);
+}
+
+TEST(Correspondences, CurvatureIntoTheBorderContinuesTheSkinsCurvatureWhereMeanCurvatureReadsZero) {
+  // An open hemisphere: mean_curvature reads 0 on its rim and the ring inside it (a border
+  // vertex's normal sees one side only); curvature_into_border gives them their neighbours' 1 / R
+  // and leaves every other vertex as it was.
+  const double R = 40.0;
+  Mesh m = test::make_sphere(R, 3);
+  test::remove_faces_where(m, [](const Eigen::Vector3d& p) { return p.z() < 0.0; });
+  const std::vector<bool> border = boundary_vertices(m.num_vertices(), m.F);
+  const Eigen::VectorXd k = solver::mean_curvature(m.V, vertex_normals(m.V, m.F), m.F, border);
+  const Eigen::VectorXd kb = solver::curvature_into_border(k, m.F, border);
+  std::vector<bool> used(static_cast<size_t>(m.num_vertices()), false);
+  for (Eigen::Index f = 0; f < m.F.rows(); ++f)
+    for (int c = 0; c < 3; ++c) used[static_cast<size_t>(m.F(f, c))] = true;
+  int rim = 0, zero_before = 0;
+  double worst_rim = 0, worst_inside = 0;
+  for (int v = 0; v < m.num_vertices(); ++v) {
+    if (!used[static_cast<size_t>(v)]) continue;
+    if (border[static_cast<size_t>(v)]) {
+      ++rim;
+      if (k(v) == 0.0) ++zero_before;
+      worst_rim = std::max(worst_rim, std::abs(kb(v) * R - 1.0));
+    } else if (k(v) != 0.0) {
+      worst_inside = std::max(worst_inside, std::abs(kb(v) - k(v)));
+    }
+  }
+  std::printf("hemisphere rim: %d vertices, %d read 0; filled within %.3f of 1 / R\n", rim, zero_before, worst_rim);
+  ASSERT_GT(rim, 20);
+  EXPECT_EQ(zero_before, rim);
+  EXPECT_LT(worst_rim, 0.1);
+  EXPECT_EQ(worst_inside, 0.0);
+}
+
 TEST(Correspondences, AScanWoundTheOtherWayRoundPairsAsWellAndAMinorityFacingAwayIsRejected) {
   // A model sphere against a slightly larger scan sphere wound either way: the majority's
   // orientation decides which pairs face each other, so both windings pair every model vertex

@@ -12,6 +12,16 @@
 
 namespace superpose::solver {
 
+// The neutral fit's correspondences: both directions' chords at their full sagitta, as in the
+// fields (field_correspondence_defaults; CorrespondenceOptions::chord_lift, model_chord_lift;
+// docs/fitting.md section 2).
+inline CorrespondenceOptions neutral_correspondence_defaults() {
+  CorrespondenceOptions c;
+  c.chord_lift = 1.0;
+  c.model_chord_lift = 1.0;
+  return c;
+}
+
 struct NeutralFitOptions {
   // Stiff to soft: the smoothing length (mm) of the displacement field at each stage.
   std::vector<double> smoothness_schedule_mm = {16.0, 8.0, 4.0, 2.0, 1.2, 0.8, 0.6};
@@ -33,7 +43,7 @@ struct NeutralFitOptions {
   double convergence_mm = 1e-3;       // a stage ends early when no vertex moves more than this
   bool scan_to_model = true;          // also pull the template by every scan point (both directions)
   bool similarity_scale = true;       // the template is a generic head: estimate its size
-  CorrespondenceOptions correspondences;
+  CorrespondenceOptions correspondences = neutral_correspondence_defaults();
   int threads = 0;
 };
 

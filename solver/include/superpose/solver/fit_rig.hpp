@@ -51,6 +51,8 @@ inline CorrespondenceOptions field_correspondence_defaults() {
   c.reciprocal_ratio = 0.5;
   c.reciprocal_gap_mm = 1.0;
   c.facing_search = true;
+  c.chord_lift = 1.0;
+  c.model_chord_lift = 1.0;
   return c;
 }
 

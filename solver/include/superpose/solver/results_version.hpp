@@ -105,6 +105,10 @@ namespace superpose::solver {
 //   `fit` records both, and `fit.fields.correctives[].attenuation` each prior's beta, gamma, r^2.
 // 2026-12-25.2: the muscles' and correctives' membrane share is 0.2 (RigFitOptions::field_membrane;
 //   was 0.3); rig.json `fit` records it.
-inline constexpr const char* kFitResultsVersion = "2026-12-25.2";
+// 2026-12-25.3: both directions' chords at their full sagitta in every fit: the scan-to-model
+//   pairs are taken to the skin through the model triangle's corners (CorrespondenceOptions::
+//   model_chord_lift 1, curvature_into_border), and the scan's chords are lifted by the whole
+//   sagitta (chord_lift 1, was 0.5).
+inline constexpr const char* kFitResultsVersion = "2026-12-25.3";
 
 }  // namespace superpose::solver

@@ -67,15 +67,28 @@ struct CorrespondenceOptions {
   // `curvature`, mean_curvature; none given or empty: no lift): the template's as it stands in the neutral
   // fit and the neutral's refinement, the refined neutral's in the fields (a field's own
   // curvature could feed its lift; measured the same on ict-dev). The model's own flat triangles
-  // err the other way against the scan points, so half the lift balances the two (fitting.md
-  // section 2: refined neutral on ict-dev 0.167 -> 0.159 mm; the whole lift 0.171). The scan's
-  // normals are not used: they carry its noise (session 17's blend of the scan's tangent planes:
-  // 0.160 on ict-dev, but the noise copies' neutrals got worse).
+  // err the other way against the scan points; until session 38 half the lift balanced the two
+  // (fitting.md section 2: refined neutral on ict-dev 0.167 -> 0.159 mm; the whole lift 0.171),
+  // and since then model_chord_lift corrects that direction and the fits take the whole lift
+  // (field_correspondence_defaults, neutral_correspondence_defaults; this default of 0.5 is for
+  // callers that do not). The scan's normals are not used: they carry its noise (session 17's
+  // blend of the scan's tangent planes: 0.160 on ict-dev, but the noise copies' neutrals got worse).
   double chord_lift = 0.5;
   // No lift where the scan triangle's longest edge spans more than this angle (radians) of the
   // model's curvature: there the chord no longer samples the skin finely enough for its sagitta
   // to describe it (the pole of a coarse scan, a sharp lip or eyelid rim).
   double chord_lift_max_bend = 0.5;
+  // The other direction's chords: a scan point pairs with the model's flat triangle at barycentric
+  // b, and the model's skin lies (k/2) sum_j b_j |x_j - q|^2 off that triangle (k the model's
+  // curvature at its corners, blended by b; find_scan_to_model's `curvature`, which the fits give
+  // as curvature_into_border's). The pair's residual is taken to that skin, times this share, so
+  // that a convex patch's flat triangles are not pushed out onto the scan's points (which lie on
+  // the skin, not on its chords). The same chord_lift_max_bend bound. 0 here (off); the fits take
+  // 1 with chord_lift 1 (session 38, results version 2026-12-25.3; docs/benchmarks.md, Fit):
+  // every copy of ict-dev's scans gets a better neutral by 0.001-0.005 mm, the held-out-like copy
+  // captures mean 0.340 -> 0.332, worst 0.719 -> 0.673, novel 0.304 -> 0.292, while ict-dev's
+  // own singles median goes 0.217 -> 0.225 (its captures move within rounding's reach).
+  double model_chord_lift = 0.0;
 };
 
 // How far to trust each scan vertex (CorrespondenceOptions::border_roughness_ratio). Roughness is
@@ -128,6 +141,13 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
 // scans, fitting.md section 2). 0 on the `border` vertices and their neighbours (a border vertex's
 // normal sees one side only).
 Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const RowMatrix3i& F, const std::vector<bool>& border);
+// mean_curvature's k with its border vertices and their neighbours (where it reads 0) given the
+// mean of their known neighbours, ring by ring inwards from the skin (up to `rings` rings): for
+// model_chord_lift, whose zero at the template's border would leave the border's triangles
+// unlifted against lifted ones next to them, and push that border out of the skin wherever a scan
+// reaches it (the synthetic head's clean rim: 0.097 mm without the lift, 0.148 with it and the
+// zeros, 0.053 with this).
+Eigen::VectorXd curvature_into_border(const Eigen::VectorXd& k, const RowMatrix3i& F, const std::vector<bool>& border, int rings = 4);
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
@@ -158,10 +178,11 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 // the surface's motion bound keeps the cached answers exact).
 // `facing_vertices` (optional, #V flags of the model): the facing search (options.facing_search)
 // only for scan points whose closest model face has a flagged vertex (nullptr or empty: everywhere).
+// `curvature` (#V, optional; the fits pass curvature_into_border's) feeds options.model_chord_lift.
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
                                const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
                                const CorrespondenceOptions& options, int threads = 0, ClosestPointCache* cache = nullptr,
-                               const std::vector<bool>* facing_vertices = nullptr);
+                               const std::vector<bool>* facing_vertices = nullptr, const Eigen::VectorXd* curvature = nullptr);
 
 // #V flags: the vertices within `reach_mm` of one of the mesh's openings, its border loops other
 // than the longest (a face's eyes and mouth; the longest is its outer border). All false when it
