@@ -36,6 +36,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
   if (!scan.has_normals()) compute_normals(scan);
   MeshSurface surface(scan.V, scan.F);
   const std::vector<bool> template_border = boundary_vertices(template_mesh.num_vertices(), template_mesh.F);
+  const BorderCurvatureFill border_fill(template_mesh.F, template_border, template_mesh.num_vertices());  // model_chord_lift's curvature
   // Scan points pull by their area times the scan's trust there (rough border rings weigh less).
   const ScanBorder border = check_scan_border(scan, o.correspondences);
   border.mark(surface);
@@ -72,7 +73,7 @@ NeutralFitResult fit_neutral(const Mesh& template_mesh, const TemplateMarkers& t
       if (o.scan_to_model) {
         if (!model) model = std::make_unique<MeshSurface>(X, template_mesh.F);
         else model->update_positions(X);
-        const Eigen::VectorXd km = co.model_chord_lift > 0 ? curvature_into_border(kx, template_mesh.F, template_border) : Eigen::VectorXd();
+        const Eigen::VectorXd km = co.model_chord_lift > 0 ? border_fill.apply(kx) : Eigen::VectorXd();
         s2m = find_scan_to_model(*model, scan.V, scan.N, scan_areas, {}, co, o.threads, &model_hints, &facing_region, &km);
       }
       std::vector<FieldData> data(1);

@@ -97,33 +97,47 @@ Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const
   return k;
 }
 
-Eigen::VectorXd curvature_into_border(const Eigen::VectorXd& k, const RowMatrix3i& F, const std::vector<bool>& border, int rings) {
-  const int nv = static_cast<int>(k.size());
+BorderCurvatureFill::BorderCurvatureFill(const RowMatrix3i& F, const std::vector<bool>& border, int num_vertices, int rings)
+    : num_vertices_(num_vertices) {
   std::vector<bool> known = dilate(border, F, 1);
   known.flip();
-  const VertexAdjacency adj = vertex_adjacency(nv, F);
-  Eigen::VectorXd out = k;
+  const VertexAdjacency adj = vertex_adjacency(num_vertices, F);
+  offsets_.push_back(0);
   for (int r = 0; r < rings; ++r) {
     std::vector<bool> now = known;
-    for (int v = 0; v < nv; ++v) {
+    for (int v = 0; v < num_vertices; ++v) {
       if (known[static_cast<size_t>(v)]) continue;
-      double sum = 0;
-      int n = 0;
+      const size_t before = sources_.size();
       for (int e = adj.offsets[static_cast<size_t>(v)]; e < adj.offsets[static_cast<size_t>(v) + 1]; ++e) {
         const int u = adj.neighbours[static_cast<size_t>(e)];
-        if (known[static_cast<size_t>(u)]) {
-          sum += out(u);
-          ++n;
-        }
+        if (known[static_cast<size_t>(u)]) sources_.push_back(u);
       }
-      if (n > 0) {
-        out(v) = sum / n;
+      if (sources_.size() > before) {
+        filled_.push_back(v);
+        offsets_.push_back(static_cast<int>(sources_.size()));
         now[static_cast<size_t>(v)] = true;
       }
     }
     known = std::move(now);
   }
+}
+
+Eigen::VectorXd BorderCurvatureFill::apply(const Eigen::VectorXd& k) const {
+  if (k.size() != num_vertices_)
+    throw SolverError("BorderCurvatureFill: curvature of " + std::to_string(k.size()) + " vertices, planned for " + std::to_string(num_vertices_));
+  Eigen::VectorXd out = k;
+  // Within a ring every source is known from an earlier ring (or the interior), so the order of
+  // the fill within a ring does not matter and a single pass in plan order is the ring-by-ring fill.
+  for (size_t i = 0; i < filled_.size(); ++i) {
+    double sum = 0;
+    for (int e = offsets_[i]; e < offsets_[i + 1]; ++e) sum += out(sources_[static_cast<size_t>(e)]);
+    out(filled_[i]) = sum / (offsets_[i + 1] - offsets_[i]);
+  }
   return out;
+}
+
+Eigen::VectorXd curvature_into_border(const Eigen::VectorXd& k, const RowMatrix3i& F, const std::vector<bool>& border, int rings) {
+  return BorderCurvatureFill(F, border, static_cast<int>(k.size()), rings).apply(k);
 }
 
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,

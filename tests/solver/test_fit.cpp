@@ -1806,6 +1806,27 @@ TEST(Correspondences, CurvatureIntoTheBorderContinuesTheSkinsCurvatureWhereMeanC
   EXPECT_EQ(zero_before, rim);
   EXPECT_LT(worst_rim, 0.1);
   EXPECT_EQ(worst_inside, 0.0);
+
+  // The fill planned once (what the neutral fit refills every iteration with) gives the same
+  // values for any curvature on the mesh; one ring reaches only the ring inside the rim, whose
+  // neighbours are the known skin, and leaves the rim at 0; a curvature of another mesh is refused.
+  const solver::BorderCurvatureFill plan(m.F, border, m.num_vertices());
+  const Eigen::VectorXd k2 = 3.0 * k + Eigen::VectorXd::LinSpaced(k.size(), 0.0, 1e-3);
+  const Eigen::VectorXd kb2 = solver::curvature_into_border(k2, m.F, border);
+  EXPECT_EQ((plan.apply(k) - kb).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_EQ((plan.apply(k2) - kb2).cwiseAbs().maxCoeff(), 0.0);
+  EXPECT_GT((kb2 - kb).cwiseAbs().maxCoeff(), 1e-3);  // the plan holds no values of its own
+  const Eigen::VectorXd one_ring = solver::BorderCurvatureFill(m.F, border, m.num_vertices(), 1).apply(k);
+  int rim_filled = 0, inner_ring_left = 0;
+  const std::vector<bool> near_rim = dilate(border, m.F, 1);
+  for (int v = 0; v < m.num_vertices(); ++v) {
+    if (!used[static_cast<size_t>(v)]) continue;
+    if (border[static_cast<size_t>(v)] && one_ring(v) != 0.0) ++rim_filled;
+    if (!border[static_cast<size_t>(v)] && near_rim[static_cast<size_t>(v)] && one_ring(v) == 0.0) ++inner_ring_left;
+  }
+  EXPECT_EQ(rim_filled, 0);
+  EXPECT_EQ(inner_ring_left, 0);
+  EXPECT_THROW(plan.apply(Eigen::VectorXd::Zero(k.size() - 1)), SolverError);
 }
 
 TEST(Correspondences, AScanWoundTheOtherWayRoundPairsAsWellAndAMinorityFacingAwayIsRejected) {

@@ -148,6 +148,20 @@ Eigen::VectorXd mean_curvature(const RowMatrix3d& X, const RowMatrix3d& N, const
 // reaches it (the synthetic head's clean rim: 0.097 mm without the lift, 0.148 with it and the
 // zeros, 0.053 with this).
 Eigen::VectorXd curvature_into_border(const Eigen::VectorXd& k, const RowMatrix3i& F, const std::vector<bool>& border, int rings = 4);
+// The same fill planned once for a topology (which vertices take their known neighbours' mean,
+// ring by ring), for fits that refill every iteration on the same mesh; apply() gives exactly
+// curvature_into_border's values.
+class BorderCurvatureFill {
+ public:
+  BorderCurvatureFill(const RowMatrix3i& F, const std::vector<bool>& border, int num_vertices, int rings = 4);
+  Eigen::VectorXd apply(const Eigen::VectorXd& k) const;
+
+ private:
+  int num_vertices_ = 0;
+  std::vector<int> filled_;   // vertices in fill order (ring by ring)
+  std::vector<int> offsets_;  // filled_[i] takes the mean of sources_[offsets_[i] .. offsets_[i + 1])
+  std::vector<int> sources_;
+};
 
 // The other direction: every usable scan point pulls the model surface at its closest point
 // (barycentric combination of a model triangle's vertices) along the model's normal. Where the scan
