@@ -140,10 +140,23 @@ Eigen::VectorXd curvature_into_border(const Eigen::VectorXd& k, const RowMatrix3
   return BorderCurvatureFill(F, border, static_cast<int>(k.size()), rings).apply(k);
 }
 
+namespace {
+
+// A curvature handed to a correspondence search: none or empty (no lift), or one value a vertex
+// of the surface it describes; anything else is the caller's mix-up, not a reason to drop the lift.
+void check_curvature(const Eigen::VectorXd* curvature, Eigen::Index vertices, const char* who) {
+  if (curvature && curvature->size() > 0 && curvature->size() != vertices)
+    throw SolverError(std::string(who) + ": curvature of " + std::to_string(curvature->size()) + " vertices for a surface of " +
+                      std::to_string(vertices));
+}
+
+}  // namespace
+
 Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX, const MeshSurface& scan,
                                      const std::vector<bool>& active, const CorrespondenceOptions& o, int threads,
                                      ClosestPointCache* cache, const MeshSurface* model, const Eigen::VectorXd* curvature) {
   const int nv = static_cast<int>(X.rows());
+  check_curvature(curvature, X.rows(), "find_correspondences");
   if (cache) scan.prepare_cache(*cache, static_cast<size_t>(nv));
   Correspondences c;
   c.target = X;
@@ -231,6 +244,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   ScanToModel out;
   const RowMatrix3i& F = model.faces();
   const int np = static_cast<int>(P.rows());
+  check_curvature(curvature, model.vertices().rows(), "find_scan_to_model");
   if (cache) model.prepare_cache(*cache, static_cast<size_t>(np));
   const double cos_max = std::cos(o.max_normal_angle_deg * M_PI / 180.0);
   std::vector<SurfaceHit> hits(static_cast<size_t>(np));

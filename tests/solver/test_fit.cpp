@@ -1774,6 +1774,14 @@ TEST(Correspondences, ModelChordLiftPairsScanPointsWithTheSkinThroughACoarseMode
   for (size_t i = 0; i < ico_flat.constraints.size(); ++i)
     most = std::max(most, (ico_lifted.constraints[i].target - ico_flat.constraints[i].target).norm());
   EXPECT_LT(most, 1e-12);
+  // A curvature of another mesh (the fine sphere's for the icosahedron) is refused in both
+  // directions rather than silently dropping the lift; an empty one means no lift.
+  co.model_chord_lift = 1.0;
+  EXPECT_THROW(solver::find_scan_to_model(coarse, scan.V, SN, areas, {}, co, 1, nullptr, nullptr, &k), SolverError);
+  EXPECT_THROW(solver::find_correspondences(ico.V, vertex_normals(ico.V, ico.F), MeshSurface(scan.V, scan.F), {}, co, 1, nullptr, nullptr, &k),
+               SolverError);
+  const Eigen::VectorXd none;
+  EXPECT_EQ(solver::find_scan_to_model(coarse, scan.V, SN, areas, {}, co, 1, nullptr, nullptr, &none).num_valid, ico_flat.num_valid);
 }
 
 TEST(Correspondences, CurvatureIntoTheBorderContinuesTheSkinsCurvatureWhereMeanCurvatureReadsZero) {

@@ -64,7 +64,8 @@ struct CorrespondenceOptions {
   // the skin of mean curvature k lies (k/2) sum_j b_j |p_j - q|^2 off the chord (outside where it
   // curves away from its normal). The model-to-scan closest point is lifted by this share of that,
   // along the model's normal, with k the model's curvature at the vertex (find_correspondences'
-  // `curvature`, mean_curvature; none given or empty: no lift): the template's as it stands in the neutral
+  // `curvature`, mean_curvature; none given or empty: no lift; any other size than the
+  // model's vertices is a SolverError): the template's as it stands in the neutral
   // fit and the neutral's refinement, the refined neutral's in the fields (a field's own
   // curvature could feed its lift; measured the same on ict-dev). The model's own flat triangles
   // err the other way against the scan points; until session 38 half the lift balanced the two
@@ -192,7 +193,8 @@ ScanToModel find_scan_to_model(const RowMatrix3d& X, const RowMatrix3i& F, const
 // the surface's motion bound keeps the cached answers exact).
 // `facing_vertices` (optional, #V flags of the model): the facing search (options.facing_search)
 // only for scan points whose closest model face has a flagged vertex (nullptr or empty: everywhere).
-// `curvature` (#V, optional; the fits pass curvature_into_border's) feeds options.model_chord_lift.
+// `curvature` (#V, optional; the fits pass curvature_into_border's) feeds options.model_chord_lift
+// (empty: no lift; another size: SolverError).
 ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& scan_points, const RowMatrix3d& scan_normals,
                                const Eigen::VectorXd& scan_areas, const std::vector<bool>& usable,
                                const CorrespondenceOptions& options, int threads = 0, ClosestPointCache* cache = nullptr,
