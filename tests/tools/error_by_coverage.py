@@ -3,6 +3,7 @@
 
 usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
                             [--placement] [--swap] [--combinations [MM]] [--oracle-rig OUT] [--tangential]
+                            [--never-truth OUT] [--neutral-holes]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -57,6 +58,16 @@ the true delta's normal part observed exactly at every seen vertex (no noise, no
 everything else left to the bi-Laplacian at 1 mm with membrane share 0.2 (the muscles' defaults) or
 at 3 mm without a membrane. When the rig's share is near the estimator's, the shortfall is what
 point-to-plane data and smoothness allow, not the optimiser's.
+
+With --never-truth OUT it writes the rig with its neutral, every delta and every corrective
+replaced by the truth's on the skin no scan sees and kept everywhere else: score.py then tells how
+much of each figure is that skin (docs/fitting.md, "Where the error is", session 40).
+
+With --neutral-holes it asks whether the moving captures could fill the neutral scan's holes: over
+the holes some capture sees, each capture's fitted surface minus its delta continued into the holes
+from the skin the neutral scan sees (bi-Laplacian) implies a neutral; it prints the hole's error for
+their averages under a few weightings, each capture's own error there, and the rig's error by how
+many captures barely move there.
 
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors;
@@ -248,6 +259,8 @@ def main():
     ap.add_argument("--swap", action="store_true")
     ap.add_argument("--combinations", type=float, nargs="?", const=0.3, default=None, metavar="MM")
     ap.add_argument("--oracle-rig", default="", metavar="OUT")
+    ap.add_argument("--never-truth", default="", metavar="OUT")
+    ap.add_argument("--neutral-holes", action="store_true")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -379,6 +392,70 @@ def main():
                 e = np.array(marks[nme]) - gN[v]
                 line += "   marker: along the skin %.2f, normal %+.2f" % (np.linalg.norm(e - (e @ vn[v]) * vn[v]), e @ vn[v])
             print(line)
+
+    if a.never_truth:
+        out = a.never_truth
+        for sub in ("shapes", "correctives"):
+            os.makedirs(os.path.join(out, sub), exist_ok=True)
+        N = rN.copy()
+        N[never] = gN[never]
+        save_obj(os.path.join(out, "neutral.obj"), N, F)
+        for sh in ses["shapes"]:
+            if sh["name"] in rS:
+                d = rS[sh["name"]].copy()
+                d[never] = (load_obj_verts(os.path.join(D, "gt", "shapes", sh["name"] + ".obj")) - gN)[never]
+                save_obj(os.path.join(out, "shapes", sh["name"] + ".obj"), N + d, F)
+        for key, C in rC.items():
+            name = next("+".join(c) for c in ses["correctives"] if frozenset(c) == key)
+            d = C.copy()
+            d[never] = (load_obj_verts(os.path.join(D, "gt", "correctives", name + ".obj")) - gN)[never]
+            save_obj(os.path.join(out, "correctives", name + ".obj"), N + d, F)
+        print("rig with the truth on the never-seen skin written to %s" % out)
+
+    if a.neutral_holes:
+        H = region & ~seen["neutral"] & ~never
+        U = ~seen["neutral"]
+        Lr = cotangent_laplacian(rN, F)
+        K = (Lr.T @ Lr).tocsr()
+        solve_u = sla.splu(K[U][:, U].tocsc())
+        Kuk = K[U][:, ~U]
+        implied, moved, own = [], [], []
+        for sc in ses["scans"]:
+            m = H & seen[sc["name"]]
+            if not m.any():
+                continue
+            X = evaluate(sc["activations"])
+            d = X - rN
+            cont = d.copy()
+            cont[U] = solve_u.solve(-(Kuk @ d[~U]))
+            implied.append(np.where(m[:, None], X - cont, 0.0))
+            moved.append(np.where(m, np.linalg.norm(cont, axis=1), np.inf))
+            g = load_obj_verts(os.path.join(D, "gt", "surfaces", sc["name"] + ".obj"))
+            e = score.point_to_surface(X, incident, g, F)
+            own.append((sc["name"], m.sum(), rms(e[m]), rms(e[region & seen[sc["name"]] & seen["neutral"]])))
+        implied, moved = np.array(implied), np.array(moved)
+        base = score.point_to_surface(rN, incident, gN, F)
+        print("neutral holes some capture sees: %d face vertices (%.1f %% of the face), the rig %.3f mm there" % (
+            H.sum(), 100 * H.sum() / region.sum(), rms(base[H])))
+        seen_by = np.isfinite(moved)
+        for label, W in [("equal weights", seen_by * 1.0), ("continued delta < 0.1 mm", (moved < 0.1) * 1.0),
+                         ("continued delta < 0.3 mm", (moved < 0.3) * 1.0),
+                         ("exp(-|d| / 0.3 mm)", np.where(seen_by, np.exp(-np.where(seen_by, moved, 0) / 0.3), 0)),
+                         ("1 / (0.05 + |d|^2)", np.where(seen_by, 1 / (0.05 + np.where(seen_by, moved, 0) ** 2), 0))]:
+            ws = W.sum(0)
+            ok = H & (ws > 0)
+            V = rN.copy()
+            V[ok] = (implied * W[:, :, None]).sum(0)[ok] / ws[ok, None]
+            e = score.point_to_surface(V, incident, gN, F)
+            print("  implied by the captures, %-26s %4d vertices: %.3f -> %.3f; whole hole %.3f" % (label, ok.sum(), rms(base[ok]), rms(e[ok]),
+                                                                                               rms(e[H])))
+        for name, k, e_hole, e_both in own:
+            print("  %-40s sees %4d: its fit against its truth %.3f there, %.3f where the neutral scan sees too" % (name, k, e_hole, e_both))
+        still = np.sum(moved < 0.1, 0)
+        for lo, hi in [(0, 0), (1, 2), (3, 5), (6, 10), (11, 10 ** 6)]:
+            m = H & (still >= lo) & (still <= hi)
+            if m.any():
+                print("  seen by %d-%d captures that barely move there: %4d vertices, the rig %.3f" % (lo, min(hi, 999), m.sum(), rms(base[m])))
 
     if a.correctives:
         def vr(X):
