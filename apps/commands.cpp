@@ -581,6 +581,7 @@ int cmd_fit(int argc, char** argv, const Console& con) {
                   {"corrective_attenuation_weight", ropt.corrective_attenuation_weight},
                   {"corrective_bulge_term", ropt.corrective_bulge_term},
                   {"corrective_model_in_holes", ropt.corrective_model_in_holes},
+                  {"corrective_continue_unseen", {{"on", ropt.corrective_continue_unseen}, {"unseen_vertices", fr.unseen_vertices}}},
                   {"stray_motion_refit", ropt.refit_stray_motion},
                   {"stray_motion_refits", refits_json},
                   {"neutral_refinement", {{"smoothness_mm", fr.neutral_smoothness_mm}, {"scan_noise_mm", fr.alignment_noise_mm}}},

@@ -1417,6 +1417,43 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
     }
   }
 
+  // 3b. Correctives on the skin no capture sees (RigFitOptions::corrective_continue_unseen).
+  if (o.corrective_continue_unseen && ncorr > 0 && nc > 0) {
+    CorrespondenceOptions cs = o.correspondences;
+    cs.max_distance_mm = o.final_max_distance_mm;
+    std::vector<std::vector<char>> seen_by(nc);
+    parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
+      const size_t c = static_cast<size_t>(ci);
+      if (!captures[c].use) return;
+      std::vector<char>& seen = seen_by[c];
+      seen.assign(static_cast<size_t>(nv), 0);
+      const RowMatrix3d Xc = ctx.model(c);
+      const Correspondences k = find_correspondences(Xc, vertex_normals(Xc, neutral.F), *ctx.surfaces[c], {}, cs, 1);
+      for (int v = 0; v < nv; ++v)
+        if (k.weight(v) > 0) seen[static_cast<size_t>(v)] = 1;
+      if (o.scan_to_model && ctx.points[c].P.rows() > 0)
+        for (const BaryConstraint& b : final_scan_to_model(ctx, c, Xc, cs).constraints)
+          for (int j = 0; j < 3; ++j) seen[static_cast<size_t>(b.v[j])] = 1;
+    });
+    std::vector<bool> unseen(static_cast<size_t>(nv), true);
+    int num_seen = 0;
+    for (int v = 0; v < nv; ++v) {
+      for (size_t c = 0; c < nc && unseen[static_cast<size_t>(v)]; ++c)
+        if (!seen_by[c].empty() && seen_by[c][static_cast<size_t>(v)]) unseen[static_cast<size_t>(v)] = false;
+      if (!unseen[static_cast<size_t>(v)]) ++num_seen;
+    }
+    if (num_seen > 0) {
+      parallel_for(ncorr, o.threads, [&](int k) {
+        RowMatrix3d& delta = rig.correctives[static_cast<size_t>(k)].delta;
+        std::vector<bool> fill(static_cast<size_t>(nv), false);  // unseen skin the field lives on
+        for (int v = 0; v < nv; ++v) fill[static_cast<size_t>(v)] = unseen[static_cast<size_t>(v)] && delta.row(v).squaredNorm() > 0;
+        delta = ctx.solver.continue_field(delta, fill, o.corrective_smoothness_mm);
+      });
+      result.unseen_vertices = nv - num_seen;
+      ctx.say("[correctives] continued into the " + std::to_string(nv - num_seen) + " template vertices no capture sees");
+    }
+  }
+
   // 4. Residuals per capture and the interference analysis.
   CorrespondenceOptions co = o.correspondences;
   co.max_distance_mm = o.final_max_distance_mm;

@@ -9,6 +9,7 @@
 
 #include <Eigen/CholmodSupport>
 #include <Eigen/Eigenvalues>
+#include <Eigen/SparseCholesky>
 #include <cholmod.h>
 
 #include <algorithm>
@@ -811,6 +812,46 @@ RowMatrix3d FieldSolver::membrane_times(const RowMatrix3d& D, double smoothness_
       if (f <= 0) continue;
       out.row(i) += kappa * f * it.value() * (D.row(i) - D.row(j));
     }
+  return out;
+}
+
+RowMatrix3d FieldSolver::continue_field(const RowMatrix3d& D, const std::vector<bool>& unknown, double smoothness_length_mm) const {
+  const int nv = num_vertices();
+  if (D.rows() != nv || unknown.size() != static_cast<size_t>(nv))
+    throw SolverError("continue_field: a field of " + std::to_string(D.rows()) + " rows and a mask of " + std::to_string(unknown.size()) +
+                      " vertices for a template of " + std::to_string(nv));
+  std::vector<int> slot(static_cast<size_t>(nv), -1);
+  int nu = 0;
+  for (int v = 0; v < nv; ++v)
+    if (unknown[static_cast<size_t>(v)]) slot[static_cast<size_t>(v)] = nu++;
+  if (nu == 0) return D;
+  const double l2 = smoothness_length_mm * smoothness_length_mm;
+  const SparseMatrix A = l2 * l2 * K_ + membrane_ * l2 * S_;
+  std::vector<Eigen::Triplet<double>> t;
+  Eigen::MatrixXd rhs = Eigen::MatrixXd::Zero(nu, 3);
+  double largest = 0;
+  for (Eigen::Index col = 0; col < A.outerSize(); ++col)
+    for (SparseMatrix::InnerIterator it(A, col); it; ++it) {
+      const int i = slot[static_cast<size_t>(it.row())];
+      if (i < 0) continue;
+      const int j = slot[static_cast<size_t>(it.col())];
+      if (j >= 0) {
+        t.emplace_back(i, j, it.value());
+        if (i == j) largest = std::max(largest, it.value());
+      } else {
+        rhs.row(i) -= it.value() * D.row(it.col());
+      }
+    }
+  // A vanishing magnitude keeps the system definite where unknown skin touches no held vertex.
+  for (int i = 0; i < nu; ++i) t.emplace_back(i, i, 1e-12 * std::max(largest, 1e-300));
+  SparseMatrix Auu(nu, nu);
+  Auu.setFromTriplets(t.begin(), t.end());
+  Eigen::SimplicialLDLT<SparseMatrix> ldlt(Auu);
+  if (ldlt.info() != Eigen::Success) throw SolverError("continue_field: the regulariser's system over the unknown skin could not be factorised");
+  const Eigen::MatrixXd x = ldlt.solve(rhs);
+  RowMatrix3d out = D;
+  for (int v = 0; v < nv; ++v)
+    if (slot[static_cast<size_t>(v)] >= 0) out.row(v) = x.row(slot[static_cast<size_t>(v)]);
   return out;
 }
 

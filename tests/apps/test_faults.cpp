@@ -657,6 +657,11 @@ TEST_F(Faults, JointRefinementReachesTheFitAndIsRecorded) {
   // The attenuation prior's model: bunching out of the skin, and a prediction over the holes.
   EXPECT_TRUE(plain.value("corrective_bulge_term", false)) << plain.dump();
   EXPECT_TRUE(plain.value("corrective_model_in_holes", false)) << plain.dump();
+  // Correctives continued into the skin no capture sees: on, and the fit found such skin (the
+  // small session's template reaches past its scans' borders).
+  ASSERT_TRUE(plain.contains("corrective_continue_unseen") && plain["corrective_continue_unseen"].is_object()) << plain.dump();
+  EXPECT_TRUE(plain["corrective_continue_unseen"].value("on", false));
+  EXPECT_GT(plain["corrective_continue_unseen"].value("unseen_vertices", 0), 0) << plain.dump();
   // The fields' membrane share as fitted (RigFitOptions::field_membrane).
   EXPECT_DOUBLE_EQ(plain.value("field_membrane", -1.0), solver::RigFitOptions{}.field_membrane) << plain.dump();
   // The neutral refinement's smoothing length, chosen from the scans' noise as the alignment

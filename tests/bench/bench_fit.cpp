@@ -268,6 +268,7 @@ static int run(int argc, char** argv) {
   ro.symmetry_weight = get("symmetry", ro.symmetry_weight);
   ro.symmetry_seen_share = get("symmetry_seen", ro.symmetry_seen_share);
   ro.corrective_magnitude_outside = get("corr_mu_out", ro.corrective_magnitude_outside);
+  ro.corrective_continue_unseen = get("corr_unseen", ro.corrective_continue_unseen ? 1 : 0) != 0;
   ro.overlap_scale_mm = get("overlap_mm", ro.overlap_scale_mm);
   ro.corrective_flow_share = get("cflow_share", ro.corrective_flow_share);
   ro.corrective_flow_floor_mm = get("cflow_floor", ro.corrective_flow_floor_mm);

@@ -896,6 +896,60 @@ TEST(FieldSolver, SupportRestrictedSolveMatchesTheFullSolveForALocalField) {
   EXPECT_LT((solver.solve(data, 3.0, mu, ws, all) - full).cwiseAbs().maxCoeff(), 1e-9);
 }
 
+TEST(FieldSolver, ContinueFieldKeepsTheHeldSkinAndContinuesItIntoTheUnknownAtTheRegularisersMinimum) {
+  // A flat grid: an affine field costs the regulariser nothing away from the border, so its
+  // continuation into an interior disc is the same affine field; a bumped field's continuation is
+  // the minimum of the stated energy over the disc (any change there costs more); a mask with no
+  // held vertex gives zero; a mask of another size is refused.
+  const Mesh grid = test::make_grid(40, 40, 2.0);
+  const solver::FieldSolver solver(grid.V, grid.F, 0.2);
+  const int nv = grid.num_vertices();
+  const Eigen::Vector3d centre = grid.V.row(20 * 40 + 20).transpose();
+  std::vector<bool> disc(static_cast<size_t>(nv), false);
+  int inside = 0;
+  for (int v = 0; v < nv; ++v)
+    if ((grid.V.row(v).transpose() - centre).norm() < 12.0) {
+      disc[static_cast<size_t>(v)] = true;
+      ++inside;
+    }
+  ASSERT_GT(inside, 80);
+  RowMatrix3d affine(nv, 3);
+  for (int v = 0; v < nv; ++v) {
+    const double x = grid.V(v, 0), y = grid.V(v, 1);
+    affine.row(v) << 0.3 + 0.02 * x - 0.01 * y, -0.2 + 0.015 * y, 0.5 + 0.01 * x + 0.005 * y;
+  }
+  RowMatrix3d holed = affine;
+  for (int v = 0; v < nv; ++v)
+    if (disc[static_cast<size_t>(v)]) holed.row(v) << 5.0, -3.0, 2.0;  // whatever the disc held before
+  const RowMatrix3d back = solver.continue_field(holed, disc, 2.0);
+  EXPECT_LT((back - affine).cwiseAbs().maxCoeff(), 1e-6);
+
+  RowMatrix3d bumped = affine;
+  for (int v = 0; v < nv; ++v)
+    bumped.row(v) += test::bump(grid.V.row(v).transpose(), centre + Eigen::Vector3d(10, 0, 0), 10.0, Eigen::Vector3d(0, 0, 1.5)).transpose();
+  const RowMatrix3d cont = solver.continue_field(bumped, disc, 2.0);
+  double held_change = 0;
+  for (int v = 0; v < nv; ++v)
+    if (!disc[static_cast<size_t>(v)]) held_change = std::max(held_change, (cont.row(v) - bumped.row(v)).norm());
+  EXPECT_EQ(held_change, 0.0);
+  const Eigen::VectorXd none = Eigen::VectorXd::Zero(1);
+  const double e0 = solver.regulariser(cont, 2.0, none);
+  std::mt19937 rng(5);
+  std::normal_distribution<double> g(0.0, 0.05);
+  for (int trial = 0; trial < 5; ++trial) {
+    RowMatrix3d other = cont;
+    for (int v = 0; v < nv; ++v)
+      if (disc[static_cast<size_t>(v)]) other.row(v) += Eigen::RowVector3d(g(rng), g(rng), g(rng));
+    EXPECT_GT(solver.regulariser(other, 2.0, none), e0);
+  }
+  // The bumped field's own disc is not its continuation: the bump reaches into it.
+  EXPECT_GT((cont - bumped).cwiseAbs().maxCoeff(), 0.05);
+
+  const std::vector<bool> everything(static_cast<size_t>(nv), true);
+  EXPECT_LT(solver.continue_field(bumped, everything, 2.0).cwiseAbs().maxCoeff(), 1e-6);
+  EXPECT_THROW(solver.continue_field(bumped, std::vector<bool>(static_cast<size_t>(nv) - 1, false), 2.0), SolverError);
+}
+
 // Scan-to-model pairs that name their model face are added at that face's slots, found once;
 // pairs that do not (face -1) or name a face whose corners are not theirs are looked up. All three
 // must give the same field to the bit, on the whole mesh and on a support (whose slots are the

@@ -489,6 +489,25 @@ struct RigFitOptions {
   // 0.273 / 0.233 / 0.572; 0.234; 0.353, twist 0.337 / 0.234 / 1.507).
   bool corrective_bulge_term = true;
   bool corrective_model_in_holes = true;
+  // Skin that no capture's scan sees (no model-to-scan pair and no scan point on a triangle it
+  // touches in any capture's final fit: inside the lips, under the nose and brows) has no evidence
+  // for a corrective; after the last sweep each corrective there is the regulariser's continuation
+  // of the rest of it (FieldSolver::continue_field at corrective_smoothness_mm, within the skin
+  // the corrective's field lives on), instead of what the attenuation prior's model made of the
+  // members' own fills there. About 0.7 s on ict-dev (one pass of closest points per capture,
+  // then a small solve per corrective). Found offline first (ict-dev: the truth on that skin alone
+  // would take the worst capture 0.570 -> 0.304, docs/fitting.md "Where the error is"). Measured
+  // (session 40, score.py captures mean / median / worst; novel; corrective deltas; the neutral
+  // and the singles do not change), off -> on:
+  //   ict-dev         0.270 / 0.232 / 0.570; 0.231; 0.346 -> 0.267 / 0.232 / 0.527; 0.231; 0.345
+  //   held-out-like   0.332 / 0.286 / 0.673; 0.292; 0.394 -> 0.329 / 0.286 / 0.665; 0.292; 0.394
+  //   0.26 mm noise   0.308 / 0.246 / 0.670; 0.262; 0.388 -> 0.306 / 0.246 / 0.664; 0.262; 0.388
+  //   ragged borders  0.366 / 0.317 / 0.757; 0.327; 0.418 -> 0.364 / 0.317 / 0.755; 0.327; 0.417
+  //   harder (s33)    0.391 / 0.326 / 0.950; 0.349; 0.430 -> 0.390 / 0.326 / 0.930; 0.349; 0.430
+  //   rs1             0.274 / 0.225 / 0.762; 0.254; 0.390 -> 0.272 / 0.225 / 0.734; 0.253; 0.390
+  //   bulge           0.309 / 0.211 / 1.225; 0.250; 0.329 -> 0.309 / 0.211 / 1.224; 0.249; 0.331
+  //   twist           0.328 / 0.210 / 1.528; 0.252; 0.617 -> 0.325 / 0.210 / 1.506; 0.252; 0.617
+  bool corrective_continue_unseen = true;
   bool corrective_resweep_stiff = false;  // the sweeps after the first run the stiff phase again
   // Joint refinement: in the sweeps after the first, the muscles are also re-solved from every
   // capture that contains them (correctives fixed), alternating with the correctives. Off: on
@@ -641,6 +660,7 @@ struct RigFitResult {
   std::vector<double> neutral_history_mm;  // weighted RMS per neutral-refinement iteration
   double neutral_smoothness_mm = 0.0;      // the refinement's smoothing length as used (0: no refinement)
   double alignment_noise_mm = 0.0;         // the per-scan noise it was chosen for (0: not known)
+  int unseen_vertices = 0;                 // template vertices no capture sees (corrective_continue_unseen; 0: not run)
   std::vector<FieldReport> muscles;
   std::vector<FieldReport> correctives;
   // The reports of fits a later one replaced (a muscle refitted, a corrective's earlier sweeps):

@@ -109,6 +109,9 @@ namespace superpose::solver {
 //   pairs are taken to the skin through the model triangle's corners (CorrespondenceOptions::
 //   model_chord_lift 1, curvature_into_border), and the scan's chords are lifted by the whole
 //   sagitta (chord_lift 1, was 0.5).
-inline constexpr const char* kFitResultsVersion = "2026-12-25.3";
+// 2026-12-25.4: each corrective on the skin no capture's scan sees is the regulariser's
+//   continuation of the rest of it (RigFitOptions::corrective_continue_unseen); rig.json `fit`
+//   records it with the number of such template vertices.
+inline constexpr const char* kFitResultsVersion = "2026-12-25.4";
 
 }  // namespace superpose::solver

@@ -312,6 +312,12 @@ class FieldSolver {
   double regulariser(const RowMatrix3d& D, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
                      const Rotations* rotations = nullptr) const;
 
+  // D with its `unknown` vertices (#V flags) replaced by the regulariser's continuation of the
+  // rest: the minimum of lambda D^T K D + membrane l^2 D^T S D over those vertices with every
+  // other vertex held (no data, no magnitude prior). A part of the unknown skin that touches no
+  // held vertex goes to zero. For skin no scan sees (RigFitOptions::corrective_continue_unseen).
+  RowMatrix3d continue_field(const RowMatrix3d& D, const std::vector<bool>& unknown, double smoothness_length_mm) const;
+
  private:
   // The normal equations over the unknowns (the support's vertices, or all when it is empty).
   void assemble(const std::vector<FieldData>& data, double smoothness_length_mm, const Eigen::VectorXd& magnitude,
