@@ -184,7 +184,7 @@ Correspondences find_correspondences(const RowMatrix3d& X, const RowMatrix3d& NX
     const Eigen::Vector3d mn = NX.row(i).transpose();
     dots[static_cast<size_t>(i)] = mn.squaredNorm() > 0.5 ? sn.dot(mn) : 1.0;
     q[static_cast<size_t>(i)] = h.point;
-    if (o.chord_lift > 0 && curvature && curvature->size() == nv && mn.squaredNorm() > 0.5) {  // the chord's sagitta (CorrespondenceOptions::chord_lift)
+    if (o.chord_lift > 0 && curvature && curvature->size() > 0 && mn.squaredNorm() > 0.5) {  // the chord's sagitta (CorrespondenceOptions::chord_lift)
       double s2 = 0, longest2 = 0;
       for (int k = 0; k < 3; ++k) {
         const auto pk = scan.vertices().row(scan.faces()(h.face, k));
@@ -272,7 +272,7 @@ ScanToModel find_scan_to_model(const MeshSurface& model, const RowMatrix3d& P, c
   // The model's chords (CorrespondenceOptions::model_chord_lift): each pair's residual to the skin
   // through its triangle's corners rather than to the flat triangle.
   std::vector<double> lift(static_cast<size_t>(np), 0.0);
-  if (o.model_chord_lift > 0 && curvature && curvature->size() == model.vertices().rows()) {
+  if (o.model_chord_lift > 0 && curvature && curvature->size() > 0) {
     const RowMatrix3d& X = model.vertices();
     parallel_for(np, threads, [&](int i) {
       const size_t k = static_cast<size_t>(i);
