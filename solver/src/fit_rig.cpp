@@ -1418,22 +1418,37 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
   }
 
   // 3b. Correctives on the skin no capture sees (RigFitOptions::corrective_continue_unseen).
+  // The final pairs that find that skin are kept: the validation reuses those of every capture
+  // whose model the continuation leaves as it was (the single actions', and those whose
+  // correctives have no unseen skin), the same pairs it would search for again.
+  struct FinalPairs {
+    bool valid = false;
+    RowMatrix3d model;
+    Correspondences model_to_scan;
+    ScanToModel scan_to_model;
+  };
+  std::vector<FinalPairs> final_pairs(nc);
+  CorrespondenceOptions co = o.correspondences;  // the final pairs' options, here and in the validation
+  co.max_distance_mm = o.final_max_distance_mm;
   if (o.corrective_continue_unseen && ncorr > 0 && nc > 0) {
-    CorrespondenceOptions cs = o.correspondences;
-    cs.max_distance_mm = o.final_max_distance_mm;
+    const CorrespondenceOptions& cs = co;
     std::vector<std::vector<char>> seen_by(nc);
     parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
       const size_t c = static_cast<size_t>(ci);
       if (!captures[c].use) return;
       std::vector<char>& seen = seen_by[c];
       seen.assign(static_cast<size_t>(nv), 0);
-      const RowMatrix3d Xc = ctx.model(c);
-      const Correspondences k = find_correspondences(Xc, vertex_normals(Xc, neutral.F), *ctx.surfaces[c], {}, cs, 1);
+      FinalPairs& f = final_pairs[c];
+      f.model = ctx.model(c);
+      f.model_to_scan = find_correspondences(f.model, vertex_normals(f.model, neutral.F), *ctx.surfaces[c], {}, cs, 1);
       for (int v = 0; v < nv; ++v)
-        if (k.weight(v) > 0) seen[static_cast<size_t>(v)] = 1;
-      if (o.scan_to_model && ctx.points[c].P.rows() > 0)
-        for (const BaryConstraint& b : final_scan_to_model(ctx, c, Xc, cs).constraints)
+        if (f.model_to_scan.weight(v) > 0) seen[static_cast<size_t>(v)] = 1;
+      if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
+        f.scan_to_model = final_scan_to_model(ctx, c, f.model, cs);
+        for (const BaryConstraint& b : f.scan_to_model.constraints)
           for (int j = 0; j < 3; ++j) seen[static_cast<size_t>(b.v[j])] = 1;
+      }
+      f.valid = true;
     });
     std::vector<bool> unseen(static_cast<size_t>(nv), true);
     int num_seen = 0;
@@ -1455,8 +1470,6 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
   }
 
   // 4. Residuals per capture and the interference analysis.
-  CorrespondenceOptions co = o.correspondences;
-  co.max_distance_mm = o.final_max_distance_mm;
   result.captures.resize(nc);
   std::vector<Correspondences> final_corr(nc);
   std::vector<double> sigmas(nc, 0.0), scan_sigmas(nc, -1.0);
@@ -1481,13 +1494,16 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
       return sa > 0 ? std::sqrt(s2 / sa) : 0.0;
     };
     const RowMatrix3d Xc = ctx.model(c);
-    final_corr[c] = find_correspondences(Xc, vertex_normals(Xc, neutral.F), *ctx.surfaces[c], {}, co, 1);
+    FinalPairs& pairs_kept = final_pairs[c];
+    const bool reuse = pairs_kept.valid && pairs_kept.model == Xc;  // the same model: the same pairs, to the bit
+    if (reuse) final_corr[c] = std::move(pairs_kept.model_to_scan);
+    else final_corr[c] = find_correspondences(Xc, vertex_normals(Xc, neutral.F), *ctx.surfaces[c], {}, co, 1);
     r.corrected_rms_mm = rms_of(final_corr[c]);
     r.coverage = static_cast<double>(final_corr[c].num_valid) / nv;
     sigmas[c] = final_corr[c].robust_sigma;
     samples[c] = Eigen::VectorXd::Zero(nv);
     if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
-      const ScanToModel s2m = final_scan_to_model(ctx, c, Xc, co);
+      const ScanToModel s2m = reuse ? std::move(pairs_kept.scan_to_model) : final_scan_to_model(ctx, c, Xc, co);
       scan_sigmas[c] = s2m.robust_sigma;
       const double stride = ctx.points[c].stride;
       for (const BaryConstraint& k : s2m.constraints)
