@@ -18,6 +18,14 @@ std::vector<std::string> shared_marker_names(const MarkerSet& a, const TemplateM
   return out;
 }
 
+std::vector<std::string> rigid_marker_names(const MarkerSet& scan, const MarkerSet& neutral) {
+  const std::vector<std::string> shared = shared_marker_names(scan, neutral);
+  std::vector<std::string> physical;
+  for (const auto& n : shared)
+    if (is_physical_marker(n)) physical.push_back(n);
+  return physical.size() >= 3 ? physical : shared;
+}
+
 double marker_scale_ratio(const MarkerSet& a, const MarkerSet& b) {
   const auto names = shared_marker_names(a, b);
   std::vector<double> ratios;

@@ -128,7 +128,7 @@ std::vector<int> sample_points(const RowMatrix3d& V, const std::vector<bool>& us
 RigidTransform align_markers(const MarkerSet& scan, const MarkerSet& neutral, const std::string& scan_name,
                              const MarkerAlignOptions& options, std::vector<double>* marker_weights) {
   std::vector<Eigen::Vector3d> src, dst;
-  for (const auto& name : shared_marker_names(scan, neutral)) {
+  for (const auto& name : rigid_marker_names(scan, neutral)) {
     src.push_back(scan.at(name));
     dst.push_back(neutral.at(name));
   }
@@ -184,7 +184,7 @@ AlignmentResult align_scan(const Scan& scan, const AlignmentTarget& target, cons
     throw InvalidInputError("scan '" + scan.name + "': empty mesh, nothing to align");
   std::vector<double> mw;
   res.marker_transform = align_markers(scan.markers, target.markers(), scan.name, options.markers, &mw);
-  for (const auto& n : shared_marker_names(scan.markers, target.markers())) res.markers_used.push_back(n);
+  for (const auto& n : rigid_marker_names(scan.markers, target.markers())) res.markers_used.push_back(n);
   res.scan_to_neutral = res.marker_transform;
   res.marker_weights = mw;
   if (!options.refine_with_icp) {
@@ -203,7 +203,7 @@ AlignmentResult refine_alignment(const Scan& scan, const AlignmentTarget& target
     throw InvalidInputError("scan '" + scan.name + "': empty mesh, nothing to align");
   res.marker_transform = initial;
   res.scan_to_neutral = initial;
-  for (const auto& n : shared_marker_names(scan.markers, target.markers())) res.markers_used.push_back(n);
+  for (const auto& n : rigid_marker_names(scan.markers, target.markers())) res.markers_used.push_back(n);
   icp_refine(scan, target, initial, options, res);
   return res;
 }

@@ -331,6 +331,18 @@ FieldReport fit_field(const Context& ctx, const FieldProblem& p, RowMatrix3d& D,
             data[j].points.push_back({v, ft.position[q], w * area(v) * ft.confidence[q]});
           }
       }
+      if (o.capture_landmark_weight > 0 && !o.template_markers.empty() && it < stiff) {  // RigFitOptions::capture_landmark_weight
+        const CaptureData& cd = ctx.captures[p.captures[j]];
+        const Eigen::VectorXd& area = ctx.solver.vertex_areas();
+        for (const auto& [name, x] : cd.scan.markers) {
+          if (is_physical_marker(name)) continue;
+          const auto named = o.template_markers.find(name);
+          if (named == o.template_markers.end() || named->second < 0 || named->second >= nv) continue;
+          const int v = named->second;
+          if (!active.empty() && !active[static_cast<size_t>(v)]) continue;
+          data[j].points.push_back({v, cd.pose.apply(x), o.capture_landmark_weight * area(v)});
+        }
+      }
       if (o.scan_to_model) {
         const auto& sp = ctx.points[p.captures[j]];
         t0 = std::chrono::steady_clock::now();

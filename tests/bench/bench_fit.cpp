@@ -259,6 +259,7 @@ static int run(int argc, char** argv) {
   ro.lid_anchor_reach_mm = get("lid_mm", ro.lid_anchor_reach_mm);
   ro.lid_anchor_magnitude = get("lid_mu", ro.lid_anchor_magnitude);
   ro.flow_weight = get("flow", ro.flow_weight);
+  ro.capture_landmark_weight = get("lm_weight", ro.capture_landmark_weight);
   ro.flow_final_share = get("flow_final", ro.flow_final_share);
   ro.flow_significance = get("flow_sig", ro.flow_significance);
   ro.flow_min_motion_mm = get("flow_min", ro.flow_min_motion_mm);

@@ -1,5 +1,6 @@
 #include "superpose/mesh/errors.hpp"
 #include "superpose/mesh/geometry.hpp"
+#include "superpose/mesh/markers.hpp"
 #include "superpose/solver/align.hpp"
 #include "superpose/solver/fit_rig.hpp"
 #include "support/fixtures.hpp"
@@ -80,6 +81,35 @@ double error_over_face(const Fixture& fx, const RigidTransform& est) {
   return transform_difference(est, fx.truth, fx.truth.inverse().apply(fx.neutral.mesh.V)).mean;
 }
 }  // namespace
+
+TEST(Align, AnExpressionScansFacialLandmarksDoNotPoseIt) {
+  // Five physical markers on the rigid cap, and six facial landmarks that moved with the
+  // expression by 6-9 mm: a majority a robust fit would follow. The markers alone pose the scan.
+  Fixture fx = make_fixture(9, 0.0, true, 0, 0, false);
+  const RigidTransform to_scan = fx.truth.inverse();
+  for (int k = 0; k < 6; ++k) {
+    const Eigen::Vector3d p = test::head_surface_point(1.4 + 0.05 * k, 1.2 + 0.15 * k);
+    const std::string name = "lm_" + std::to_string(k);
+    fx.neutral.markers[name] = p;
+    fx.moved.markers[name] = to_scan.apply(Eigen::Vector3d(p + Eigen::Vector3d(6.0 + 0.5 * k, -3.0, 2.0)));
+  }
+  const std::vector<std::string> used = rigid_marker_names(fx.moved.markers, fx.neutral.markers);
+  ASSERT_EQ(used.size(), 5u);
+  for (const auto& n : used) EXPECT_TRUE(is_physical_marker(n)) << n;
+  solver::AlignOptions o;
+  o.refine_with_icp = false;
+  const solver::AlignmentTarget target(fx.neutral.mesh, fx.neutral.markers, 2);
+  const auto r = solver::align_scan(fx.moved, target, o);
+  EXPECT_EQ(r.markers_used.size(), 5u);
+  EXPECT_LT(error_over_face(fx, r.scan_to_neutral), 1e-6);
+  // With fewer than three physical markers shared, every shared name counts (a session whose
+  // rigid markers are not named mk_*): two physical ones and the six landmarks.
+  MarkerSet few = fx.moved.markers;
+  few.erase("mk_scalp_C");
+  few.erase("mk_temple_L");
+  few.erase("mk_temple_R");
+  EXPECT_EQ(rigid_marker_names(few, fx.neutral.markers).size(), 8u);
+}
 
 TEST(Align, ExactRecoveryOnNoiseFreeData) {
   // Same surface, same sampling: the markers alone are exact, ICP must not move away.

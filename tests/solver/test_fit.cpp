@@ -1439,6 +1439,53 @@ TEST(FitRig, RecoversSkinSlidingAlongItselfAndItsCostNeverRises) {
   }
 }
 
+// Skin sliding along a flat sheet: no point datum shows it (the slid sheet is the sheet), so
+// without more the field stays still. A facial landmark on the capture's scan (a marker named as
+// a template marker, not mk_*) pins the vertex it names, and the stiff phase carries the slide to
+// its surroundings; a physical marker on the same scan, wherever it lies, pulls nothing.
+TEST(FitRig, AFacialLandmarkOnACaptureScanPullsSkinThatSlidesWherePointDataSeeNothing) {
+  const Eigen::Vector3d centre(60, 60, 0);
+  auto slide = [&](const Eigen::Vector3d& p) { return test::bump(p, centre, 30.0, Eigen::Vector3d(4.0, 0, 0)); };
+  Mesh neutral = test::make_grid(61, 61, 2.0);  // 120 mm square
+  Mesh scan = test::make_grid(76, 76, 1.6);
+  test::add_noise(scan, kNoise, 12);
+  int vc = 0;
+  for (int v = 0; v < neutral.num_vertices(); ++v)
+    if ((neutral.V.row(v).transpose() - centre).norm() < (neutral.V.row(vc).transpose() - centre).norm()) vc = v;
+  Session s;
+  s.shapes = {{"AU12_L", "slide"}};
+  std::vector<solver::CaptureData> caps(1);
+  caps[0] = {"AU12_L", {{"AU12_L", 1.0}}, {}, RigidTransform::identity(), true};
+  caps[0].scan.name = "AU12_L";
+  caps[0].scan.mesh = scan;
+  const Eigen::Vector3d truth_c = centre + slide(centre);
+  caps[0].scan.markers["mouth_corner_L"] = truth_c + Eigen::Vector3d(0.1, -0.1, 0.05);  // a detector's error
+  caps[0].scan.markers["mk_forehead_C"] = centre + Eigen::Vector3d(0, 10, 0);            // ignored by the fit
+  Scan neutral_scan;
+  neutral_scan.name = "neutral";
+  neutral_scan.mesh = neutral;
+  solver::RigFitOptions o;
+  o.refine_neutral = false;
+  o.flow_weight = 0;
+  o.template_markers = {{"mouth_corner_L", vc}, {"mk_forehead_C", vc + 5}};
+  o.capture_landmark_weight = 10;
+  solver::RigFitOptions off = o;
+  off.capture_landmark_weight = 0;
+  const solver::RigFitResult with = solver::fit_rig(neutral, neutral_scan, s, caps, o);
+  const solver::RigFitResult without = solver::fit_rig(neutral, neutral_scan, s, caps, off);
+  auto error = [&](const Rig& rig, double radius) {
+    return test::delta_rms_within(neutral, rig.shapes[0].delta, centre.head<2>(), radius,
+                                  [&](int v) { return slide(neutral.V.row(v).transpose()); });
+  };
+  const Eigen::Vector3d d_with = with.rig.shapes[0].delta.row(vc).transpose(), d_without = without.rig.shapes[0].delta.row(vc).transpose();
+  std::printf("landmark vertex moved %.2f mm with the landmark (truth 4.00), %.2f without; RMS error within 10 mm %.2f / %.2f, within 25 mm %.2f / %.2f\n",
+              d_with.norm(), d_without.norm(), error(with.rig, 10), error(without.rig, 10), error(with.rig, 25), error(without.rig, 25));
+  EXPECT_LT(d_without.norm(), 0.5);                           // nothing else shows the slide
+  EXPECT_LT((d_with - slide(centre)).norm(), 0.6);             // the landmark's own vertex, within its error and the pull's balance
+  EXPECT_LT(error(with.rig, 10), 0.5 * error(without.rig, 10));  // its surroundings follow
+  EXPECT_LT(std::abs(d_with.y()), 0.3);                        // the physical marker 10 mm off pulls nothing
+}
+
 namespace {
 // A head that is symmetric about the plane y = 0 (phi -> -phi), on make_head's topology.
 Eigen::Vector3d symmetric_point(double theta, double phi) {

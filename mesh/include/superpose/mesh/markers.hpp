@@ -15,6 +15,11 @@ using TemplateMarkers = std::map<std::string, int>;
 // Names present in both (sorted).
 std::vector<std::string> shared_marker_names(const MarkerSet& a, const MarkerSet& b);
 std::vector<std::string> shared_marker_names(const MarkerSet& a, const TemplateMarkers& b);
+// The markers a rigid alignment of `scan` onto `neutral` may use: the names both carry, without
+// the facial landmarks (any name but a physical marker's mk_*) when at least three physical ones
+// are shared. An expression scan's landmarks (a mouth corner) move with the skin, and a robust
+// fit cannot tell them from still markers once they are the majority.
+std::vector<std::string> rigid_marker_names(const MarkerSet& scan, const MarkerSet& neutral);
 
 // How much larger `a` is than `b`: the median over the marker pairs both have of the ratio of their
 // distances (about 1 when both are in the same units); 1 when they share fewer than two markers.

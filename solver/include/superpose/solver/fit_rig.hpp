@@ -244,6 +244,25 @@ struct RigFitOptions {
   // muscles followed it by 8.0 and 3.7 mm until the stray refit held the skin there. Its scores
   // are the same to the third decimal either way (docs/fitting.md section 5).
   bool flow_face_only = true;
+  // Facial landmarks on expression scans. A marker of a capture's scan whose name is one of
+  // template_markers, and not a physical marker's (mk_*), gives that template vertex a point
+  // target at the marker, posed into the neutral frame. Its weight is this many times the vertex's
+  // area. The target acts while the field is stiff, in every muscle and corrective fit of that
+  // capture: it moves the skin around it as a whole. In the final phase it would only dent the
+  // skin at its one vertex. Such landmarks come from a detector run on the capture's
+  // photographs, not from the scanner. ict-dev's expression scans carry none, so nothing changes
+  // there. Off by default: it measured better only with landmarks more accurate than a detector's.
+  // Copies of ict-dev with the truth's 22 landmarks on every expression scan, weight 10 (score.py
+  // [neutral] singles median / worst; captures mean / median / worst; novel; corrective deltas;
+  // off: [0.155] 0.225 / 0.520; 0.267 / 0.232 / 0.527; 0.231; 0.345):
+  //   0.5 mm noise a coordinate             0.225 / 0.493; 0.259 / 0.233 / 0.534; 0.225; 0.347
+  //   ... in the final phase too            0.226 / 0.494; 0.260 / 0.234 / 0.548; 0.225; 0.367
+  //   1.5 mm noise                          0.266 / 0.514; 0.298 / 0.268 / 0.614; 0.262; 0.519
+  //   the mouth corners alone, 0.5 mm       0.222 / 0.516; 0.266 / 0.227 / 0.610; 0.231; 0.344
+  // The mouth corners alone pin their vertex (ict-dev AU20_R's corner 2.3 -> 0.7 mm off), yet the
+  // five-way lip combination gets worse (0.527 -> 0.610): its error is in the inner commissure
+  // around that vertex (docs/benchmarks.md, Fit, session 41). 0: off.
+  double capture_landmark_weight = 0.0;
   // The correctives' fits use their captures' flow too, but only the targets within
   // corrective_flow_share of the motion their base (the members' sum and the smaller correctives)
   // has at the vertex, at least corrective_flow_floor_mm (flow_within_motion; a share of 0 or
