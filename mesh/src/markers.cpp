@@ -27,7 +27,7 @@ std::vector<std::string> rigid_marker_names(const MarkerSet& scan, const MarkerS
 }
 
 double marker_scale_ratio(const MarkerSet& a, const MarkerSet& b) {
-  const auto names = shared_marker_names(a, b);
+  const auto names = rigid_marker_names(a, b);  // an expression scan's landmarks move with the skin
   std::vector<double> ratios;
   for (size_t i = 0; i < names.size(); ++i)
     for (size_t j = i + 1; j < names.size(); ++j) {
