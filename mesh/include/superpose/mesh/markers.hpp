@@ -21,8 +21,9 @@ std::vector<std::string> shared_marker_names(const MarkerSet& a, const TemplateM
 // fit cannot tell them from still markers once they are the majority.
 std::vector<std::string> rigid_marker_names(const MarkerSet& scan, const MarkerSet& neutral);
 
-// How much larger `a` is than `b`: the median over the pairs of markers both have (rigid_marker_names) of the ratio of their
-// distances (about 1 when both are in the same units); 1 when they share fewer than two markers.
+// How much larger `a` is than `b`: the median, over the pairs of the markers a rigid alignment of
+// `a` onto `b` uses (rigid_marker_names), of the ratio of their distances (about 1 when both are in
+// the same units); 1 when they share fewer than two markers.
 double marker_scale_ratio(const MarkerSet& a, const MarkerSet& b);
 
 // Physical markers (rigidly attached to the head) are named with the "mk_" prefix in the session
