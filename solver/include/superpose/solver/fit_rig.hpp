@@ -259,9 +259,10 @@ struct RigFitOptions {
   //   ... in the final phase too            0.226 / 0.494; 0.260 / 0.234 / 0.548; 0.225; 0.367
   //   1.5 mm noise                          0.266 / 0.514; 0.298 / 0.268 / 0.614; 0.262; 0.519
   //   the mouth corners alone, 0.5 mm       0.222 / 0.516; 0.266 / 0.227 / 0.610; 0.231; 0.344
-  // The mouth corners alone pin their vertex (ict-dev AU20_R's corner 2.3 -> 0.7 mm off), yet the
-  // five-way lip combination gets worse (0.527 -> 0.610): its error is in the inner commissure
-  // around that vertex (docs/benchmarks.md, Fit, session 41). 0: off.
+  // The mouth corners alone bring their vertex nearer the truth (ict-dev AU20_R's corner 2.3 ->
+  // 1.35 mm off; 0.7 acting in the final phase too), yet the five-way lip combination gets worse
+  // (0.527 -> 0.610): its error is in the inner commissure around that vertex
+  // (docs/benchmarks.md, Fit, session 41). 0: off.
   double capture_landmark_weight = 0.0;
   // The correctives' fits use their captures' flow too, but only the targets within
   // corrective_flow_share of the motion their base (the members' sum and the smaller correctives)
