@@ -3,7 +3,7 @@
 
 usage: error_by_coverage.py DATASET_DIR RIG_DIR [--captures NAME,NAME,...] [--regions N] [--correctives] [--floor]
                             [--placement] [--swap] [--combinations [MM]] [--oracle-rig OUT] [--tangential]
-                            [--never-truth OUT] [--neutral-holes]
+                            [--never-truth OUT] [--neutral-holes] [--rim]
 
 For every capture it splits the face region's vertices by what the scans saw of them (through the
 true pose in gt/rigid): seen by that capture's scan, in a hole of that scan but seen by another
@@ -69,15 +69,24 @@ from the skin the neutral scan sees (bi-Laplacian) implies a neutral; it prints 
 their averages under a few weightings, each capture's own error there, and the rig's error by how
 many captures barely move there.
 
+With --rim it prints, for every single-action capture, how much of the action's true motion its
+delta has next to the skin no scan sees: by distance along the skin from the never-seen vertices
+the action moves more than 3 mm, for the skin its own scan sees, its holes and the never-seen
+skin, the mean true and fitted motion, their ratio and the vertex error. The fill of the
+never-seen skin continues that rim (docs/benchmarks.md, Fit, session 41: the mouth corners).
+
 With --correctives it prints every declared corrective's true delta split into its part along the
 true neutral's normals and along the skin, the rig's delta and its normal part, and the errors;
 then, over all correctives, what their true normal parts allow: nothing along the skin, the rig's
-part along the skin, or the attenuation model (-beta times the true base's part along the skin).
+part along the skin, or the attenuation model (-beta times the true base's part along the skin);
+and where each corrective's vertex error lies: on skin its own captures see, in their holes that
+another scan sees, or on skin no scan sees.
 """
 import argparse, importlib.util, json, os, sys
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 SHARED_TOOLS = os.environ.get("SUPERPOSE_SCORE_TOOLS", "/work/shared/tools")
@@ -261,6 +270,7 @@ def main():
     ap.add_argument("--oracle-rig", default="", metavar="OUT")
     ap.add_argument("--never-truth", default="", metavar="OUT")
     ap.add_argument("--neutral-holes", action="store_true")
+    ap.add_argument("--rim", action="store_true")
     a = ap.parse_args()
     D, R = a.dataset, a.rig
     ses = json.load(open(os.path.join(D, "session.json")))
@@ -493,6 +503,21 @@ def main():
         if rows:
             print("mean over the correctives, with the true normal parts: nothing along the skin %.3f, the rig's part along the "
                   "skin %.3f, the attenuation model fed the truth %.3f" % tuple(np.array(rows).mean(0)))
+        # Where each corrective's vertex error lies: skin its own captures (those activating all its
+        # members) see, their holes that another scan sees, and skin no scan sees; per class its
+        # share of the face, its RMS and its share of the corrective's squared error.
+        print("%-40s %7s | %-24s| %-24s| %-24s" % ("corrective vertex error (mm)", "all", "own captures see: share rms (sq)",
+                                                  "holes others see", "no scan sees"))
+        for c in ses["correctives"]:
+            key = frozenset(c)
+            e2 = ((rC.get(key, np.zeros_like(gN)) - gC[key]) ** 2).sum(1)
+            own = np.any(np.array([seen[s["name"]] for s in ses["scans"] if key <= frozenset(s["activations"])] +
+                                  [np.zeros(n, bool)]), axis=0)
+            total = max(e2[region].sum(), 1e-30)
+            cells = []
+            for m in (own & region, ~own & ~never & region, never & region):
+                cells.append("%.2f %.3f (%.3f)" % (m.sum() / region.sum(), np.sqrt(e2[m].mean()) if m.any() else 0.0, e2[m].sum() / total))
+            print("%-40s %7.3f | %s" % ("+".join(c), np.sqrt(e2[region].mean()), " | ".join(cells)))
 
     want = set(filter(None, a.captures.split(",")))
     if a.floor:
@@ -543,6 +568,36 @@ def main():
             print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(np.array(rows), 0)))
     if a.tangential:
         tangential_shares(ses, D, F, rN, rS, gN, seen, region, want)
+    if a.rim:
+        # How much of each single action's true motion its delta has, by distance along the skin
+        # from the never-seen skin that the action moves more than 3 mm, per class of skin: the
+        # fill of the skin no scan sees continues this rim.
+        I = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+        J = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+        G = sp.coo_matrix((np.linalg.norm(gN[I] - gN[J], axis=1), (I, J)), shape=(n, n)).tocsr()
+        G = G.maximum(G.T)
+        for s in ses["scans"]:
+            if len(s["activations"]) != 1 or (want and s["name"] not in want):
+                continue
+            (nm, w), = s["activations"].items()
+            if nm not in rS:
+                continue
+            gs = load_obj_verts(os.path.join(D, "gt", "shapes", nm + ".obj")) - gN
+            src = np.nonzero(never & (np.linalg.norm(gs, axis=1) > 3.0))[0]
+            if len(src) == 0:
+                continue
+            dist = dijkstra(G, indices=src, min_only=True)
+            own = seen[s["name"]]
+            print("%s: %d never-seen vertices move more than 3 mm (truth |d| / rig |d| / ratio / vertex error, mm)" % (nm, len(src)))
+            for lo, hi in [(0, 1e-9), (1e-9, 2), (2, 4), (4, 6), (6, 10), (10, 15)]:
+                for lab, m in (("own scan sees", own), ("hole", ~own & ~never), ("never seen", never)):
+                    sel = (dist >= lo) & (dist < hi) & m
+                    if sel.sum() < 3:
+                        continue
+                    t = np.linalg.norm(gs[sel], axis=1).mean()
+                    r = np.linalg.norm(rS[nm][sel], axis=1).mean()
+                    print("  %4.1f-%4.1f mm  %-14s %4d vertices  %6.2f %6.2f %5.2f %5.2f" % (
+                        lo, hi, lab, sel.sum(), t, r, r / t, np.linalg.norm(gs[sel] - rS[nm][sel], axis=1).mean()))
     if a.combinations is not None:
         # A single action's holes that a combination sees where only this action moves the skin.
         gS = {sh["name"]: load_obj_verts(os.path.join(D, "gt", "shapes", sh["name"] + ".obj")) - gN for sh in ses["shapes"]}
