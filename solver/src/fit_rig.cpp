@@ -1443,7 +1443,6 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
   CorrespondenceOptions co = o.correspondences;  // the final pairs' options, here and in the validation
   co.max_distance_mm = o.final_max_distance_mm;
   if (o.corrective_continue_unseen && ncorr > 0 && nc > 0) {
-    const CorrespondenceOptions& cs = co;
     std::vector<std::vector<char>> seen_by(nc);
     parallel_for(static_cast<int>(nc), o.threads, [&](int ci) {
       const size_t c = static_cast<size_t>(ci);
@@ -1452,11 +1451,11 @@ RigFitResult fit_rig_impl(const Mesh& neutral_fit, const Scan& neutral_scan, con
       seen.assign(static_cast<size_t>(nv), 0);
       FinalPairs& f = final_pairs[c];
       f.model = ctx.model(c);
-      f.model_to_scan = find_correspondences(f.model, vertex_normals(f.model, neutral.F), *ctx.surfaces[c], {}, cs, 1);
+      f.model_to_scan = find_correspondences(f.model, vertex_normals(f.model, neutral.F), *ctx.surfaces[c], {}, co, 1);
       for (int v = 0; v < nv; ++v)
         if (f.model_to_scan.weight(v) > 0) seen[static_cast<size_t>(v)] = 1;
       if (o.scan_to_model && ctx.points[c].P.rows() > 0) {
-        f.scan_to_model = final_scan_to_model(ctx, c, f.model, cs);
+        f.scan_to_model = final_scan_to_model(ctx, c, f.model, co);
         for (const BaryConstraint& b : f.scan_to_model.constraints)
           for (int j = 0; j < 3; ++j) seen[static_cast<size_t>(b.v[j])] = 1;
       }

@@ -549,17 +549,21 @@ def main():
             f = np.array(floors)
             print("%-40s %9.3f %9.3f %9.3f" % ("median", *np.median(f, 0)))
             print("%-40s %9.3f %9.3f %9.3f" % ("worst", *f.max(0)))
+    def single_captures():
+        """The single-action captures asked for (--captures) whose action the rig has: (scan, action, weight)."""
+        for s in ses["scans"]:
+            if len(s["activations"]) != 1 or (want and s["name"] not in want):
+                continue
+            (nm, w), = s["activations"].items()
+            if nm in rS:
+                yield s, nm, w
+
     if a.swap:
         # Which half of a single action's error is the neutral's: the rig's delta on the true
         # neutral, and the true delta on the rig's neutral, each scored as score.py does.
         print("%-40s %9s %9s %9s   (score surface RMS, mm)" % ("single actions", "rig", "gtN+rigD", "rigN+gtD"))
         rows = []
-        for s in ses["scans"]:
-            if len(s["activations"]) != 1 or (want and s["name"] not in want):
-                continue
-            (nm, w), = s["activations"].items()
-            if nm not in rS:
-                continue
+        for s, nm, w in single_captures():
             g = load_obj_verts(os.path.join(D, "gt", "surfaces", s["name"] + ".obj"))
             row = [surface_rms(V, g) for V in (evaluate(s["activations"]), gN + w * rS[nm], rN + (g - gN))]
             rows.append(row)
@@ -576,12 +580,7 @@ def main():
         J = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
         G = sp.coo_matrix((np.linalg.norm(gN[I] - gN[J], axis=1), (I, J)), shape=(n, n)).tocsr()
         G = G.maximum(G.T)
-        for s in ses["scans"]:
-            if len(s["activations"]) != 1 or (want and s["name"] not in want):
-                continue
-            (nm, w), = s["activations"].items()
-            if nm not in rS:
-                continue
+        for s, nm, _ in single_captures():
             gs = load_obj_verts(os.path.join(D, "gt", "shapes", nm + ".obj")) - gN
             src = np.nonzero(never & (np.linalg.norm(gs, axis=1) > 3.0))[0]
             if len(src) == 0:
